@@ -1,0 +1,46 @@
+# Quick start: `make demo` and `make test`; each sets up its own virtualenv on first use.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+VENV_NP2 := .venv-np2
+DEMO_OUT := demo_out
+
+.PHONY: all demo test test-core bench clean
+
+all: test
+
+# Main environment: numpy 1.26, the numpy that Blender 4.2-5.0 ships.
+$(VENV)/.ready: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install -q --upgrade pip
+	$(VENV)/bin/pip install -q "numpy==1.26.4" -e ".[test,demo]"
+	touch $@
+
+# Core-only environment with numpy 2 (Blender 5.1+).
+$(VENV_NP2)/.ready: pyproject.toml
+	$(PYTHON) -m venv $(VENV_NP2)
+	$(VENV_NP2)/bin/pip install -q --upgrade pip
+	$(VENV_NP2)/bin/pip install -q "numpy>=2" -e ".[test]"
+	touch $@
+
+test: $(VENV)/.ready $(VENV_NP2)/.ready
+	$(VENV)/bin/python -m pytest tests -q
+	$(VENV_NP2)/bin/python -c "import numpy; print('numpy', numpy.__version__)"
+	$(VENV_NP2)/bin/python -m pytest tests/core -q
+
+test-core: $(VENV)/.ready
+	$(VENV)/bin/python -m pytest tests/core -q
+
+demo: $(VENV)/.ready
+	$(VENV)/bin/python sample_scenes/make_pair.py --out $(DEMO_OUT)
+	$(VENV)/bin/fmaps match $(DEMO_OUT)/source.off $(DEMO_OUT)/target.off --out $(DEMO_OUT)/match.npz \
+		--point-map $(DEMO_OUT)/target_to_source.txt --truth $(DEMO_OUT)/target_to_source_truth.txt
+	$(VENV)/bin/python -m fmaps_core.render $(DEMO_OUT)/source.off $(DEMO_OUT)/target.off $(DEMO_OUT)/match.npz --out $(DEMO_OUT)
+	@echo "demo outputs in $(DEMO_OUT)/"
+
+# Benchmarks read the research meshes from DATA (never committed).
+DATA ?= ../shared/data
+bench: $(VENV)/.ready
+	$(VENV)/bin/python benchmarks/faust_accuracy.py --data $(DATA)
+
+clean:
+	rm -rf $(VENV) $(VENV_NP2) $(DEMO_OUT) *.egg-info

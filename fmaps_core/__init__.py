@@ -1,0 +1,22 @@
+"""fmaps_core: functional maps between triangle meshes (Ovsjanikov et al., SIGGRAPH 2012), no Blender needed."""
+
+from .basis import Basis, compute_basis
+from .descriptors import hks, landmark_functions, region_functions, wks
+from .errors import BasisError, FmapsError, MapError, MeshError, OptionError
+from .laplacian import laplacian
+from .match import Match, match
+from .mesh import Mesh
+from .pointwise import fmap_from_pointwise, pointwise_from_fmap
+from .refine import icp, zoomout
+from .solve import solve_energy, solve_linear
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Basis", "BasisError", "FmapsError", "MapError", "Match", "Mesh", "MeshError", "OptionError",
+    "compute_basis", "fmap_from_pointwise", "hks", "icp", "landmark_functions", "laplacian", "match",
+    "pointwise_from_fmap", "region_functions", "solve_energy", "solve_linear", "wks", "zoomout",
+]
+from .evaluate import HeatGeodesics, cumulative_curve, geodesic_errors  # noqa: E402
+
+__all__ += ["HeatGeodesics", "cumulative_curve", "geodesic_errors"]

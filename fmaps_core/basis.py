@@ -1,0 +1,178 @@
+"""Laplace-Beltrami eigenbasis: the first k eigenpairs, mass-orthonormal, deterministic, cacheable."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+from scipy.spatial import cKDTree
+
+from .errors import BasisError, MapError, OptionError
+from .laplacian import laplacian
+from .mesh import Mesh
+
+__all__ = ["Basis", "compute_basis"]
+
+_CACHE_VERSION = 1
+
+
+class Basis:
+    """First k eigenpairs of L phi = lambda M phi on one mesh.
+
+    ``evecs`` (n, k) are orthonormal under the lumped mass ``mass`` (n,): ``evecs.T @ (mass[:, None] * evecs)
+    = I``. ``evals`` (k,) ascending. Vertices outside every usable face carry zero mass and copy the basis
+    values of their nearest usable vertex, so every input vertex has a value.
+    """
+
+    def __init__(self, evals, evecs, mass):
+        self.evals = np.asarray(evals, float)
+        self.evecs = np.asarray(evecs, float)
+        self.mass = np.asarray(mass, float)
+        if self.evecs.shape != (len(self.mass), len(self.evals)):
+            raise MapError(
+                f"basis arrays do not agree: evecs {self.evecs.shape}, mass {self.mass.shape}, evals {self.evals.shape}."
+            )
+
+    @property
+    def k(self) -> int:
+        return len(self.evals)
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.mass)
+
+    @property
+    def area(self) -> float:
+        return float(self.mass.sum())
+
+    def truncate(self, k: int) -> "Basis":
+        """The first k eigenpairs."""
+        if k > self.k:
+            raise MapError(f"basis has {self.k} eigenfunctions, {k} were asked for.")
+        return Basis(self.evals[:k], self.evecs[:, :k], self.mass)
+
+    def project(self, functions, k: int | None = None) -> np.ndarray:
+        """Spectral coefficients Phi^T M f of vertex functions (n,) or (n, d)."""
+        k = self.k if k is None else k
+        f = np.asarray(functions, float)
+        mf = self.mass * f if f.ndim == 1 else self.mass[:, None] * f
+        return self.evecs[:, :k].T @ mf
+
+    def reconstruct(self, coefficients) -> np.ndarray:
+        """Vertex values Phi a of spectral coefficients (k,) or (k, d)."""
+        a = np.asarray(coefficients, float)
+        return self.evecs[:, : a.shape[0]] @ a
+
+    def scaled_to_unit_area(self) -> "Basis":
+        """The same basis for the mesh scaled to unit area: scale-free eigenvalues and descriptors."""
+        a = self.area
+        return Basis(self.evals * a, self.evecs * np.sqrt(a), self.mass / a)
+
+    def save(self, path) -> None:
+        np.savez(path, evals=self.evals, evecs=self.evecs, mass=self.mass, version=_CACHE_VERSION)
+
+    @classmethod
+    def load(cls, path) -> "Basis":
+        with np.load(path) as d:
+            return cls(d["evals"], d["evecs"], d["mass"])
+
+    def __repr__(self) -> str:
+        return f"Basis(k={self.k}, n_vertices={self.n_vertices})"
+
+
+def _fix_signs(evecs, mass):
+    """Deterministic signs: positive mass-weighted third moment (so the constant mode is positive)."""
+    skew = (mass[:, None] * evecs**3).sum(axis=0)
+    first = evecs[np.argmax(np.abs(evecs), axis=0), np.arange(evecs.shape[1])]
+    sign = np.where(np.abs(skew) > 1e-10, np.sign(skew), np.sign(first))
+    sign[sign == 0] = 1.0
+    return evecs * sign
+
+
+def _eigs(L, mass, k, name):
+    n = L.shape[0]
+    if n <= max(3 * k, 400):
+        # Small meshes: dense generalized symmetric solve, all pairs at once.
+        w, v = scipy.linalg.eigh(L.toarray(), np.diag(mass))
+        return w[:k], v[:, :k]
+    area = mass.sum()
+    # Shift-invert around a small negative shift: L + s M is positive definite even with several
+    # components (several zero eigenvalues), and the smallest eigenvalues converge first.
+    sigma = -1e-3 / area
+    v0 = np.random.default_rng(0).standard_normal(n)  # fixed start vector: deterministic result
+    try:
+        w, v = sla.eigsh(L, k=k, M=sp.diags(mass).tocsc(), sigma=sigma, which="LM", v0=v0, tol=1e-10)
+    except (sla.ArpackNoConvergence, sla.ArpackError, RuntimeError) as exc:
+        raise BasisError(
+            f"{name}: the Laplace-Beltrami eigensolver did not converge for k={k} ({exc}); "
+            "try a smaller k or clean the mesh (degenerate or duplicate faces)."
+        ) from None
+    order = np.argsort(w)
+    return w[order], v[:, order]
+
+
+def compute_basis(
+    mesh: Mesh,
+    k: int = 100,
+    *,
+    weights: str = "cotangent",
+    mass: str = "voronoi",
+    cache_dir=None,
+) -> Basis:
+    """First ``k`` Laplace-Beltrami eigenpairs of ``mesh`` (default 100, as in the paper).
+
+    ``weights`` is "cotangent" or "uniform" (the paper's unweighted variant), ``mass`` is "voronoi"
+    (Meyer et al. 2002) or "barycentric". With ``cache_dir`` the result is stored on disk under a hash
+    of the geometry and options and reused.
+    """
+    if not isinstance(mesh, Mesh):
+        raise OptionError(f"compute_basis needs a fmaps_core.Mesh, got {type(mesh).__name__}.")
+    if int(k) != k or k < 1:
+        raise OptionError(f"k must be a positive whole number, got {k!r}.")
+    k = int(k)
+    cache_path = None
+    if cache_dir is not None:
+        os.makedirs(cache_dir, exist_ok=True)
+        key = f"{mesh.geometry_hash()}_k{k}_{weights}_{mass}_v{_CACHE_VERSION}.npz"
+        cache_path = os.path.join(os.fspath(cache_dir), key)
+        if os.path.isfile(cache_path):
+            try:
+                return Basis.load(cache_path)
+            except Exception:
+                pass  # a broken cache entry is recomputed
+
+    active = mesh.referenced()
+    faces = mesh.faces[~mesh.degenerate_faces()]
+    if active.sum() < 3 or len(faces) == 0:
+        raise BasisError(f"{mesh.name}: no usable (non-degenerate) faces; the mesh has no surface to analyse.")
+    index = np.full(mesh.n_vertices, -1, dtype=np.int64)
+    index[active] = np.arange(int(active.sum()))
+    sub_vertices = mesh.vertices[active]
+    sub_faces = index[faces]
+    L, m = laplacian(sub_vertices, sub_faces, weights=weights, mass=mass)
+    n_active = len(sub_vertices)
+    k_eff = min(k, n_active)
+    w, v = _eigs(L, m, k_eff, mesh.name)
+    if not (np.all(np.isfinite(w)) and np.all(np.isfinite(v))):
+        raise BasisError(f"{mesh.name}: the eigensolver returned non-finite values; clean the mesh and retry.")
+    w = np.maximum(w, 0.0)
+    w[0] = 0.0 if w[0] < 1e-8 * max(w[-1], 1e-300) else w[0]
+    v = _fix_signs(v, m)
+
+    evecs = np.empty((mesh.n_vertices, k_eff))
+    evecs[active] = v
+    full_mass = np.zeros(mesh.n_vertices)
+    full_mass[active] = m
+    if not active.all():
+        # Loose vertices: nearest usable vertex in space, with zero mass so integrals are unchanged.
+        _, nearest = cKDTree(sub_vertices).query(mesh.vertices[~active])
+        evecs[~active] = v[nearest]
+    basis = Basis(w, evecs, full_mass)
+    if cache_path is not None:
+        tmp = cache_path + ".tmp.npz"
+        basis.save(tmp)
+        os.replace(tmp, cache_path)
+    return basis

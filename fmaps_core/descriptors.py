@@ -1,0 +1,88 @@
+"""Point descriptors from the spectrum: HKS, WKS, landmark and region functions (§5.3)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .basis import Basis
+from .errors import OptionError
+
+__all__ = ["hks", "wks", "landmark_functions", "region_functions", "normalize_functions"]
+
+
+def _positive(basis: Basis):
+    """Eigenpairs with strictly positive eigenvalue (the constant modes carry no shape information)."""
+    keep = basis.evals > 1e-8 * max(basis.evals[-1], 1e-300)
+    if keep.sum() < 2:
+        raise OptionError("the basis has fewer than two non-constant eigenfunctions; use a larger k.")
+    return basis.evals[keep], basis.evecs[:, keep]
+
+
+def hks(basis: Basis, n_scales: int = 100, times=None) -> np.ndarray:
+    """Heat kernel signature (Sun et al. 2009), (n, n_scales), each column divided by its heat trace.
+
+    Times are log-spaced over [4 ln10 / lambda_max, 4 ln10 / lambda_min] unless given.
+    """
+    evals, evecs = _positive(basis)
+    if times is None:
+        times = np.geomspace(4 * np.log(10) / evals[-1], 4 * np.log(10) / evals[0], n_scales)
+    times = np.asarray(times, float)
+    coef = np.exp(-np.outer(evals, times))  # (k, t)
+    return (evecs**2 @ coef) / coef.sum(axis=0)
+
+
+def wks(basis: Basis, n_energies: int = 100, variance: float = 7.0) -> np.ndarray:
+    """Wave kernel signature (Aubry et al. 2011), (n, n_energies), normalised per energy.
+
+    Energies are spread over the log-spectrum, the band width is ``variance`` times the spacing.
+    """
+    evals, evecs = _positive(basis)
+    log_e = np.log(evals)
+    e_min, e_max = log_e[0], log_e[-1]
+    sigma = variance * (e_max - e_min) / n_energies
+    energies = np.linspace(e_min + 2 * sigma, e_max - 2 * sigma, n_energies)
+    coef = np.exp(-((energies[None, :] - log_e[:, None]) ** 2) / (2 * sigma**2))  # (k, e)
+    return (evecs**2 @ coef) / coef.sum(axis=0)
+
+
+def landmark_functions(basis: Basis, indices, radius: float = 0.05, times=None) -> np.ndarray:
+    """Heat kernel maps centred at landmark vertices, (n, len(indices) * n_times).
+
+    ``radius`` is the confidence radius as a fraction of sqrt(area): the heat kernel at time
+    t = radius^2 * area / 4 spreads about that far (Ovsjanikov et al. 2010). Each column is scaled
+    to a maximum of 1 so that landmarks weigh alike.
+    """
+    idx = np.asarray(indices, dtype=np.int64).ravel()
+    if idx.size and (idx.min() < 0 or idx.max() >= basis.n_vertices):
+        raise OptionError(f"landmark index out of range 0..{basis.n_vertices - 1}.")
+    if times is None:
+        times = [radius**2 * basis.area / 4.0]
+    times = np.asarray(times, float)
+    out = []
+    for t in times:
+        decay = np.exp(-basis.evals * t)
+        f = basis.evecs @ (decay[:, None] * basis.evecs[idx].T)  # (n, L)
+        f /= np.maximum(np.abs(f).max(axis=0), 1e-300)
+        out.append(f)
+    return np.concatenate(out, axis=1) if out else np.zeros((basis.n_vertices, 0))
+
+
+def region_functions(n_vertices: int, regions) -> np.ndarray:
+    """Indicator functions of vertex sets (segments), (n, len(regions)): the §5.3 segment constraint."""
+    out = np.zeros((n_vertices, len(regions)))
+    for j, r in enumerate(regions):
+        r = np.asarray(r)
+        if r.dtype == bool:
+            if r.shape != (n_vertices,):
+                raise OptionError(f"region {j}: boolean mask must have {n_vertices} entries.")
+            out[r, j] = 1.0
+        else:
+            out[r.astype(np.int64), j] = 1.0
+    return out
+
+
+def normalize_functions(functions, mass) -> np.ndarray:
+    """Scale each column to unit L2 norm under the mass (zero columns stay zero)."""
+    f = np.asarray(functions, float)
+    norms = np.sqrt((mass[:, None] * f**2).sum(axis=0))
+    return f / np.where(norms > 0, norms, 1.0)

@@ -1,0 +1,327 @@
+"""The default pipeline: mesh pair in, functional map and point map out (Algorithm 1 and §6)."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from .basis import Basis, compute_basis
+from .descriptors import hks, landmark_functions, normalize_functions, wks
+from .errors import MapError, OptionError
+from .mesh import Mesh
+from .operators import multiplication_operators, orientation_operators
+from .pointwise import nearest_neighbors, pointwise_from_fmap
+from .refine import icp, zoomout
+from .solve import solve_energy
+
+__all__ = ["Match", "match", "as_mesh"]
+
+_FORMAT_VERSION = 1
+
+
+def as_mesh(obj, name: str) -> Mesh:
+    """Accept a Mesh, a file path, or a (vertices, faces) pair."""
+    if isinstance(obj, Mesh):
+        return obj
+    if isinstance(obj, (str, os.PathLike)):
+        return Mesh.load(obj)
+    if isinstance(obj, (tuple, list)) and len(obj) == 2:
+        return Mesh(obj[0], obj[1], name=name)
+    raise OptionError(f"{name}: expected a Mesh, a file path or (vertices, faces), got {type(obj).__name__}.")
+
+
+class Match:
+    """Result of :func:`match`: the functional map and the point map, with what produced them.
+
+    ``C`` (k_t, k_s) maps spectral coefficients of source functions to target coefficients in
+    ``source_basis`` / ``target_basis`` (the Laplace-Beltrami bases of the two meshes scaled to unit
+    area). ``target_to_source[i]`` is the source vertex matched to target vertex i, so a source function
+    ``f`` pulls back to the target as ``f[target_to_source]``.
+    """
+
+    def __init__(self, C, target_to_source, source_basis=None, target_basis=None, timings=None, info=None):
+        self.C = np.asarray(C, float)
+        self.target_to_source = np.asarray(target_to_source, dtype=np.int64)
+        self.source_basis = source_basis
+        self.target_basis = target_basis
+        self.timings = dict(timings or {})
+        self.info = dict(info or {})
+
+    def transfer(self, functions) -> np.ndarray:
+        """Move source vertex functions (n_s,) or (n_s, d) to the target through C, no point map (§8.3)."""
+        if self.source_basis is None or self.target_basis is None:
+            raise MapError("this Match has no bases (loaded without them); use pull_back or recompute the bases.")
+        kt, ks = self.C.shape
+        return self.target_basis.reconstruct(self.C @ self.source_basis.project(functions, ks))
+
+    def pull_back(self, functions) -> np.ndarray:
+        """Source vertex functions composed with the point map: f[target_to_source]."""
+        return np.asarray(functions)[self.target_to_source]
+
+    def summary(self) -> str:
+        kt, ks = self.C.shape
+        C = self.C
+        sq = min(kt, ks)
+        ortho = np.linalg.norm(C[:sq, :sq].T @ C[:sq, :sq] - np.eye(sq)) / np.sqrt(sq)
+        n_t = len(self.target_to_source)
+        coverage = len(np.unique(self.target_to_source)) / max(self.info.get("source_vertices", n_t), 1)
+        lines = [
+            f"C: {kt} x {ks}, orthonormality error {ortho:.3f}, diagonal share {np.sum(np.diag(C)**2) / max(np.sum(C**2), 1e-300):.2f}",
+            f"point map: {n_t} target vertices -> {len(np.unique(self.target_to_source))} distinct source vertices ({100 * coverage:.0f}% of the source)",
+        ]
+        if "chosen" in self.info:
+            lines.append(f"candidate chosen: {self.info['chosen']} ({self.info.get('reason', '')})")
+        return "\n".join(lines)
+
+    def save(self, path) -> None:
+        """Write an npz with C, target_to_source, the eigenvalues and the options (bases not included)."""
+        import json
+
+        extra = {}
+        if self.source_basis is not None:
+            extra["source_evals"] = self.source_basis.evals
+        if self.target_basis is not None:
+            extra["target_evals"] = self.target_basis.evals
+        np.savez_compressed(
+            path,
+            C=self.C,
+            target_to_source=self.target_to_source,
+            info=np.array(json.dumps(_jsonable(self.info))),
+            timings=np.array(json.dumps(self.timings)),
+            format_version=_FORMAT_VERSION,
+            **extra,
+        )
+
+    @classmethod
+    def load(cls, path) -> "Match":
+        import json
+
+        try:
+            with np.load(path) as d:
+                C, T = d["C"], d["target_to_source"]
+                info = json.loads(str(d["info"])) if "info" in d else {}
+                timings = json.loads(str(d["timings"])) if "timings" in d else {}
+        except (OSError, KeyError, ValueError) as exc:
+            raise MapError(f"{path}: not a fmaps match file ({exc}).") from None
+        return cls(C, T, timings=timings, info=info)
+
+    def __repr__(self) -> str:
+        return f"Match(C={self.C.shape}, target_vertices={len(self.target_to_source)})"
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return x
+
+
+def _descriptor_functions(basis, kind, n_descriptors, step):
+    if kind == "wks":
+        d = wks(basis, n_descriptors)
+    elif kind == "hks":
+        d = hks(basis, n_descriptors)
+    elif kind == "both":
+        d = np.hstack([wks(basis, n_descriptors), hks(basis, n_descriptors)])
+    else:
+        raise OptionError(f"descriptors must be 'wks', 'hks' or 'both', got {kind!r}.")
+    return d[:, ::step]
+
+
+def _landmark_pairs(landmarks, n_source, n_target):
+    if landmarks is None or len(landmarks) == 0:
+        return None
+    lm = np.asarray(landmarks)
+    if lm.ndim != 2 or lm.shape[1] != 2 or not np.issubdtype(lm.dtype, np.integer):
+        raise OptionError("landmarks must be pairs of vertex indices (source_index, target_index), shape (L, 2).")
+    if lm[:, 0].min() < 0 or lm[:, 0].max() >= n_source:
+        raise OptionError(f"a landmark's source index is outside 0..{n_source - 1}.")
+    if lm[:, 1].min() < 0 or lm[:, 1].max() >= n_target:
+        raise OptionError(f"a landmark's target index is outside 0..{n_target - 1}.")
+    return lm.astype(np.int64)
+
+
+def _orientation_residual(C, Os, Ot):
+    """||C O_s - O_t C||^2 relative to its scale: ~0 for an orientation-preserving map, ~2 for a mirror."""
+    num = np.sum((C @ Os - Ot @ C) ** 2)
+    den = np.sum((C @ Os) ** 2) + np.sum((Ot @ C) ** 2)
+    return float(num / max(den, 1e-300))
+
+
+def _sign_candidates(A, B, n_modes, n_keep):
+    """Diagonal maps diag(1, s) over the first eigenfunctions, best ``n_keep`` by descriptor fit.
+
+    Between near-isometric shapes the first eigenfunctions map to themselves up to sign (their
+    eigenvalues are well apart), so these 2^(n_modes-1) maps cover the coarse solutions, the mirror
+    one included. Descriptor fit cannot tell a map from its mirror; the orientation score does later.
+    """
+    import itertools
+
+    out = []
+    for signs in itertools.product((1.0, -1.0), repeat=n_modes - 1):
+        c = np.array((1.0,) + signs)
+        out.append((float(np.sum((c[:, None] * A[:n_modes] - B[:n_modes]) ** 2)), np.diag(c)))
+    out.sort(key=lambda x: x[0])
+    return [C for _, C in out[:n_keep]]
+
+
+def match(
+    source,
+    target,
+    *,
+    k: int = 100,
+    k_init: int = 20,
+    descriptors: str = "wks",
+    n_descriptors: int = 100,
+    descriptor_step: int = 5,
+    landmarks=None,
+    landmark_radius: float = 0.05,
+    w_descr: float = 1.0,
+    w_lap: float = 1e-2,
+    w_dcomm: float = 1e-1,
+    w_orient: float = 1.0,
+    orientation: str = "preserving",
+    sign_modes: int = 6,
+    sign_candidates: int = 8,
+    k_select: int = 30,
+    refine: str = "zoomout",
+    zoomout_step: int = 2,
+    icp_iterations: int = 20,
+    n_samples: int | None = 1000,
+    laplacian_weights: str = "cotangent",
+    cache_dir=None,
+    source_basis: Basis | None = None,
+    target_basis: Basis | None = None,
+) -> Match:
+    """Functional map from ``source`` to ``target`` (Meshes, paths, or (vertices, faces) pairs).
+
+    Options (defaults in brackets):
+    k [100] eigenfunctions per shape; k_init [20] size of the map solved before refinement;
+    descriptors ["wks"] ("wks", "hks" or "both"), n_descriptors [100] scales, every descriptor_step-th [5]
+    used; landmarks [None] as (source_index, target_index) pairs with landmark_radius [0.05, fraction of
+    sqrt(area)]; energy weights w_descr [1], w_lap [1e-2], w_dcomm [1e-1], w_orient [1];
+    orientation ["preserving"]: "preserving" keeps left and right, "reversing" asks for the mirror map,
+    "any" drops the orientation criteria; sign_modes [6] and sign_candidates [8]: coarse sign-flip
+    candidates over the first eigenfunctions (0 to skip); k_select [30] size at which candidates are
+    compared; refine ["zoomout"], "icp" or "none"; zoomout_step [2]; icp_iterations [20]; n_samples
+    [1000] vertices per shape in the refinement's inner loop (None: all); laplacian_weights
+    ["cotangent"] or "uniform"; cache_dir [None] for bases on disk; precomputed source_basis /
+    target_basis may be passed (they are scaled to unit area internally).
+
+    One unlucky initialisation must not decide the result: the energy is solved for both
+    orientations and the coarse sign-flip maps are added; every candidate is refined cheaply to
+    k_select and scored by how well its point map preserves the descriptors and how well it commutes
+    with the orientation operators (Ren et al. 2018). The best is refined to k. ``info`` lists the
+    candidates with their scores and says which was chosen.
+    """
+    t_start = time.perf_counter()
+    timings = {}
+    src = as_mesh(source, "source")
+    tgt = as_mesh(target, "target")
+    if orientation not in ("preserving", "reversing", "any"):
+        raise OptionError(f"orientation must be 'preserving', 'reversing' or 'any', got {orientation!r}.")
+    if refine not in ("zoomout", "icp", "none"):
+        raise OptionError(f"refine must be 'zoomout', 'icp' or 'none', got {refine!r}.")
+    if int(k_init) < 2 or int(k) < int(k_init):
+        raise OptionError(f"need 2 <= k_init <= k, got k_init={k_init}, k={k}.")
+    lm = _landmark_pairs(landmarks, src.n_vertices, tgt.n_vertices)
+    timings["load"] = time.perf_counter() - t_start
+
+    t = time.perf_counter()
+    bs_raw = source_basis if source_basis is not None else compute_basis(src, k, weights=laplacian_weights, cache_dir=cache_dir)
+    bt_raw = target_basis if target_basis is not None else compute_basis(tgt, k, weights=laplacian_weights, cache_dir=cache_dir)
+    for b, m, nm in ((bs_raw, src, "source"), (bt_raw, tgt, "target")):
+        if b.n_vertices != m.n_vertices:
+            raise OptionError(f"{nm} basis has {b.n_vertices} vertices, the {nm} mesh {m.n_vertices}.")
+    bs, bt = bs_raw.scaled_to_unit_area(), bt_raw.scaled_to_unit_area()
+    k = min(k, bs.k, bt.k)
+    k_init = min(k_init, k)
+    k_select = max(min(k_select, k), k_init)
+    timings["basis"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    Ds = _descriptor_functions(bs, descriptors, n_descriptors, descriptor_step)
+    Dt = _descriptor_functions(bt, descriptors, n_descriptors, descriptor_step)
+    if lm is not None:
+        Ds = np.hstack([Ds, landmark_functions(bs, lm[:, 0], landmark_radius)])
+        Dt = np.hstack([Dt, landmark_functions(bt, lm[:, 1], landmark_radius)])
+    Ds = normalize_functions(Ds, bs.mass)
+    Dt = normalize_functions(Dt, bt.mass)
+    A = bs.project(Ds, k_init)
+    B = bt.project(Dt, k_init)
+    dcomm_s = multiplication_operators(bs, Ds, k_init)
+    dcomm_t = multiplication_operators(bt, Dt, k_init)
+    orient_s = orientation_operators(src.vertices, src.faces, bs, Ds, k_init)
+    orient_t = orientation_operators(tgt.vertices, tgt.faces, bt, Dt, k_init)
+    # Scoring operators from smooth functions (HKS at long times): their gradients are reliable, so
+    # the true map commutes with them well and its mirror anticommutes.
+    Hs = normalize_functions(hks(bs, 10)[:, 4:], bs.mass)
+    Ht = normalize_functions(hks(bt, 10)[:, 4:], bt.mass)
+    score_s = orientation_operators(src.vertices, src.faces, bs, Hs, k_select)
+    score_t = orientation_operators(tgt.vertices, tgt.faces, bt, Ht, k_select)
+    timings["descriptors"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    wanted = {"preserving": 1.0, "reversing": -1.0, "any": 0.0}[orientation]
+    starts = []
+    for sign in ([1.0, -1.0] if wanted != 0 else [0.0]):
+        C0 = solve_energy(
+            A, B, bs.evals[:k_init], bt.evals[:k_init],
+            dcomm_source=dcomm_s, dcomm_target=dcomm_t,
+            orient_source=orient_s, orient_target=orient_t,
+            w_descr=w_descr, w_lap=w_lap, w_dcomm=w_dcomm,
+            w_orient=w_orient if sign != 0 else 0.0, orient_sign=sign if sign != 0 else 1.0,
+        )
+        starts.append((f"energy solve, orientation sign {sign:+.0f}" if sign else "energy solve", C0))
+    if sign_modes and sign_candidates:
+        for i, C0 in enumerate(_sign_candidates(A, B, min(sign_modes, k_init), sign_candidates)):
+            starts.append((f"sign-flip start {i}", C0))
+    timings["solve"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    rng = np.random.default_rng(1)
+    ss = np.sort(rng.choice(bs.n_vertices, min(bs.n_vertices, 1000), replace=False))
+    st = np.sort(rng.choice(bt.n_vertices, min(bt.n_vertices, 1000), replace=False))
+    candidates = []
+    for label, C0 in starts:
+        C = zoomout(C0, bs, bt, k_final=k_select, n_samples=500, point_map=False)
+        # Descriptor preservation of the candidate's point map, on vertex samples.
+        T_sub = nearest_neighbors(bt.evecs[st, :k_select], bs.evecs[ss, :k_select] @ C.T)
+        fit = float(np.sum(bt.mass[st, None] * (Dt[st] - Ds[ss][T_sub]) ** 2) / bt.mass[st].sum())
+        ori = _orientation_residual(C, score_s, score_t)
+        candidates.append({"start": label, "C": C, "descriptor_fit": fit, "orientation_residual": ori})
+    best_fit = min(c["descriptor_fit"] for c in candidates)
+    for c in candidates:
+        ori = c["orientation_residual"]
+        penalty = 0.0 if wanted == 0 else (ori if wanted > 0 else 2.0 - ori)
+        c["score"] = c["descriptor_fit"] / max(best_fit, 1e-300) - 1.0 + penalty
+    chosen = min(candidates, key=lambda c: c["score"])
+    timings["select"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    if refine == "zoomout":
+        C, T = zoomout(chosen["C"], bs, bt, k_final=k, step=zoomout_step, n_samples=n_samples)
+    elif refine == "icp":
+        C, T = icp(chosen["C"], bs, bt, n_iter=icp_iterations)
+    else:
+        C, T = chosen["C"], pointwise_from_fmap(chosen["C"], bs, bt)
+    timings["refine"] = time.perf_counter() - t
+    info = {
+        "source": src.name, "target": tgt.name,
+        "source_vertices": src.n_vertices, "target_vertices": tgt.n_vertices,
+        "k": k, "k_init": k_init, "k_select": k_select, "descriptors": descriptors, "refine": refine,
+        "orientation": orientation, "chosen": chosen["start"],
+        "reason": (f"lowest score {chosen['score']:.3f} = relative descriptor misfit "
+                   f"{chosen['descriptor_fit'] / max(best_fit, 1e-300) - 1.0:.3f} + orientation penalty "
+                   f"(residual {chosen['orientation_residual']:.2f}) among {len(candidates)} candidates"),
+        "candidates": [{kk: v for kk, v in c.items() if kk != "C"} for c in candidates],
+    }
+    timings["total"] = time.perf_counter() - t_start
+    return Match(C, T, bs, bt, timings=timings, info=info)

@@ -1,0 +1,204 @@
+"""Triangle meshes as fmaps sees them: validated, triangulated, vertex order and count untouched."""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from .errors import MeshError
+
+__all__ = ["Mesh", "triangulate"]
+
+
+def triangulate(polygons, name: str = "mesh") -> np.ndarray:
+    """Fan-triangulate faces given as an (m, 3+) array or a list of index sequences (n-gons)."""
+    if isinstance(polygons, np.ndarray) and polygons.ndim == 2:
+        polys = polygons
+        if polys.shape[1] < 3:
+            raise MeshError(f"{name}: faces need at least 3 vertices each, got shape {polys.shape}.")
+        if polys.shape[1] == 3:
+            return _as_index_array(polys, name)
+        polys = [list(p) for p in polys]
+    else:
+        polys = list(polygons)
+    tris = []
+    for p in polys:
+        p = list(p)
+        if len(p) < 3:
+            raise MeshError(f"{name}: a face has {len(p)} vertices; every face needs at least 3.")
+        for j in range(1, len(p) - 1):
+            tris.append((p[0], p[j], p[j + 1]))
+    if not tris:
+        return np.zeros((0, 3), dtype=np.int64)
+    return _as_index_array(np.asarray(tris), name)
+
+
+def _as_index_array(faces, name):
+    faces = np.asarray(faces)
+    if faces.size and not np.issubdtype(faces.dtype, np.integer):
+        if not np.all(np.isfinite(faces)) or np.any(faces != np.round(faces)):
+            raise MeshError(f"{name}: face indices must be whole numbers.")
+    return faces.astype(np.int64, copy=False)
+
+
+class Mesh:
+    """A triangle mesh: ``vertices`` (n, 3) float64 and ``faces`` (m, 3) int64, validated on construction.
+
+    Polygons (quads, n-gons) are fan-triangulated; vertices are never merged, dropped or reordered, so
+    vertex ``i`` here is vertex ``i`` of the input. Problems that the solver handles internally (degenerate
+    faces, unreferenced vertices, non-manifold edges) are not errors; see :meth:`report`.
+    """
+
+    def __init__(self, vertices, faces, name: str = "mesh"):
+        self.name = str(name)
+        try:
+            v = np.asarray(vertices, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise MeshError(f"{self.name}: vertices are not numbers ({exc}).") from None
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise MeshError(f"{self.name}: vertices must have shape (n, 3), got {v.shape}.")
+        if len(v) == 0:
+            raise MeshError(f"{self.name}: the mesh is empty (no vertices).")
+        bad = ~np.isfinite(v).all(axis=1)
+        if bad.any():
+            raise MeshError(
+                f"{self.name}: {int(bad.sum())} vertices have NaN or infinite coordinates "
+                f"(first: vertex {int(np.flatnonzero(bad)[0])}); fix or remove them before matching."
+            )
+        f = triangulate(faces, self.name)
+        if len(f) == 0:
+            raise MeshError(
+                f"{self.name}: the mesh has no faces ({len(v)} vertices only); functional maps need a surface."
+            )
+        if f.min() < 0 or f.max() >= len(v):
+            raise MeshError(
+                f"{self.name}: face indices must lie in 0..{len(v) - 1}, found {int(f.min())}..{int(f.max())}."
+            )
+        self.vertices = np.ascontiguousarray(v)
+        self.faces = np.ascontiguousarray(f)
+        self.vertices.setflags(write=False)
+        self.faces.setflags(write=False)
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def load(cls, path, name: str | None = None) -> "Mesh":
+        """Read OBJ, OFF, PLY (anything trimesh reads) keeping every vertex in file order."""
+        path = os.fspath(path)
+        name = name or os.path.basename(path)
+        if not os.path.isfile(path):
+            raise MeshError(f"{name}: no such file: {path}")
+        try:
+            import trimesh
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                # process=False and maintain_order=True: no merging, no splitting by UV seams.
+                loaded = trimesh.load(path, process=False, maintain_order=True, force="mesh", skip_materials=True)
+        except Exception as exc:  # trimesh raises many kinds; the user needs one message
+            raise MeshError(f"{name}: cannot read {path}: {exc}") from None
+        vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))))
+        faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))))
+        return cls(vertices, faces.reshape(-1, 3) if faces.size else np.zeros((0, 3), np.int64), name=name)
+
+    def save(self, path) -> None:
+        """Write the mesh as OFF or OBJ (by extension), vertex order preserved."""
+        path = os.fspath(path)
+        ext = os.path.splitext(path)[1].lower()
+        with open(path, "w") as fh:
+            if ext == ".off":
+                fh.write(f"OFF\n{self.n_vertices} {self.n_faces} 0\n")
+                np.savetxt(fh, self.vertices, fmt="%.9g")
+                np.savetxt(fh, np.column_stack([np.full(self.n_faces, 3), self.faces]), fmt="%d")
+            elif ext == ".obj":
+                np.savetxt(fh, self.vertices, fmt="v %.9g %.9g %.9g")
+                np.savetxt(fh, self.faces + 1, fmt="f %d %d %d")
+            else:
+                raise MeshError(f"{self.name}: cannot write '{ext}' files; use .off or .obj.")
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def n_vertices(self) -> int:
+        return len(self.vertices)
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.faces)
+
+    def face_areas(self) -> np.ndarray:
+        v = self.vertices
+        f = self.faces
+        return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+
+    @property
+    def area(self) -> float:
+        return float(self.face_areas().sum())
+
+    def degenerate_faces(self) -> np.ndarray:
+        """Mask of faces with a repeated vertex or (relatively) zero area."""
+        f = self.faces
+        repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+        a = self.face_areas()
+        scale = np.median(a[~repeated]) if (~repeated).any() else 0.0
+        return repeated | (a <= 1e-12 * max(scale, np.finfo(float).tiny))
+
+    def referenced(self) -> np.ndarray:
+        """Mask of vertices used by at least one non-degenerate face."""
+        used = np.zeros(self.n_vertices, dtype=bool)
+        used[self.faces[~self.degenerate_faces()].ravel()] = True
+        return used
+
+    def edges(self):
+        """Unique undirected edges (e, 2) and how many faces use each."""
+        e = np.sort(self.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        uniq, counts = np.unique(e, axis=0, return_counts=True)
+        return uniq, counts
+
+    def components(self) -> tuple[int, np.ndarray]:
+        """Connected components over faces: (count, label per vertex); unreferenced vertices are their own."""
+        e, _ = self.edges()
+        n = self.n_vertices
+        adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+        return connected_components(adj, directed=False)
+
+    def report(self) -> dict:
+        """What is unusual about this mesh; the solver copes with all of it, but users should know."""
+        _, counts = self.edges()
+        degenerate = self.degenerate_faces()
+        n_comp, labels = self.components()
+        referenced = self.referenced()
+        face_comp = labels[self.faces[:, 0]]
+        n_surface_components = len(np.unique(face_comp[~degenerate])) if (~degenerate).any() else 0
+        return {
+            "name": self.name,
+            "vertices": self.n_vertices,
+            "faces": self.n_faces,
+            "area": self.area,
+            "degenerate_faces": int(degenerate.sum()),
+            "unreferenced_vertices": int((~referenced).sum()),
+            "components": int(n_surface_components),
+            "boundary_edges": int((counts == 1).sum()),
+            "non_manifold_edges": int((counts > 2).sum()),
+        }
+
+    def __repr__(self) -> str:
+        return f"Mesh({self.name!r}, {self.n_vertices} vertices, {self.n_faces} faces)"
+
+    def geometry_hash(self) -> str:
+        """A stable hash of the vertex coordinates and faces (for caches)."""
+        import hashlib
+
+        h = hashlib.sha1()
+        h.update(np.ascontiguousarray(self.vertices, dtype="<f8").tobytes())
+        h.update(np.ascontiguousarray(self.faces, dtype="<i8").tobytes())
+        return h.hexdigest()
+
+    def transformed(self, matrix=None, scale: float = 1.0, translate=(0.0, 0.0, 0.0)) -> "Mesh":
+        """A copy moved by a 3x3 matrix, scale and translation (faces shared)."""
+        v = self.vertices
+        if matrix is not None:
+            v = v @ np.asarray(matrix, float).T
+        return Mesh(v * scale + np.asarray(translate, float), self.faces, name=self.name)

@@ -1,0 +1,112 @@
+"""Map refinement: the paper's spectral ICP (§6.2) and ZoomOut (Melzi et al. 2019)."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from .basis import Basis
+from .errors import OptionError
+from .pointwise import nearest_neighbors, pointwise_from_fmap
+
+__all__ = ["icp", "zoomout"]
+
+
+def _subset(rng, n, n_samples):
+    if n_samples is None or n_samples >= n:
+        return np.arange(n)
+    return np.sort(rng.choice(n, size=n_samples, replace=False))
+
+
+class _NestedLeastSquares:
+    """min_X ||w (A[:, :k] X - B)|| for any k from one weighted QR of A."""
+
+    def __init__(self, A, mass):
+        self.w = np.sqrt(mass / max(mass.sum(), 1e-300))[:, None]
+        self.Q, self.R = np.linalg.qr(self.w * A)
+
+    def solve(self, B, k):
+        rhs = self.Q[:, :k].T @ (self.w * B)
+        return scipy.linalg.solve_triangular(self.R[:k, :k], rhs)
+
+
+def _procrustes(W):
+    """Nearest orthonormal matrix (rectangular allowed) to W."""
+    U, _, Vt = np.linalg.svd(W, full_matrices=False)
+    return U @ Vt
+
+
+def icp(C, source_basis: Basis, target_basis: Basis, n_iter: int = 20, tol: float = 1e-10, method: str = "auto"):
+    """Spectral ICP (§6.2): alternate the point map of C and the best orthonormal C for that map.
+
+    Returns (C, target_to_source). Each step solves min_{C^T C = I} ||Phi_t C - Phi_s[T]||_M, a
+    Procrustes problem, which keeps C a near-isometry.
+    """
+    C = np.asarray(C, float)
+    kt, ks = C.shape
+    T = None
+    for _ in range(n_iter):
+        T_new = pointwise_from_fmap(C, source_basis, target_basis, method)
+        if T is not None and np.array_equal(T, T_new):
+            break
+        T = T_new
+        C_new = _procrustes(target_basis.project(source_basis.evecs[T, :ks], kt))
+        converged = np.linalg.norm(C_new - C) < tol
+        C = C_new
+        if converged:
+            break
+    return C, pointwise_from_fmap(C, source_basis, target_basis, method)
+
+
+def zoomout(
+    C,
+    source_basis: Basis,
+    target_basis: Basis,
+    k_final: int | None = None,
+    step: int = 1,
+    n_samples: int | None = 2000,
+    bidirectional: bool = True,
+    method: str = "auto",
+    point_map: bool = True,
+):
+    """ZoomOut (Melzi et al. 2019): grow C one spectral band at a time through the point maps it induces.
+
+    From C (k x k), repeat: point map of C; C <- map of that point map with k + step functions. With
+    ``bidirectional`` the source-to-target point map of C^T is used too and the two estimates averaged
+    (C^T approximates the inverse of a near-isometric map); this halves the error on FAUST pairs and
+    avoids the collapse of one-sided updates. ``n_samples`` vertices per mesh (fixed random subset, as
+    in Fast ZoomOut) are used inside the loop; the final point map covers all vertices.
+    Returns (C, target_to_source), or C alone with ``point_map=False``.
+    """
+    C = np.asarray(C, float)
+    if C.shape[0] != C.shape[1]:
+        raise OptionError(f"zoomout starts from a square map, got {C.shape}.")
+    k0 = C.shape[0]
+    k_max = min(source_basis.k, target_basis.k)
+    k_final = k_max if k_final is None else int(k_final)
+    if k_final > k_max:
+        raise OptionError(f"zoomout to k={k_final} needs that many eigenfunctions; the bases have {k_max}.")
+    if step < 1:
+        raise OptionError("zoomout step must be at least 1.")
+    rng = np.random.default_rng(0)  # fixed subsets: deterministic refinement
+    ss = _subset(rng, source_basis.n_vertices, n_samples)
+    st = _subset(rng, target_basis.n_vertices, n_samples)
+    phi_s, phi_t = source_basis.evecs[ss], target_basis.evecs[st]
+    # Least squares on the samples, rows weighted by the area they stand for. One QR per side serves
+    # every k: the leading k columns of A = QR factor as Q[:, :k] R[:k, :k].
+    ls_t = _NestedLeastSquares(phi_t[:, :k_final], target_basis.mass[st])
+    ls_s = _NestedLeastSquares(phi_s[:, :k_final], source_basis.mass[ss])
+    sizes = (list(range(k0 + step, k_final, step)) + [k_final]) if k_final > k0 else []
+    for k in sizes:
+        kc = C.shape[0]
+        # target -> source: Phi_t[i] against source deltas mapped by C (§6.1).
+        T_ts = nearest_neighbors(phi_t[:, :kc], phi_s[:, :kc] @ C.T, method)
+        C_new = ls_t.solve(phi_s[T_ts, :k], k)
+        if bidirectional:
+            # source -> target with C^T as the inverse map; its functional map is transposed back.
+            T_st = nearest_neighbors(phi_s[:, :kc], phi_t[:, :kc] @ C, method)
+            C_new = 0.5 * (C_new + ls_s.solve(phi_t[T_st, :k], k).T)
+        C = C_new
+    if not point_map:
+        return C
+    return C, pointwise_from_fmap(C, source_basis, target_basis, method)
