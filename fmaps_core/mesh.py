@@ -16,33 +16,64 @@ __all__ = ["Mesh", "triangulate"]
 
 def triangulate(polygons, name: str = "mesh") -> np.ndarray:
     """Fan-triangulate faces given as an (m, 3+) array or a list of index sequences (n-gons)."""
-    if isinstance(polygons, np.ndarray) and polygons.ndim == 2:
-        polys = polygons
-        if polys.shape[1] < 3:
-            raise MeshError(f"{name}: faces need at least 3 vertices each, got shape {polys.shape}.")
-        if polys.shape[1] == 3:
-            return _as_index_array(polys, name)
-        polys = [list(p) for p in polys]
+    if isinstance(polygons, np.ndarray) and polygons.ndim == 2 and polygons.dtype != object:
+        if polygons.shape[1] < 3:
+            raise MeshError(f"{name}: faces need at least 3 vertices each, got shape {polygons.shape}.")
+        if polygons.shape[1] == 3:
+            return _as_index_array(polygons, name)
+        polys = polygons.tolist()
     else:
-        polys = list(polygons)
+        try:
+            polys = [list(p) for p in polygons]
+        except TypeError:
+            raise MeshError(
+                f"{name}: faces must be an (m, 3) array or a list of vertex-index lists, got {type(polygons).__name__}."
+            ) from None
     tris = []
     for p in polys:
-        p = list(p)
         if len(p) < 3:
             raise MeshError(f"{name}: a face has {len(p)} vertices; every face needs at least 3.")
         for j in range(1, len(p) - 1):
             tris.append((p[0], p[j], p[j + 1]))
     if not tris:
         return np.zeros((0, 3), dtype=np.int64)
-    return _as_index_array(np.asarray(tris), name)
+    return _as_index_array(tris, name)
 
 
 def _as_index_array(faces, name):
-    faces = np.asarray(faces)
+    try:
+        faces = np.asarray(faces)
+    except ValueError:
+        raise MeshError(f"{name}: faces are ragged or nested; give one list of vertex indices per face.") from None
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise MeshError(f"{name}: faces must be vertex-index triples, got an array of shape {faces.shape}.")
     if faces.size and not np.issubdtype(faces.dtype, np.integer):
+        if not np.issubdtype(faces.dtype, np.number) or np.iscomplexobj(faces):
+            raise MeshError(f"{name}: face indices must be whole numbers, got {faces.dtype}.")
         if not np.all(np.isfinite(faces)) or np.any(faces != np.round(faces)):
             raise MeshError(f"{name}: face indices must be whole numbers.")
+        if np.abs(faces).max() >= 2**62:
+            raise MeshError(f"{name}: face index {np.abs(faces).max():g} is far outside any mesh.")
     return faces.astype(np.int64, copy=False)
+
+
+def _read_obj(path, name):
+    """OBJ vertices and polygons in file order; every 'v' line is kept (trimesh drops trailing unused ones)."""
+    vertices, faces = [], []
+    with open(path, "r", errors="replace") as fh:
+        for line in fh:
+            parts = line.split()
+            if not parts:
+                continue
+            if parts[0] == "v":
+                vertices.append([float(x) for x in parts[1:4]])
+            elif parts[0] == "f":
+                idx = []
+                for token in parts[1:]:
+                    i = int(token.split("/")[0])
+                    idx.append(i - 1 if i > 0 else len(vertices) + i)  # negative: relative to the end
+                faces.append(idx)
+    return np.asarray(vertices, float).reshape(-1, 3), faces
 
 
 class Mesh:
@@ -55,6 +86,8 @@ class Mesh:
 
     def __init__(self, vertices, faces, name: str = "mesh"):
         self.name = str(name)
+        if np.iscomplexobj(vertices):
+            raise MeshError(f"{self.name}: vertex coordinates are complex numbers; give real coordinates.")
         try:
             v = np.asarray(vertices, dtype=np.float64)
         except (TypeError, ValueError) as exc:
@@ -92,17 +125,21 @@ class Mesh:
         if not os.path.isfile(path):
             raise MeshError(f"{name}: no such file: {path}")
         try:
-            import trimesh
+            if path.lower().endswith(".obj"):
+                vertices, faces = _read_obj(path, name)
+            else:
+                import trimesh
 
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                # process=False and maintain_order=True: no merging, no splitting by UV seams.
-                loaded = trimesh.load(path, process=False, maintain_order=True, force="mesh", skip_materials=True)
-        except Exception as exc:  # trimesh raises many kinds; the user needs one message
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    # process=False and maintain_order=True: no merging, no splitting by UV seams.
+                    loaded = trimesh.load(path, process=False, maintain_order=True, force="mesh", skip_materials=True)
+                vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))))
+                faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))))
+                faces = faces.reshape(-1, 3) if faces.size else np.zeros((0, 3), np.int64)
+        except Exception as exc:  # parsers raise many kinds; the user needs one message
             raise MeshError(f"{name}: cannot read {path}: {exc}") from None
-        vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))))
-        faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))))
-        return cls(vertices, faces.reshape(-1, 3) if faces.size else np.zeros((0, 3), np.int64), name=name)
+        return cls(vertices, faces, name=name)
 
     def save(self, path) -> None:
         """Write the mesh as OFF or OBJ (by extension), vertex order preserved."""
@@ -151,9 +188,11 @@ class Mesh:
         used[self.faces[~self.degenerate_faces()].ravel()] = True
         return used
 
-    def edges(self):
+    def edges(self, include_degenerate: bool = True):
         """Unique undirected edges (e, 2) and how many faces use each."""
-        e = np.sort(self.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        f = self.faces if include_degenerate else self.faces[~self.degenerate_faces()]
+        e = np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        e = e[e[:, 0] != e[:, 1]]
         uniq, counts = np.unique(e, axis=0, return_counts=True)
         return uniq, counts
 
@@ -166,7 +205,7 @@ class Mesh:
 
     def report(self) -> dict:
         """What is unusual about this mesh; the solver copes with all of it, but users should know."""
-        _, counts = self.edges()
+        _, counts = self.edges(include_degenerate=False)
         degenerate = self.degenerate_faces()
         n_comp, labels = self.components()
         referenced = self.referenced()

@@ -73,9 +73,10 @@ def zoomout(
 
     From C (k x k), repeat: point map of C; C <- map of that point map with k + step functions. With
     ``bidirectional`` the source-to-target point map of C^T is used too and the two estimates averaged
-    (C^T approximates the inverse of a near-isometric map); this halves the error on FAUST pairs and
-    avoids the collapse of one-sided updates. ``n_samples`` vertices per mesh (fixed random subset, as
-    in Fast ZoomOut) are used inside the loop; the final point map covers all vertices.
+    (C^T approximates the inverse of a near-isometric map); on a FAUST pair started from the true
+    20 x 20 map this lowers the final error from 3.1 to 2.0 and avoids the collapse of one-sided
+    updates. ``n_samples`` vertices per mesh (fixed random subset, as in Fast ZoomOut) are used
+    inside the loop; the final point map covers all vertices.
     Returns (C, target_to_source), or C alone with ``point_map=False``.
     """
     C = np.asarray(C, float)
