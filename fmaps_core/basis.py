@@ -31,6 +31,7 @@ class Basis:
         self.evals = np.asarray(evals, float)
         self.evecs = np.asarray(evecs, float)
         self.mass = np.asarray(mass, float)
+        self._cache = {}  # derived data of refinement steps (vertex samples, factorisations)
         if self.evecs.shape != (len(self.mass), len(self.evals)):
             raise MapError(
                 f"basis arrays do not agree: evecs {self.evecs.shape}, mass {self.mass.shape}, evals {self.evals.shape}."
@@ -104,7 +105,7 @@ def _eigs(L, mass, k, name):
     sigma = -1e-3 / area
     v0 = np.random.default_rng(0).standard_normal(n)  # fixed start vector: deterministic result
     try:
-        w, v = sla.eigsh(L, k=k, M=sp.diags(mass).tocsc(), sigma=sigma, which="LM", v0=v0, tol=1e-10)
+        w, v = sla.eigsh(L, k=k, M=sp.diags(mass).tocsc(), sigma=sigma, which="LM", v0=v0, tol=1e-9)
     except (sla.ArpackNoConvergence, sla.ArpackError, RuntimeError) as exc:
         raise BasisError(
             f"{name}: the Laplace-Beltrami eigensolver did not converge for k={k} ({exc}); "

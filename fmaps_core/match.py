@@ -11,7 +11,7 @@ from .basis import Basis, compute_basis
 from .descriptors import hks, landmark_functions, normalize_functions, wks
 from .errors import MapError, OptionError
 from .mesh import Mesh
-from .operators import multiplication_operators, orientation_operators
+from .operators import multiplication_operators, normalize_operators, orientation_operators
 from .pointwise import nearest_neighbors, pointwise_from_fmap
 from .refine import icp, zoomout
 from .solve import solve_energy
@@ -258,14 +258,19 @@ def match(
     B = bt.project(Dt, k_init)
     dcomm_s = multiplication_operators(bs, Ds, k_init)
     dcomm_t = multiplication_operators(bt, Dt, k_init)
-    orient_s = orientation_operators(src.vertices, src.faces, bs, Ds, k_init)
-    orient_t = orientation_operators(tgt.vertices, tgt.faces, bt, Dt, k_init)
-    # Scoring operators from smooth functions (HKS at long times): their gradients are reliable, so
-    # the true map commutes with them well and its mirror anticommutes.
+    # Orientation operators (Ren et al. 2018) of the descriptors for the solve, and of smooth functions
+    # (HKS at long times) for scoring candidates: their gradients are reliable, so the true map
+    # commutes with them well and its mirror anticommutes. One pass per mesh; an operator's leading
+    # block in a smaller basis is the operator in that basis.
     Hs = normalize_functions(hks(bs, 10)[:, 4:], bs.mass)
     Ht = normalize_functions(hks(bt, 10)[:, 4:], bt.mass)
-    score_s = orientation_operators(src.vertices, src.faces, bs, Hs, k_select)
-    score_t = orientation_operators(tgt.vertices, tgt.faces, bt, Ht, k_select)
+    ops_s = orientation_operators(src.vertices, src.faces, bs, np.hstack([Ds, Hs]), k_select, normalize=False)
+    ops_t = orientation_operators(tgt.vertices, tgt.faces, bt, np.hstack([Dt, Ht]), k_select, normalize=False)
+    nd = Ds.shape[1]
+    orient_s = normalize_operators(ops_s[:nd, :k_init, :k_init])
+    orient_t = normalize_operators(ops_t[:nd, :k_init, :k_init])
+    score_s = normalize_operators(ops_s[nd:])
+    score_t = normalize_operators(ops_t[nd:])
     timings["descriptors"] = time.perf_counter() - t
 
     t = time.perf_counter()

@@ -53,7 +53,8 @@ def _as_index_array(faces, name):
         if not np.all(np.isfinite(faces)) or np.any(faces != np.round(faces)):
             raise MeshError(f"{name}: face indices must be whole numbers.")
         if np.abs(faces).max() >= 2**62:
-            raise MeshError(f"{name}: face index {np.abs(faces).max():g} is far outside any mesh.")
+            worst = faces.ravel()[np.argmax(np.abs(faces).ravel())]
+            raise MeshError(f"{name}: face index {worst:g} is far outside any mesh.")
     return faces.astype(np.int64, copy=False)
 
 
@@ -62,7 +63,7 @@ def _read_obj(path, name):
     vertices, faces = [], []
     with open(path, "r", errors="replace") as fh:
         for line in fh:
-            parts = line.split()
+            parts = line.split("#", 1)[0].split()
             if not parts:
                 continue
             if parts[0] == "v":
@@ -71,6 +72,8 @@ def _read_obj(path, name):
                 idx = []
                 for token in parts[1:]:
                     i = int(token.split("/")[0])
+                    if i == 0:
+                        raise MeshError(f"{name}: OBJ face index 0 is not valid (OBJ counts vertices from 1).")
                     idx.append(i - 1 if i > 0 else len(vertices) + i)  # negative: relative to the end
                 faces.append(idx)
     return np.asarray(vertices, float).reshape(-1, 3), faces
@@ -137,6 +140,8 @@ class Mesh:
                 vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))))
                 faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))))
                 faces = faces.reshape(-1, 3) if faces.size else np.zeros((0, 3), np.int64)
+        except MeshError:
+            raise
         except Exception as exc:  # parsers raise many kinds; the user needs one message
             raise MeshError(f"{name}: cannot read {path}: {exc}") from None
         return cls(vertices, faces, name=name)

@@ -7,7 +7,7 @@ import numpy as np
 from .basis import Basis
 from .geometry import face_average_matrix, face_normals, gradient_matrix
 
-__all__ = ["multiplication_operators", "orientation_operators", "orientation_sign"]
+__all__ = ["multiplication_operators", "normalize_operators", "orientation_operators", "orientation_sign"]
 
 
 def multiplication_operators(basis: Basis, functions, k: int) -> np.ndarray:
@@ -26,7 +26,7 @@ def orientation_sign(vertices, faces) -> float:
     return 1.0 if vol >= 0 else -1.0
 
 
-def orientation_operators(vertices, faces, basis: Basis, functions, k: int) -> np.ndarray:
+def orientation_operators(vertices, faces, basis: Basis, functions, k: int, normalize: bool = True) -> np.ndarray:
     """(d, k, k) orientation-aware operators of Ren et al. 2018, one per descriptor f.
 
     O_f(g) = <N x grad f, grad g>: the derivative of g along the rotated gradient of f. A reflection
@@ -53,5 +53,11 @@ def orientation_operators(vertices, faces, basis: Basis, functions, k: int) -> n
         # W[t, j] = <rot_f(t), grad phi_j(t)>;  O_d = avg_phi^T diag(area) W
         W = sum(rot[:, d, c, None] * grad_phi[c] for c in range(3))
         ops[d] = weighted_avg.T @ W
+    return normalize_operators(ops) if normalize else ops
+
+
+def normalize_operators(ops) -> np.ndarray:
+    """Each operator scaled to unit Frobenius norm, so that every descriptor weighs alike."""
+    ops = np.asarray(ops, float)
     scale = np.linalg.norm(ops, axis=(1, 2), keepdims=True)
     return ops / np.where(scale > 0, scale, 1.0)

@@ -61,8 +61,11 @@ def fmap_from_pointwise(target_to_source, source_basis: Basis, target_basis: Bas
         raise MapError(f"target_to_source must have one entry per target vertex ({target_basis.n_vertices}), got shape {T.shape}.")
     if T.min() < 0 or T.max() >= source_basis.n_vertices:
         raise MapError(f"target_to_source holds indices outside the source (0..{source_basis.n_vertices - 1}).")
-    ks = source_basis.k if k_source is None else int(k_source)
-    kt = target_basis.k if k_target is None else int(k_target)
+    ks = source_basis.k if k_source is None else k_source
+    kt = target_basis.k if k_target is None else k_target
+    for nm, k in (("k_source", ks), ("k_target", kt)):
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+            raise MapError(f"{nm} must be a positive whole number, got {k!r}.")
     if ks > source_basis.k or kt > target_basis.k:
         raise MapError(f"asked for a {kt}x{ks} map but the bases have {target_basis.k} (target) and {source_basis.k} (source) functions.")
     return target_basis.project(source_basis.evecs[T, :ks], kt)

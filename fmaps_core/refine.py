@@ -19,15 +19,29 @@ def _subset(rng, n, n_samples):
 
 
 class _NestedLeastSquares:
-    """min_X ||w (A[:, :k] X - B)|| for any k from one weighted QR of A."""
+    """min_X ||w (A[:, :k] X - B)|| for any k from one weighted QR of A = QR.
+
+    The leading k columns factor as Q[:, :k] R[:k, :k], and the inverse of a leading block of an upper
+    triangular matrix is the leading block of its inverse, so one inversion serves every k.
+    """
 
     def __init__(self, A, mass):
         self.w = np.sqrt(mass / max(mass.sum(), 1e-300))[:, None]
-        self.Q, self.R = np.linalg.qr(self.w * A)
+        self.Q, R = np.linalg.qr(self.w * A)
+        self.R_inv = scipy.linalg.solve_triangular(R, np.eye(R.shape[0]))
 
     def solve(self, B, k):
-        rhs = self.Q[:, :k].T @ (self.w * B)
-        return scipy.linalg.solve_triangular(self.R[:k, :k], rhs)
+        return self.R_inv[:k, :k] @ (self.Q[:, :k].T @ (self.w * B))
+
+
+def _sampled(basis: Basis, n_samples, k, seed):
+    """Fixed vertex subset of a basis and its least-squares factor, cached on the basis."""
+    cache = basis._cache
+    key = ("zoomout", n_samples, k, seed)
+    if key not in cache:
+        idx = _subset(np.random.default_rng(seed), basis.n_vertices, n_samples)
+        cache[key] = (basis.evecs[idx, :k], _NestedLeastSquares(basis.evecs[idx, :k], basis.mass[idx]))
+    return cache[key]
 
 
 def _procrustes(W):
@@ -89,14 +103,10 @@ def zoomout(
         raise OptionError(f"zoomout to k={k_final} needs that many eigenfunctions; the bases have {k_max}.")
     if step < 1:
         raise OptionError("zoomout step must be at least 1.")
-    rng = np.random.default_rng(0)  # fixed subsets: deterministic refinement
-    ss = _subset(rng, source_basis.n_vertices, n_samples)
-    st = _subset(rng, target_basis.n_vertices, n_samples)
-    phi_s, phi_t = source_basis.evecs[ss], target_basis.evecs[st]
-    # Least squares on the samples, rows weighted by the area they stand for. One QR per side serves
-    # every k: the leading k columns of A = QR factor as Q[:, :k] R[:k, :k].
-    ls_t = _NestedLeastSquares(phi_t[:, :k_final], target_basis.mass[st])
-    ls_s = _NestedLeastSquares(phi_s[:, :k_final], source_basis.mass[ss])
+    # Fixed subsets (deterministic refinement); least squares on them, rows weighted by the area
+    # they stand for.
+    phi_s, ls_s = _sampled(source_basis, n_samples, k_final, seed=0)
+    phi_t, ls_t = _sampled(target_basis, n_samples, k_final, seed=1)
     sizes = (list(range(k0 + step, k_final, step)) + [k_final]) if k_final > k0 else []
     for k in sizes:
         kc = C.shape[0]

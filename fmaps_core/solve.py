@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import minimize
 
 from .errors import OptionError
 
@@ -55,6 +54,19 @@ def energy_terms(C, A, B, mask, dcomm_s, dcomm_t, orient_s, orient_t, orient_sig
     return out
 
 
+def _commutator_normal(Ps, Pt):
+    """Sum over f of K_f^T K_f with K_f vec(C) = vec(C P_s^f - P_t^f C) (column-major vec).
+
+    vec(X C Y) = (Y^T kron X) vec(C), so K_f = P_s^T kron I - I kron P_t and
+    K_f^T K_f = (P_s P_s^T) kron I - P_s kron P_t - P_s^T kron P_t^T + I kron (P_t^T P_t).
+    """
+    ks, kt = Ps.shape[1], Pt.shape[1]
+    n = ks * kt
+    H = np.kron(np.einsum("fij,fkj->ik", Ps, Ps), np.eye(kt)) + np.kron(np.eye(ks), np.einsum("fji,fjk->ik", Pt, Pt))
+    cross = np.einsum("fjl,fim->jilm", Ps, Pt).reshape(n, n)  # sum_f P_s[j,l] P_t[i,m] at (j*kt+i, l*kt+m)
+    return H - cross - cross.T
+
+
 def solve_energy(
     A,
     B,
@@ -70,48 +82,33 @@ def solve_energy(
     w_dcomm: float = 1e-1,
     w_orient: float = 0.0,
     orient_sign: float = 1.0,
-    C0=None,
-    max_iter: int = 300,
 ) -> np.ndarray:
-    """Minimise the full energy over C (k_t x k_s) with L-BFGS and analytic gradients.
+    """Minimise the full quadratic energy over C (k_t x k_s) exactly, by its normal equations.
 
     w_descr ||C A - B||^2 + w_lap sum mask C^2 + w_dcomm sum_f ||C D_s^f - D_t^f C||^2
     + w_orient sum_f ||C O_s^f - s O_t^f C||^2, with s = +1 for orientation-preserving maps
-    (Ren et al. 2018) and -1 for orientation-reversing ones. Terms are halved in the code; that
-    scales the energy and not its minimiser.
+    (Ren et al. 2018) and -1 for orientation-reversing ones. Every term is quadratic in C, so the
+    minimiser solves one (k_t k_s)-square linear system: exact, and faster than an iterative solver
+    for the map sizes used before refinement (k <= 40).
     """
     A = np.asarray(A, float)
     B = np.asarray(B, float)
     ks, kt = A.shape[0], B.shape[0]
+    if A.shape[1] != B.shape[1]:
+        raise OptionError(f"source and target have {A.shape[1]} and {B.shape[1]} constraint functions; they must pair up.")
+    if ks * kt > 4000:
+        raise OptionError(f"solve_energy is for small maps (k_t * k_s <= 4000), got {kt} x {ks}; refine up from a smaller one.")
+    n = ks * kt
     mask = laplacian_mask(evals_source, evals_target)
-    use_dcomm = w_dcomm > 0 and dcomm_source is not None and len(dcomm_source) > 0
-    use_orient = w_orient > 0 and orient_source is not None and len(orient_source) > 0
-    Ds = np.asarray(dcomm_source) if use_dcomm else None
-    Dt = np.asarray(dcomm_target) if use_dcomm else None
-    Os = np.asarray(orient_source) if use_orient else None
-    Ot = orient_sign * np.asarray(orient_target) if use_orient else None
-
-    def fun(x):
-        C = x.reshape(kt, ks)
-        R = C @ A - B
-        e = 0.5 * w_descr * np.sum(R * R) + 0.5 * w_lap * np.sum(mask * C * C)
-        g = w_descr * (R @ A.T) + w_lap * mask * C
-        if use_dcomm:
-            Rd = C @ Ds - Dt @ C  # (d, kt, ks)
-            e += 0.5 * w_dcomm * np.sum(Rd * Rd)
-            g += w_dcomm * (np.einsum("dij,dkj->ik", Rd, Ds) - np.einsum("dki,dkj->ij", Dt, Rd))
-        if use_orient:
-            Ro = C @ Os - Ot @ C
-            e += 0.5 * w_orient * np.sum(Ro * Ro)
-            g += w_orient * (np.einsum("dij,dkj->ik", Ro, Os) - np.einsum("dki,dkj->ij", Ot, Ro))
-        return e, g.ravel()
-
-    if C0 is None:
-        C0 = np.zeros((kt, ks))
-        C0[0, 0] = 1.0  # constants map to constants
-    res = minimize(fun, np.asarray(C0, float).ravel(), jac=True, method="L-BFGS-B",
-                   options={"maxiter": max_iter, "maxcor": 20})
-    C = res.x.reshape(kt, ks)
+    H = w_descr * np.kron(A @ A.T, np.eye(kt)) + np.diag(w_lap * mask.ravel(order="F"))
+    if w_dcomm > 0 and dcomm_source is not None and len(dcomm_source):
+        H += w_dcomm * _commutator_normal(np.asarray(dcomm_source), np.asarray(dcomm_target))
+    if w_orient > 0 and orient_source is not None and len(orient_source):
+        H += w_orient * _commutator_normal(np.asarray(orient_source), orient_sign * np.asarray(orient_target))
+    rhs = w_descr * (B @ A.T).ravel(order="F")
+    H[np.diag_indices(n)] += 1e-10 * max(np.trace(H) / n, 1e-300)  # keeps unconstrained directions at 0
+    x = np.linalg.solve(H, rhs)
+    C = x.reshape((kt, ks), order="F")
     if not np.all(np.isfinite(C)):
-        raise OptionError("the map energy diverged (non-finite C); check the descriptor and weight options.")
+        raise OptionError("the map energy has no finite minimiser; check the descriptor and weight options.")
     return C

@@ -1,0 +1,153 @@
+"""The match() pipeline on shapes with a known map, its invariances, options and the Match object."""
+
+import numpy as np
+import pytest
+
+import fmaps_core as fc
+from fmaps_core import Match, MapError, OptionError, compute_basis, match
+from shapes import K, rotation
+
+OPTS = dict(k=K, k_init=20)
+GOOD = 0.06  # mean geodesic error / sqrt(area) of a correct map (measured about 0.03)
+MIRROR = 0.15  # the mirror map is about 0.26 away from the true one
+
+
+def run(pair, bases, **kwargs):
+    bs, bt = bases
+    return match(pair.source, pair.target, **{**OPTS, "source_basis": bs, "target_basis": bt, **kwargs})
+
+
+def landmarks(pair, directions):
+    """(source, target) vertex pairs at the source vertices furthest along the given directions."""
+    src = [int(np.argmax(pair.source.vertices @ np.asarray(d, float))) for d in directions]
+    inverse = np.argsort(pair.truth)
+    return [(s, int(inverse[s])) for s in src]
+
+
+@pytest.fixture(scope="module")
+def default(bilateral_pair, bilateral_bases):
+    return run(bilateral_pair, bilateral_bases)
+
+
+def test_recovers_known_map_not_its_mirror(bilateral_pair, default):
+    assert isinstance(default, Match)
+    assert default.target_to_source.shape == (bilateral_pair.target.n_vertices,)
+    assert default.C.shape == (K, K)
+    assert bilateral_pair.error(default.target_to_source) < GOOD
+    assert bilateral_pair.error(default.target_to_source, bilateral_pair.mirror) > MIRROR
+
+
+def test_asymmetric_shape(bent_pair, asym_basis):
+    m = match(bent_pair.source, bent_pair.target, **OPTS, source_basis=asym_basis)
+    assert bent_pair.error(m.target_to_source) < GOOD
+
+
+def test_reversing_asks_for_the_mirror_map(bilateral_pair, bilateral_bases):
+    m = run(bilateral_pair, bilateral_bases, orientation="reversing")
+    assert bilateral_pair.error(m.target_to_source, bilateral_pair.mirror) < GOOD
+    assert bilateral_pair.error(m.target_to_source) > MIRROR
+
+
+@pytest.mark.parametrize("refine", ["icp", "none"])
+def test_other_refinements(bilateral_pair, bilateral_bases, refine):
+    m = run(bilateral_pair, bilateral_bases, refine=refine)
+    kc = m.C.shape[0]
+    assert m.C.shape == (kc, kc) and 20 <= kc <= K
+    assert bilateral_pair.error(m.target_to_source) < GOOD
+    if refine == "icp":
+        np.testing.assert_allclose(m.C.T @ m.C, np.eye(kc), atol=1e-8)
+
+
+def test_invariant_to_rigid_motion_and_scale(bilateral_pair, default):
+    moved = bilateral_pair.target.transformed(rotation([0.0, 1.4, 1.4]), scale=3.0, translate=(5, 5, -5))
+    m = match(bilateral_pair.source, moved, **OPTS, source_basis=default.source_basis)
+    assert np.mean(m.target_to_source == default.target_to_source) > 0.95
+    assert bilateral_pair.error(m.target_to_source, default.target_to_source) < 0.005
+    # Eigenvector signs may differ between the two target bases, magnitudes may not.
+    np.testing.assert_allclose(np.abs(m.C), np.abs(default.C), atol=1e-4)
+
+
+def test_landmark_pairs_steer_an_orientation_free_match(bilateral_pair, bilateral_bases):
+    """With orientation="any" left and right look alike; landmarks decide, mirrored ones flip the map."""
+    pairs = landmarks(bilateral_pair, [(1, 0.3, 0.2), (0, 0, 1), (0, -1, -0.5)])
+    right = run(bilateral_pair, bilateral_bases, orientation="any", landmarks=pairs)
+    assert bilateral_pair.error(right.target_to_source) < GOOD
+    flipped = [(int(bilateral_pair.mirror[t]), t) for _, t in pairs]
+    wrong = run(bilateral_pair, bilateral_bases, orientation="any", landmarks=np.array(flipped))
+    assert bilateral_pair.error(wrong.target_to_source, bilateral_pair.mirror) < GOOD
+
+
+def test_vertex_face_input_and_cache(tmp_path, bilateral_pair, default):
+    src, tgt = bilateral_pair.source, bilateral_pair.target
+    m = match((src.vertices, src.faces), (tgt.vertices, tgt.faces), **OPTS, cache_dir=tmp_path)
+    np.testing.assert_array_equal(m.target_to_source, default.target_to_source)
+    np.testing.assert_allclose(m.C, default.C, atol=1e-8)
+    assert len(list(tmp_path.iterdir())) == 2
+
+
+def test_transfer_of_smooth_functions(bilateral_pair, default):
+    v = bilateral_pair.source.vertices
+    truth = v[bilateral_pair.truth]
+    moved = default.transfer(v)
+    assert moved.shape == truth.shape
+    mass = default.target_basis.mass
+
+    def rel(a, b):
+        d, c = a - b, b - mass @ b / mass.sum()
+        return np.sqrt(mass @ d**2 / (mass @ c**2))
+
+    assert rel(moved[:, 0], truth[:, 0]) < 0.12  # measured 0.06; the mirror map gives about 2
+    assert rel(moved[:, 2], truth[:, 2]) < 0.25  # measured 0.15
+    np.testing.assert_allclose(default.transfer(v[:, 2]), moved[:, 2])
+    np.testing.assert_array_equal(default.pull_back(v), v[default.target_to_source])
+
+
+def test_save_load_round_trip(tmp_path, default):
+    path = tmp_path / "result.npz"
+    default.save(path)
+    back = Match.load(path)
+    np.testing.assert_array_equal(back.C, default.C)
+    np.testing.assert_array_equal(back.target_to_source, default.target_to_source)
+    assert back.info["k"] == K and back.info["source_vertices"] == default.info["source_vertices"]
+    with pytest.raises(MapError):
+        back.transfer(np.zeros(len(default.target_to_source)))
+    (tmp_path / "bad.npz").write_bytes(b"not a match")
+    with pytest.raises(MapError):
+        Match.load(tmp_path / "bad.npz")
+
+
+def test_summary_and_timings(default):
+    text = default.summary()
+    assert f"{K} x {K}" in text and "candidate chosen" in text
+    assert default.timings["total"] >= default.timings["solve"] > 0
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(k=20, k_init=30),
+        dict(k_init=1),
+        dict(refine="newton"),
+        dict(orientation="left"),
+        dict(landmarks=[(0, 1, 2)]),
+        dict(landmarks=[0, 1]),
+        dict(landmarks=[(0.0, 1.0)]),
+        dict(landmarks=[(0, 10**6)]),
+        dict(landmarks=[(-1, 0)]),
+    ],
+)
+def test_bad_options_raise_option_error(bilateral_pair, kwargs):
+    with pytest.raises(OptionError):
+        match(bilateral_pair.source, bilateral_pair.target, **{**OPTS, **kwargs})
+
+
+def test_bad_descriptor_and_basis(bilateral_pair, bilateral_bases, asym):
+    with pytest.raises(OptionError):
+        run(bilateral_pair, bilateral_bases, descriptors="sift")
+    other = compute_basis(fc.Mesh(asym.vertices[:-1], asym.faces[np.all(asym.faces < asym.n_vertices - 1, axis=1)]), 10)
+    with pytest.raises(OptionError):
+        run(bilateral_pair, (other, bilateral_bases[1]))
+    with pytest.raises(OptionError):
+        match(42, bilateral_pair.target)
+    with pytest.raises(fc.MeshError):
+        match("no/such/file.obj", bilateral_pair.target)
