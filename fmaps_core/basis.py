@@ -14,7 +14,7 @@ from .errors import BasisError, MapError, OptionError
 from .laplacian import laplacian
 from .mesh import Mesh
 
-__all__ = ["Basis", "compute_basis"]
+__all__ = ["Basis", "compute_basis", "compute_bases"]
 
 _CACHE_VERSION = 1
 
@@ -177,3 +177,29 @@ def compute_basis(
         basis.save(tmp)
         os.replace(tmp, cache_path)
     return basis
+
+
+def _basis_job(args):
+    mesh, k, kwargs = args
+    return compute_basis(mesh, k, **kwargs)
+
+
+def compute_bases(meshes, k: int = 100, *, n_jobs: int = 1, **kwargs) -> list:
+    """:func:`compute_basis` for several meshes; with ``n_jobs`` > 1 in forked worker processes.
+
+    The eigensolver is single-threaded Python around ARPACK, so two meshes on two cores take the time
+    of one. Forking is used only where the platform has it (not on Windows); elsewhere, and with
+    ``n_jobs=1`` (the default, safe inside Blender), the meshes are done one after the other.
+    """
+    import multiprocessing as mp
+
+    meshes = list(meshes)
+    if n_jobs <= 1 or len(meshes) < 2 or "fork" not in mp.get_all_start_methods():
+        return [compute_basis(m, k, **kwargs) for m in meshes]
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=min(n_jobs, len(meshes)) - 1 or 1, mp_context=mp.get_context("fork")) as pool:
+        # The last mesh is done here while the workers take the others.
+        futures = [pool.submit(_basis_job, (m, k, kwargs)) for m in meshes[:-1]]
+        last = compute_basis(meshes[-1], k, **kwargs)
+        return [f.result() for f in futures] + [last]

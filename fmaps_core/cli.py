@@ -23,6 +23,7 @@ def _parser():
     m.add_argument("--orientation", choices=["preserving", "reversing", "any"], default="preserving")
     m.add_argument("--landmarks", help="text file of landmark pairs, one 'source_index target_index' per line")
     m.add_argument("--cache-dir", help="directory to cache Laplace-Beltrami bases in")
+    m.add_argument("--jobs", type=int, default=2, help="processes for the two Laplace-Beltrami bases (default 2)")
     m.add_argument("--truth", help="text file of true target_to_source indices: print the geodesic error")
     return p
 
@@ -59,7 +60,10 @@ def run_match(args) -> int:
     from .match import match
     from .mesh import Mesh
 
+    from ._blas import set_blas_threads
+
     t0 = time.perf_counter()
+    set_blas_threads(1)  # small matrices: threads cost more than they give; bases run in 2 processes
     source = Mesh.load(args.source)
     target = Mesh.load(args.target)
     landmarks = _load_indices(args.landmarks, "landmarks") if args.landmarks else None
@@ -70,7 +74,7 @@ def run_match(args) -> int:
     print(f"target {target.name}: {target.n_vertices} vertices, {target.n_faces} faces")
     result = match(
         source, target, k=args.k, k_init=args.k_init, descriptors=args.descriptors, refine=args.refine,
-        orientation=args.orientation, landmarks=landmarks, cache_dir=args.cache_dir,
+        orientation=args.orientation, landmarks=landmarks, cache_dir=args.cache_dir, n_jobs=args.jobs,
     )
     _write_atomic(args.out, result.save)
     if args.point_map:

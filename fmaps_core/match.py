@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from .basis import Basis, compute_basis
+from .basis import Basis, compute_bases
 from .descriptors import hks, landmark_functions, normalize_functions, wks
 from .errors import MapError, OptionError
 from .mesh import Mesh
@@ -177,7 +177,7 @@ def match(
     target,
     *,
     k: int = 100,
-    k_init: int = 20,
+    k_init=20,
     descriptors: str = "wks",
     n_descriptors: int = 100,
     descriptor_step: int = 5,
@@ -197,6 +197,7 @@ def match(
     n_samples: int | None = 1000,
     laplacian_weights: str = "cotangent",
     cache_dir=None,
+    n_jobs: int = 1,
     source_basis: Basis | None = None,
     target_basis: Basis | None = None,
 ) -> Match:
@@ -212,7 +213,8 @@ def match(
     candidates over the first eigenfunctions (0 to skip); k_select [30] size at which candidates are
     compared; refine ["zoomout"], "icp" or "none"; zoomout_step [2]; icp_iterations [20]; n_samples
     [1000] vertices per shape in the refinement's inner loop (None: all); laplacian_weights
-    ["cotangent"] or "uniform"; cache_dir [None] for bases on disk; precomputed source_basis /
+    ["cotangent"] or "uniform"; cache_dir [None] for bases on disk; n_jobs [1] processes for the two
+    bases (2 halves the basis time; forks, so keep 1 inside Blender); precomputed source_basis /
     target_basis may be passed (they are scaled to unit area internally).
 
     One unlucky initialisation must not decide the result: the energy is solved for both
@@ -229,21 +231,25 @@ def match(
         raise OptionError(f"orientation must be 'preserving', 'reversing' or 'any', got {orientation!r}.")
     if refine not in ("zoomout", "icp", "none"):
         raise OptionError(f"refine must be 'zoomout', 'icp' or 'none', got {refine!r}.")
-    if int(k_init) < 2 or int(k) < int(k_init):
+    k_inits = sorted({int(x) for x in np.atleast_1d(k_init)})
+    if k_inits[0] < 2 or int(k) < k_inits[-1]:
         raise OptionError(f"need 2 <= k_init <= k, got k_init={k_init}, k={k}.")
     lm = _landmark_pairs(landmarks, src.n_vertices, tgt.n_vertices)
     timings["load"] = time.perf_counter() - t_start
 
     t = time.perf_counter()
-    bs_raw = source_basis if source_basis is not None else compute_basis(src, k, weights=laplacian_weights, cache_dir=cache_dir)
-    bt_raw = target_basis if target_basis is not None else compute_basis(tgt, k, weights=laplacian_weights, cache_dir=cache_dir)
+    todo = [m for m, b in ((src, source_basis), (tgt, target_basis)) if b is None]
+    done = iter(compute_bases(todo, k, n_jobs=n_jobs, weights=laplacian_weights, cache_dir=cache_dir))
+    bs_raw = source_basis if source_basis is not None else next(done)
+    bt_raw = target_basis if target_basis is not None else next(done)
     for b, m, nm in ((bs_raw, src, "source"), (bt_raw, tgt, "target")):
         if b.n_vertices != m.n_vertices:
             raise OptionError(f"{nm} basis has {b.n_vertices} vertices, the {nm} mesh {m.n_vertices}.")
     bs, bt = bs_raw.scaled_to_unit_area(), bt_raw.scaled_to_unit_area()
     k = min(k, bs.k, bt.k)
-    k_init = min(k_init, k)
-    k_select = max(min(k_select, k), k_init)
+    k_inits = sorted({min(x, k) for x in k_inits})
+    k_top = k_inits[-1]
+    k_select = max(min(k_select, k), k_top)
     timings["basis"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -254,10 +260,12 @@ def match(
         Dt = np.hstack([Dt, landmark_functions(bt, lm[:, 1], landmark_radius)])
     Ds = normalize_functions(Ds, bs.mass)
     Dt = normalize_functions(Dt, bt.mass)
-    A = bs.project(Ds, k_init)
-    B = bt.project(Dt, k_init)
-    dcomm_s = multiplication_operators(bs, Ds, k_init)
-    dcomm_t = multiplication_operators(bt, Dt, k_init)
+    # Everything below is computed once at the largest size: the leading block of a projection or
+    # operator in a basis is the same thing in the smaller basis.
+    A = bs.project(Ds, k_top)
+    B = bt.project(Dt, k_top)
+    dcomm_s = multiplication_operators(bs, Ds, k_top)
+    dcomm_t = multiplication_operators(bt, Dt, k_top)
     # Orientation operators (Ren et al. 2018) of the descriptors for the solve, and of smooth functions
     # (HKS at long times) for scoring candidates: their gradients are reliable, so the true map
     # commutes with them well and its mirror anticommutes. One pass per mesh; an operator's leading
@@ -267,8 +275,6 @@ def match(
     ops_s = orientation_operators(src.vertices, src.faces, bs, np.hstack([Ds, Hs]), k_select, normalize=False)
     ops_t = orientation_operators(tgt.vertices, tgt.faces, bt, np.hstack([Dt, Ht]), k_select, normalize=False)
     nd = Ds.shape[1]
-    orient_s = normalize_operators(ops_s[:nd, :k_init, :k_init])
-    orient_t = normalize_operators(ops_t[:nd, :k_init, :k_init])
     score_s = normalize_operators(ops_s[nd:])
     score_t = normalize_operators(ops_t[nd:])
     timings["descriptors"] = time.perf_counter() - t
@@ -276,17 +282,20 @@ def match(
     t = time.perf_counter()
     wanted = {"preserving": 1.0, "reversing": -1.0, "any": 0.0}[orientation]
     starts = []
-    for sign in ([1.0, -1.0] if wanted != 0 else [0.0]):
-        C0 = solve_energy(
-            A, B, bs.evals[:k_init], bt.evals[:k_init],
-            dcomm_source=dcomm_s, dcomm_target=dcomm_t,
-            orient_source=orient_s, orient_target=orient_t,
-            w_descr=w_descr, w_lap=w_lap, w_dcomm=w_dcomm,
-            w_orient=w_orient if sign != 0 else 0.0, orient_sign=sign if sign != 0 else 1.0,
-        )
-        starts.append((f"energy solve, orientation sign {sign:+.0f}" if sign else "energy solve", C0))
+    for ki in k_inits:
+        orient_s = normalize_operators(ops_s[:nd, :ki, :ki])
+        orient_t = normalize_operators(ops_t[:nd, :ki, :ki])
+        for sign in ([1.0, -1.0] if wanted != 0 else [0.0]):
+            C0 = solve_energy(
+                A[:ki], B[:ki], bs.evals[:ki], bt.evals[:ki],
+                dcomm_source=dcomm_s[:, :ki, :ki], dcomm_target=dcomm_t[:, :ki, :ki],
+                orient_source=orient_s, orient_target=orient_t,
+                w_descr=w_descr, w_lap=w_lap, w_dcomm=w_dcomm,
+                w_orient=w_orient if sign != 0 else 0.0, orient_sign=sign if sign != 0 else 1.0,
+            )
+            starts.append((f"energy solve k={ki}" + (f", orientation {sign:+.0f}" if sign else ""), C0))
     if sign_modes and sign_candidates:
-        for i, C0 in enumerate(_sign_candidates(A, B, min(sign_modes, k_init), sign_candidates)):
+        for i, C0 in enumerate(_sign_candidates(A, B, min(sign_modes, k_top), sign_candidates)):
             starts.append((f"sign-flip start {i}", C0))
     timings["solve"] = time.perf_counter() - t
 
@@ -321,7 +330,7 @@ def match(
     info = {
         "source": src.name, "target": tgt.name,
         "source_vertices": src.n_vertices, "target_vertices": tgt.n_vertices,
-        "k": k, "k_init": k_init, "k_select": k_select, "descriptors": descriptors, "refine": refine,
+        "k": k, "k_init": k_inits, "k_select": k_select, "descriptors": descriptors, "refine": refine,
         "orientation": orientation, "chosen": chosen["start"],
         "reason": (f"lowest score {chosen['score']:.3f} = relative descriptor misfit "
                    f"{chosen['descriptor_fit'] / max(best_fit, 1e-300) - 1.0:.3f} + orientation penalty "

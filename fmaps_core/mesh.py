@@ -58,6 +58,32 @@ def _as_index_array(faces, name):
     return faces.astype(np.int64, copy=False)
 
 
+def _read_off(path, name):
+    """OFF vertices and polygons in file order (colours after the indices are ignored)."""
+    with open(path, "r", errors="replace") as fh:
+        lines = [ln.split("#", 1)[0].strip() for ln in fh]
+    lines = [ln for ln in lines if ln]
+    if not lines or not lines[0].upper().endswith("OFF"):
+        raise MeshError(f"{name}: not an OFF file (the first line must be OFF).")
+    head = lines[0][3:].split() if len(lines[0]) > 3 and lines[0][:3].upper() == "OFF" else []
+    rest = lines[1:]
+    if not head:
+        head, rest = rest[0].split(), rest[1:]
+    n_v, n_f = int(head[0]), int(head[1])
+    if len(rest) < n_v + n_f:
+        raise MeshError(f"{name}: the OFF header promises {n_v} vertices and {n_f} faces, the file is shorter.")
+    vertices = np.array(" ".join(ln for ln in rest[:n_v]).split(), dtype=float)
+    if vertices.size != 3 * n_v:
+        vertices = np.array([ln.split()[:3] for ln in rest[:n_v]], dtype=float)
+    face_lines = rest[n_v : n_v + n_f]
+    tokens = [ln.split() for ln in face_lines]
+    if tokens and all(len(t) == 4 and t[0] == "3" for t in tokens):
+        faces = np.array(tokens, dtype=np.int64)[:, 1:]
+    else:
+        faces = [[int(x) for x in t[1 : 1 + int(t[0])]] for t in tokens]
+    return vertices.reshape(-1, 3), faces
+
+
 def _read_obj(path, name):
     """OBJ vertices and polygons in file order; every 'v' line is kept (trimesh drops trailing unused ones)."""
     vertices, faces = [], []
@@ -128,8 +154,11 @@ class Mesh:
         if not os.path.isfile(path):
             raise MeshError(f"{name}: no such file: {path}")
         try:
+            # OBJ and OFF by our own readers (every vertex kept, no trimesh import for the common case).
             if path.lower().endswith(".obj"):
                 vertices, faces = _read_obj(path, name)
+            elif path.lower().endswith(".off"):
+                vertices, faces = _read_off(path, name)
             else:
                 import trimesh
 

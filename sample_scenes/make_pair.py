@@ -64,7 +64,7 @@ def sphere_mesh(n, seed):
     return p, faces
 
 
-def make_pair(n_source=3000, n_target=3400, bend=0.6):
+def make_pair(n_source=3000, n_target=3400, bend=0.2):
     ps, fs = sphere_mesh(n_source, seed=1)
     pt, ft = sphere_mesh(n_target, seed=2)
     source = Mesh(creature(ps), fs, name="creature_source")
