@@ -208,9 +208,9 @@ def test_obj_polygons_load_as_constructed(tmp_path_factory, polygons, negative, 
     v = rng.standard_normal((12 + n_trailing, 3)).round(6)
     flags = iter(negative)
     corners = [[f"{i - 12 if next(flags) else i + 1}{suffix}" for i in p] for p in polygons]
-    text = "".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in v[:12]) + "vt 0 0\nvn 0 0 1\n"
+    text = "".join(f"v {float(x)!r} {float(y)!r} {float(z)!r}\n" for x, y, z in v[:12]) + "vt 0 0\nvn 0 0 1\n"
     text += "".join("f " + " ".join(c) + "\n" for c in corners)
-    text += "".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in v[12:])
+    text += "".join(f"v {float(x)!r} {float(y)!r} {float(z)!r}\n" for x, y, z in v[12:])
     path = tmp_path_factory.mktemp("obj") / "polygons.obj"
     path.write_text(text)
     m = Mesh.load(path)
