@@ -77,7 +77,10 @@ def region_functions(n_vertices: int, regions) -> np.ndarray:
                 raise OptionError(f"region {j}: boolean mask must have {n_vertices} entries.")
             out[r, j] = 1.0
         else:
-            out[r.astype(np.int64), j] = 1.0
+            r = r.astype(np.int64)
+            if r.size and (r.min() < 0 or r.max() >= n_vertices):
+                raise OptionError(f"region {j}: vertex index outside 0..{n_vertices - 1}.")
+            out[r, j] = 1.0
     return out
 
 

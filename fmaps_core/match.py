@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from .basis import Basis, compute_bases
-from .descriptors import hks, landmark_functions, normalize_functions, wks
+from .descriptors import hks, landmark_functions, normalize_functions, region_functions, wks
 from .errors import MapError, OptionError
 from .mesh import Mesh
 from .operators import multiplication_operators, normalize_operators, orientation_operators
@@ -183,6 +183,7 @@ def match(
     descriptor_step: int = 5,
     landmarks=None,
     landmark_radius: float = 0.05,
+    regions=None,
     w_descr: float = 1.0,
     w_lap: float = 1e-2,
     w_dcomm: float = 1e-1,
@@ -207,7 +208,8 @@ def match(
     k [100] eigenfunctions per shape; k_init [20] size of the map solved before refinement;
     descriptors ["wks"] ("wks", "hks" or "both"), n_descriptors [100] scales, every descriptor_step-th [5]
     used; landmarks [None] as (source_index, target_index) pairs with landmark_radius [0.05, fraction of
-    sqrt(area)]; energy weights w_descr [1], w_lap [1e-2], w_dcomm [1e-1], w_orient [1];
+    sqrt(area)]; regions [None] as (source_vertices, target_vertices) pairs of corresponding segments
+    (index lists or boolean masks), preserved as indicator functions (§5.3); energy weights w_descr [1], w_lap [1e-2], w_dcomm [1e-1], w_orient [1];
     orientation ["preserving"]: "preserving" keeps left and right, "reversing" asks for the mirror map,
     "any" drops the orientation criteria; sign_modes [6] and sign_candidates [8]: coarse sign-flip
     candidates over the first eigenfunctions (0 to skip); k_select [30] size at which candidates are
@@ -255,9 +257,17 @@ def match(
     t = time.perf_counter()
     Ds = _descriptor_functions(bs, descriptors, n_descriptors, descriptor_step)
     Dt = _descriptor_functions(bt, descriptors, n_descriptors, descriptor_step)
+    n_plain = Ds.shape[1]
     if lm is not None:
         Ds = np.hstack([Ds, landmark_functions(bs, lm[:, 0], landmark_radius)])
         Dt = np.hstack([Dt, landmark_functions(bt, lm[:, 1], landmark_radius)])
+    if regions:
+        try:
+            rs, rt = zip(*regions)
+        except (TypeError, ValueError):
+            raise OptionError("regions must be (source_vertices, target_vertices) pairs.") from None
+        Ds = np.hstack([Ds, region_functions(src.n_vertices, rs)])
+        Dt = np.hstack([Dt, region_functions(tgt.n_vertices, rt)])
     Ds = normalize_functions(Ds, bs.mass)
     Dt = normalize_functions(Dt, bt.mass)
     # Everything below is computed once at the largest size: the leading block of a projection or
@@ -303,12 +313,18 @@ def match(
     rng = np.random.default_rng(1)
     ss = np.sort(rng.choice(bs.n_vertices, min(bs.n_vertices, 1000), replace=False))
     st = np.sort(rng.choice(bt.n_vertices, min(bt.n_vertices, 1000), replace=False))
+    # In the score, the user's landmark and region functions weigh as much as all descriptors together:
+    # they are what tells the wanted map from a symmetric one.
+    n_user = Ds.shape[1] - n_plain
+    col_w = np.ones(Ds.shape[1])
+    if n_user:
+        col_w[n_plain:] = n_plain / n_user
     candidates = []
     for label, C0 in starts:
         C = zoomout(C0, bs, bt, k_final=k_select, n_samples=500, point_map=False)
         # Descriptor preservation of the candidate's point map, on vertex samples.
         T_sub = nearest_neighbors(bt.evecs[st, :k_select], bs.evecs[ss, :k_select] @ C.T)
-        fit = float(np.sum(bt.mass[st, None] * (Dt[st] - Ds[ss][T_sub]) ** 2) / bt.mass[st].sum())
+        fit = float(np.sum(bt.mass[st, None] * col_w * (Dt[st] - Ds[ss][T_sub]) ** 2) / bt.mass[st].sum())
         ori = _orientation_residual(C, score_s, score_t)
         candidates.append({"start": label, "C": C, "descriptor_fit": fit, "orientation_residual": ori})
     best_fit = min(c["descriptor_fit"] for c in candidates)
