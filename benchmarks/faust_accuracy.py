@@ -103,9 +103,16 @@ def main():
             bs = fc.compute_basis(src, max(ks))
             bt = fc.compute_basis(tgt, max(ks))
 
+            # Distance fields from the true vertices and from their mirrors, once per pair; every
+            # method's error is then a lookup.
+            d_true = geo.distances(sample)
+            d_mirror = geo.distances(sym[sample])
+            scale = np.sqrt(src.area)
+            cols = np.arange(len(sample))
+
             def score(T):
-                e = fc.geodesic_errors(src, T[sample], sample, geodesics=geo)
-                em = fc.geodesic_errors(src, T[sample], sym[sample], geodesics=geo)
+                e = d_true[T[sample], cols] / scale
+                em = d_mirror[T[sample], cols] / scale
                 return 100 * float(e.mean()), bool(em.mean() < e.mean())
 
             row = {"pair": f"{'lps' if lps else 'faust'} {a:03d} -> faust {b:03d}"}

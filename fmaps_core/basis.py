@@ -97,7 +97,10 @@ def _eigs(L, mass, k, name):
     n = L.shape[0]
     if n <= max(3 * k, 400):
         # Small meshes: dense generalized symmetric solve, all pairs at once.
-        w, v = scipy.linalg.eigh(L.toarray(), np.diag(mass))
+        try:
+            w, v = scipy.linalg.eigh(L.toarray(), np.diag(mass))
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise BasisError(f"{name}: the Laplace-Beltrami eigenproblem failed ({exc}); clean the mesh and retry.") from None
         return w[:k], v[:, :k]
     area = mass.sum()
     # Shift-invert around a small negative shift: L + s M is positive definite even with several
@@ -136,7 +139,10 @@ def compute_basis(
     k = int(k)
     cache_path = None
     if cache_dir is not None:
-        os.makedirs(cache_dir, exist_ok=True)
+        try:
+            os.makedirs(cache_dir, exist_ok=True)
+        except OSError as exc:
+            raise OptionError(f"cache_dir {cache_dir}: cannot use it as a folder ({exc.strerror}).") from None
         key = f"{mesh.geometry_hash()}_k{k}_{weights}_{mass}_v{_CACHE_VERSION}.npz"
         cache_path = os.path.join(os.fspath(cache_dir), key)
         if os.path.isfile(cache_path):
@@ -153,7 +159,15 @@ def compute_basis(
     index[active] = np.arange(int(active.sum()))
     sub_vertices = mesh.vertices[active]
     sub_faces = index[faces]
-    L, m = laplacian(sub_vertices, sub_faces, weights=weights, mass=mass)
+    # Work at unit size (centred, largest extent 1) so huge or tiny coordinates cannot overflow; the
+    # stiffness is scale-free, the mass scales by s^2, so eigenvalues scale by 1/s^2, eigenvectors by 1/s.
+    centre = sub_vertices.mean(axis=0)
+    s = float(np.abs(sub_vertices - centre).max())
+    if not np.isfinite(s) or s == 0.0:
+        raise BasisError(f"{mesh.name}: all usable vertices coincide (or overflow); the mesh has no extent.")
+    L, m = laplacian((sub_vertices - centre) / s, sub_faces, weights=weights, mass=mass)
+    if not (np.all(np.isfinite(L.data)) and np.all(np.isfinite(m)) and m.min() > 0):
+        raise BasisError(f"{mesh.name}: the Laplacian is not finite (degenerate geometry); clean the mesh and retry.")
     n_active = len(sub_vertices)
     k_eff = min(k, n_active)
     w, v = _eigs(L, m, k_eff, mesh.name)
@@ -162,6 +176,10 @@ def compute_basis(
     w = np.maximum(w, 0.0)
     w[0] = 0.0 if w[0] < 1e-8 * max(w[-1], 1e-300) else w[0]
     v = _fix_signs(v, m)
+    with np.errstate(over="ignore", under="ignore"):
+        w, v, m = w / s**2, v / s, m * s**2  # back to the mesh's own size
+    if not (np.all(np.isfinite(m)) and np.all(np.isfinite(v)) and m[m > 0].size):
+        raise BasisError(f"{mesh.name}: coordinates of size {s:.3g} overflow the area computation; scale the mesh down.")
 
     evecs = np.empty((mesh.n_vertices, k_eff))
     evecs[active] = v
@@ -173,9 +191,15 @@ def compute_basis(
         evecs[~active] = v[nearest]
     basis = Basis(w, evecs, full_mass)
     if cache_path is not None:
-        tmp = cache_path + ".tmp.npz"
-        basis.save(tmp)
-        os.replace(tmp, cache_path)
+        tmp = f"{cache_path}.{os.getpid()}.tmp.npz"
+        try:
+            basis.save(tmp)
+            os.replace(tmp, cache_path)
+        except OSError:
+            pass  # a cache that cannot be written is only a slower next run
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
     return basis
 
 

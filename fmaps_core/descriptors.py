@@ -39,7 +39,8 @@ def wks(basis: Basis, n_energies: int = 100, variance: float = 7.0) -> np.ndarra
     evals, evecs = _positive(basis)
     log_e = np.log(evals)
     e_min, e_max = log_e[0], log_e[-1]
-    sigma = variance * (e_max - e_min) / n_energies
+    # Equal eigenvalues (a perfectly regular shape) give a zero band; any width then sees them alike.
+    sigma = variance * (e_max - e_min) / n_energies if e_max > e_min else 1.0
     energies = np.linspace(e_min + 2 * sigma, e_max - 2 * sigma, n_energies)
     coef = np.exp(-((energies[None, :] - log_e[:, None]) ** 2) / (2 * sigma**2))  # (k, e)
     return (evecs**2 @ coef) / coef.sum(axis=0)

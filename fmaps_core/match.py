@@ -98,12 +98,17 @@ class Match:
     def load(cls, path) -> "Match":
         import json
 
+        import zipfile
+
+        path = os.fspath(path)
+        if not os.path.exists(path) and os.path.exists(path + ".npz"):
+            path += ".npz"  # numpy adds the extension on save
         try:
             with np.load(path) as d:
                 C, T = d["C"], d["target_to_source"]
                 info = json.loads(str(d["info"])) if "info" in d else {}
                 timings = json.loads(str(d["timings"])) if "timings" in d else {}
-        except (OSError, KeyError, ValueError) as exc:
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
             raise MapError(f"{path}: not a fmaps match file ({exc}).") from None
         return cls(C, T, timings=timings, info=info)
 
@@ -261,7 +266,7 @@ def match(
     if lm is not None:
         Ds = np.hstack([Ds, landmark_functions(bs, lm[:, 0], landmark_radius)])
         Dt = np.hstack([Dt, landmark_functions(bt, lm[:, 1], landmark_radius)])
-    if regions:
+    if regions is not None and len(regions):
         try:
             rs, rt = zip(*regions)
         except (TypeError, ValueError):

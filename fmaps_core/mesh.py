@@ -63,12 +63,17 @@ def _read_off(path, name):
     with open(path, "r", errors="replace") as fh:
         lines = [ln.split("#", 1)[0].strip() for ln in fh]
     lines = [ln for ln in lines if ln]
-    if not lines or not lines[0].upper().endswith("OFF"):
-        raise MeshError(f"{name}: not an OFF file (the first line must be OFF).")
-    head = lines[0][3:].split() if len(lines[0]) > 3 and lines[0][:3].upper() == "OFF" else []
+    if not lines or not lines[0].upper().startswith("OFF"):
+        raise MeshError(f"{name}: not an OFF file (the first line must start with OFF).")
+    # Counts may follow on the header line ("OFF 4 4 0", or glued as in ModelNet's "OFF4 4 0").
+    head = lines[0][3:].split()
     rest = lines[1:]
     if not head:
+        if not rest:
+            raise MeshError(f"{name}: the OFF file has no counts line.")
         head, rest = rest[0].split(), rest[1:]
+    if len(head) < 2:
+        raise MeshError(f"{name}: the OFF counts line needs vertex and face counts, got {' '.join(head)!r}.")
     n_v, n_f = int(head[0]), int(head[1])
     if len(rest) < n_v + n_f:
         raise MeshError(f"{name}: the OFF header promises {n_v} vertices and {n_f} faces, the file is shorter.")
@@ -93,6 +98,8 @@ def _read_obj(path, name):
             if not parts:
                 continue
             if parts[0] == "v":
+                if len(parts) < 4:
+                    raise MeshError(f"{name}: vertex {len(vertices) + 1} has {len(parts) - 1} coordinates; OBJ 'v' lines need 3.")
                 vertices.append([float(x) for x in parts[1:4]])
             elif parts[0] == "f":
                 idx = []
