@@ -2,8 +2,7 @@
 
 Most runs call ``fmaps_core.cli.main`` in-process; one runs ``python -m fmaps_core`` as a subprocess. The
 pair comes from sample_scenes/make_pair.py (the demo generator), made small (800 / 900 vertices) so that one
-match takes about a second. Tests marked xfail(strict=True) pin down known CLI defects: they must fail until
-the defect is fixed, and then the marker has to go.
+match takes about a second.
 """
 
 import contextlib
