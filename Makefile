@@ -37,9 +37,14 @@ demo: $(VENV)/.ready
 	$(VENV)/bin/python -m fmaps_core.render $(DEMO_OUT)/source.off $(DEMO_OUT)/target.off $(DEMO_OUT)/match.npz --out $(DEMO_OUT)
 	@echo "demo outputs in $(DEMO_OUT)/"
 
-# Benchmarks read the research meshes from DATA (never committed).
+# Benchmarks read the research meshes from DATA (never committed); pyFM runs from its own virtualenv.
 DATA ?= ../shared/data
-bench: $(VENV)/.ready
+.venv-pyfm/.ready:
+	$(PYTHON) -m venv .venv-pyfm
+	.venv-pyfm/bin/pip install -q "pyfmaps==1.3.1"
+	touch $@
+
+bench: $(VENV)/.ready .venv-pyfm/.ready
 	$(VENV)/bin/python benchmarks/faust_accuracy.py --data $(DATA)
 
 clean:
