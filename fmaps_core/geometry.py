@@ -1,11 +1,11 @@
-"""Per-face differential geometry on triangle meshes: areas, normals, gradients, divergence."""
+"""Per-face differential geometry on triangle meshes: areas, normals, gradients, face averages."""
 
 from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["face_normals", "gradient_matrix", "divergence_matrix", "face_average_matrix"]
+__all__ = ["face_normals", "gradient_matrix", "face_average_matrix"]
 
 
 def _corners(vertices, faces):
@@ -46,14 +46,6 @@ def gradient_matrix(vertices, faces):
     return sp.csr_matrix(
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * m, n_v)
     )
-
-
-def divergence_matrix(vertices, faces, gradient=None):
-    """Sparse (n, 3m) integrated divergence, the negative adjoint of the gradient under face areas."""
-    if gradient is None:
-        gradient = gradient_matrix(vertices, faces)
-    _, areas = face_normals(vertices, faces)
-    return -(gradient.T @ sp.diags(np.tile(areas, 3))).tocsr()
 
 
 def face_average_matrix(n_vertices, faces):

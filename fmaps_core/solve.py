@@ -6,7 +6,7 @@ import numpy as np
 
 from .errors import OptionError
 
-__all__ = ["laplacian_mask", "solve_linear", "solve_energy", "energy_terms"]
+__all__ = ["laplacian_mask", "solve_linear", "solve_energy"]
 
 
 def laplacian_mask(evals_source, evals_target) -> np.ndarray:
@@ -39,19 +39,6 @@ def solve_linear(A, B, evals_source, evals_target, w_lap: float = 1e-3) -> np.nd
     for i in range(B.shape[0]):
         C[i] = np.linalg.solve(AAt + np.diag(w_lap * mask[i] + ridge), rhs[i])
     return C
-
-
-def energy_terms(C, A, B, mask, dcomm_s, dcomm_t, orient_s, orient_t, orient_sign=1.0):
-    """Values of the four energy terms at C (for reporting and candidate scoring)."""
-    out = {
-        "descriptors": float(np.sum((C @ A - B) ** 2)),
-        "laplacian": float(np.sum(mask * C**2)),
-    }
-    if dcomm_s is not None and len(dcomm_s):
-        out["descriptor_commutativity"] = float(np.sum((C @ dcomm_s - dcomm_t @ C) ** 2))
-    if orient_s is not None and len(orient_s):
-        out["orientation"] = float(np.sum((C @ orient_s - orient_sign * orient_t @ C) ** 2))
-    return out
 
 
 def _commutator_normal(Ps, Pt):
