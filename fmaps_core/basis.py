@@ -8,7 +8,6 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
-from scipy.spatial import cKDTree
 
 from .errors import BasisError, MapError, OptionError
 from .laplacian import laplacian
@@ -187,6 +186,8 @@ def compute_basis(
     full_mass[active] = m
     if not active.all():
         # Loose vertices: nearest usable vertex in space, with zero mass so integrals are unchanged.
+        from scipy.spatial import cKDTree
+
         _, nearest = cKDTree(sub_vertices).query(mesh.vertices[~active])
         evecs[~active] = v[nearest]
     basis = Basis(w, evecs, full_mass)

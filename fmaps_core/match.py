@@ -221,7 +221,7 @@ def match(
     compared; refine ["zoomout"], "icp" or "none"; zoomout_step [2]; icp_iterations [20]; n_samples
     [1000] vertices per shape in the refinement's inner loop (None: all); laplacian_weights
     ["cotangent"] or "uniform"; cache_dir [None] for bases on disk; n_jobs [1] processes for the two
-    bases (2 halves the basis time; forks, so keep 1 inside Blender); precomputed source_basis /
+    bases (2 halves the basis time; forks, so keep 1 inside Blender) and threads for the final point map; precomputed source_basis /
     target_basis may be passed (they are scaled to unit area internally).
 
     One unlucky initialisation must not decide the result: the energy is solved for both
@@ -342,11 +342,11 @@ def match(
 
     t = time.perf_counter()
     if refine == "zoomout":
-        C, T = zoomout(chosen["C"], bs, bt, k_final=k, step=zoomout_step, n_samples=n_samples)
+        C, T = zoomout(chosen["C"], bs, bt, k_final=k, step=zoomout_step, n_samples=n_samples, n_threads=n_jobs)
     elif refine == "icp":
         C, T = icp(chosen["C"], bs, bt, n_iter=icp_iterations)
     else:
-        C, T = chosen["C"], pointwise_from_fmap(chosen["C"], bs, bt)
+        C, T = chosen["C"], pointwise_from_fmap(chosen["C"], bs, bt, n_threads=n_jobs)
     timings["refine"] = time.perf_counter() - t
     info = {
         "source": src.name, "target": tgt.name,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .basis import Basis
 from .errors import MapError
@@ -13,19 +12,22 @@ __all__ = ["nearest_neighbors", "pointwise_from_fmap", "fmap_from_pointwise"]
 _BLOCK_ELEMENTS = 1 << 23  # distances held at once in the brute-force search (64 MiB of float64)
 
 
-def nearest_neighbors(queries, points, method: str = "auto") -> np.ndarray:
+def nearest_neighbors(queries, points, method: str = "auto", n_threads: int = 1) -> np.ndarray:
     """Index of the nearest row of ``points`` for every row of ``queries`` (Euclidean).
 
     "brute" works in blocks with one matrix product each (BLAS), "kdtree" uses scipy's cKDTree;
-    "auto" takes the tree in low dimension, where it wins, and blocks otherwise.
+    "auto" takes the tree in low dimension, where it wins, and blocks otherwise. ``n_threads`` > 1
+    spreads the blocks over threads (the products release the GIL); the result is the same.
     """
-    X = np.ascontiguousarray(queries, dtype=np.float64)
-    Y = np.ascontiguousarray(points, dtype=np.float64)
+    X = np.asarray(queries)
+    Y = np.asarray(points)
     if X.shape[1] != Y.shape[1]:
         raise MapError(f"queries have dimension {X.shape[1]}, points {Y.shape[1]}.")
     if method == "auto":
         method = "kdtree" if X.shape[1] <= 8 else "brute"
     if method == "kdtree":
+        from scipy.spatial import cKDTree  # imported here: it adds 50 ms to every start-up
+
         return cKDTree(Y).query(X, workers=-1)[1].astype(np.int64)
     if method != "brute":
         raise MapError(f"nearest-neighbour method must be 'auto', 'brute' or 'kdtree', got {method!r}.")
@@ -33,15 +35,29 @@ def nearest_neighbors(queries, points, method: str = "auto") -> np.ndarray:
     y2 = np.einsum("ij,ij->i", Yf, Yf)
     out = np.empty(len(X), dtype=np.int64)
     block = max(1, _BLOCK_ELEMENTS // max(len(Y), 1))
-    for s in range(0, len(X), block):
-        xb = X[s : s + block].astype(np.float32)
+    if n_threads > 1 and len(X) > 256:
+        block = min(block, -(-len(X) // n_threads))
+
+    def run(s):
         # |x - y|^2 = |x|^2 - 2 x.y + |y|^2; |x|^2 is constant per row and drops out of the argmin.
-        d = y2[None, :] - 2.0 * (xb @ Yf.T)
+        d = X[s : s + block].astype(np.float32) @ Yf.T
+        d *= -2.0
+        d += y2
         out[s : s + block] = np.argmin(d, axis=1)
+
+    starts = range(0, len(X), block)
+    if n_threads > 1 and len(starts) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(n_threads) as pool:
+            list(pool.map(run, starts))
+    else:
+        for s in starts:
+            run(s)
     return out
 
 
-def pointwise_from_fmap(C, source_basis: Basis, target_basis: Basis, method: str = "auto") -> np.ndarray:
+def pointwise_from_fmap(C, source_basis: Basis, target_basis: Basis, method: str = "auto", n_threads: int = 1) -> np.ndarray:
     """target_to_source point map of a functional map C (k_t x k_s), as in §6.1.
 
     The delta function at source vertex j has target coefficients C Phi_s[j]^T; target vertex i is
@@ -51,7 +67,7 @@ def pointwise_from_fmap(C, source_basis: Basis, target_basis: Basis, method: str
     kt, ks = C.shape
     if kt > target_basis.k or ks > source_basis.k:
         raise MapError(f"C is {kt}x{ks} but the bases have {target_basis.k} (target) and {source_basis.k} (source) functions.")
-    return nearest_neighbors(target_basis.evecs[:, :kt], source_basis.evecs[:, :ks] @ C.T, method)
+    return nearest_neighbors(target_basis.evecs[:, :kt], source_basis.evecs[:, :ks] @ C.T, method, n_threads)
 
 
 def fmap_from_pointwise(target_to_source, source_basis: Basis, target_basis: Basis, k_source=None, k_target=None) -> np.ndarray:

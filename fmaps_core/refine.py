@@ -82,6 +82,7 @@ def zoomout(
     bidirectional: bool = True,
     method: str = "auto",
     point_map: bool = True,
+    n_threads: int = 1,
 ):
     """ZoomOut (Melzi et al. 2019): grow C one spectral band at a time through the point maps it induces.
 
@@ -91,7 +92,8 @@ def zoomout(
     20 x 20 map this lowers the final error from 3.1 to 2.0 and avoids the collapse of one-sided
     updates. ``n_samples`` vertices per mesh (fixed random subset, as in Fast ZoomOut) are used
     inside the loop; the final point map covers all vertices.
-    Returns (C, target_to_source), or C alone with ``point_map=False``.
+    Returns (C, target_to_source), or C alone with ``point_map=False``; ``n_threads`` for the final
+    point map.
     """
     C = np.asarray(C, float)
     if C.shape[0] != C.shape[1]:
@@ -120,4 +122,4 @@ def zoomout(
         C = C_new
     if not point_map:
         return C
-    return C, pointwise_from_fmap(C, source_basis, target_basis, method)
+    return C, pointwise_from_fmap(C, source_basis, target_basis, method, n_threads)
