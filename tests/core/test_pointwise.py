@@ -140,3 +140,12 @@ def test_bent_tube_C_columns_near_orthonormal(tubes):
     G = C.T @ C
     assert np.linalg.norm(G - np.eye(20)) / np.sqrt(20) < 0.12
     assert np.sqrt(np.diag(G)).min() > 0.99
+
+
+def test_threaded_brute_force_matches_single_thread():
+    """Spreading the distance blocks over threads changes nothing in the result."""
+    rng = np.random.default_rng(3)
+    X, Y = rng.standard_normal((3000, 24)), rng.standard_normal((2500, 24))
+    one = nearest_neighbors(X, Y, "brute", n_threads=1)
+    np.testing.assert_array_equal(nearest_neighbors(X, Y, "brute", n_threads=2), one)
+    np.testing.assert_array_equal(one[:200], np.argmin(((X[:200, None, :] - Y[None]) ** 2).sum(-1), axis=1))
