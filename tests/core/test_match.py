@@ -77,6 +77,18 @@ def test_landmark_pairs_steer_an_orientation_free_match(bilateral_pair, bilatera
     assert bilateral_pair.error(wrong.target_to_source, bilateral_pair.mirror) < GOOD
 
 
+def test_region_pairs_steer_an_orientation_free_match(bilateral_pair, bilateral_bases):
+    """Segment constraints (§5.3): one side's region picks the map; the mirrored region picks its mirror."""
+    src = bilateral_pair.source.vertices
+    right_side = src[:, 0] > np.percentile(src[:, 0], 75)  # the x-mirror swaps it with the left side
+    on_target = right_side[bilateral_pair.truth]
+    right = run(bilateral_pair, bilateral_bases, orientation="any", regions=[(right_side, on_target)])
+    assert bilateral_pair.error(right.target_to_source) < GOOD
+    mirrored = right_side[bilateral_pair.mirror]  # target vertices whose mirror image is on the right side
+    wrong = run(bilateral_pair, bilateral_bases, orientation="any", regions=[(right_side, mirrored)])
+    assert bilateral_pair.error(wrong.target_to_source, bilateral_pair.mirror) < GOOD
+
+
 def test_vertex_face_input_and_cache(tmp_path, bilateral_pair, default):
     src, tgt = bilateral_pair.source, bilateral_pair.target
     m = match((src.vertices, src.faces), (tgt.vertices, tgt.faces), **OPTS, cache_dir=tmp_path)
