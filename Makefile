@@ -8,11 +8,12 @@ DEMO_OUT := demo_out
 
 all: test
 
-# Main environment: numpy 1.26, the numpy that Blender 4.2-5.0 ships.
+# Main environment: numpy 1.26, the numpy that Blender 4.2-5.0 ships, and Blender itself as the bpy
+# module (PyPI, Python 3.11) for the add-on tests.
 $(VENV)/.ready: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q "numpy==1.26.4" -e ".[test,demo]"
+	$(VENV)/bin/pip install -q "numpy==1.26.4" -e ".[test,demo]" "bpy==5.0.1"
 	touch $@
 
 # Core-only environment with numpy 2 (Blender 5.1+).

@@ -1,0 +1,101 @@
+"""Headless actions on Blender objects: compute a functional map, transfer vertex groups (no operator context)."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+import fmaps_core as fc
+
+from . import mesh_io
+
+MAP_KEY = "fmaps_map"  # custom property on the target: C, its shape and what produced it
+POINT_MAP_ATTRIBUTE = "fmaps_target_to_source"
+
+
+class AddonError(fc.FmapsError):
+    """A selection or object that the add-on cannot work on."""
+
+
+def _as_core_mesh(obj):
+    if obj is None or obj.type != "MESH":
+        raise AddonError(f"{getattr(obj, 'name', obj)}: not a mesh object; select mesh objects.")
+    v, f = mesh_io.object_geometry(obj)
+    if len(v) == 0:
+        raise AddonError(f"{obj.name}: the mesh is empty.")
+    if len(f) == 0:
+        raise AddonError(f"{obj.name}: the mesh has no faces; functional maps need a surface.")
+    return fc.Mesh(v, f, name=obj.name)
+
+
+def _geometry_key(mesh):
+    return mesh.geometry_hash()[:16]
+
+
+def compute_map(source, target, *, k: int = 100, orientation: str = "preserving"):
+    """Functional map source -> target, stored on the target (custom data + INT point attribute).
+
+    Everything is computed before anything is written, so a failure leaves the target as it was.
+    Returns the fmaps_core.Match.
+    """
+    t = time.perf_counter()
+    src, tgt = _as_core_mesh(source), _as_core_mesh(target)
+    result = fc.match(src, tgt, k=k, orientation=orientation)
+    record = {
+        "C": result.C.ravel().tolist(),
+        "shape": list(result.C.shape),
+        "source": source.name,
+        "k": int(k),
+        "orientation": orientation,
+        "source_geometry": _geometry_key(src),
+        "target_geometry": _geometry_key(tgt),
+        "version": fc.__version__,
+        "chosen": result.info.get("chosen", ""),
+        "seconds": time.perf_counter() - t,
+    }
+    target[MAP_KEY] = json.dumps(record)
+    mesh_io.write_int_attribute(target.data, POINT_MAP_ATTRIBUTE, result.target_to_source)
+    return result
+
+
+def stored_point_map(source, target):
+    """The stored target_to_source map if it was made from this source and both geometries are unchanged."""
+    raw = target.get(MAP_KEY)
+    if raw is None or POINT_MAP_ATTRIBUTE not in target.data.attributes:
+        return None
+    record = json.loads(raw)
+    src, tgt = _as_core_mesh(source), _as_core_mesh(target)
+    if (record.get("source") != source.name or record.get("source_geometry") != _geometry_key(src)
+            or record.get("target_geometry") != _geometry_key(tgt)):
+        return None
+    T = np.empty(len(target.data.vertices), dtype=np.int32)
+    target.data.attributes[POINT_MAP_ATTRIBUTE].data.foreach_get("value", T)
+    return T.astype(np.int64)
+
+
+def transfer_vertex_groups(source, target, *, names=None, k: int = 100, orientation: str = "preserving"):
+    """Pull the source's vertex groups back onto the target through the point map (replace weights).
+
+    Uses the stored map when it is still valid, computes one otherwise. Only the named groups (all by
+    default) are touched on the target; missing ones are created. Returns the names written.
+    """
+    names = [g.name for g in source.vertex_groups] if names is None else list(names)
+    missing = [n for n in names if n not in source.vertex_groups]
+    if missing:
+        raise AddonError(f"{source.name}: no vertex group named {', '.join(missing)}.")
+    if not names:
+        raise AddonError(f"{source.name}: has no vertex groups to transfer.")
+    T = stored_point_map(source, target)
+    if T is None:
+        T = compute_map(source, target, k=k, orientation=orientation).target_to_source
+    weights = mesh_io.read_vertex_groups(source, names)[T]
+    for j, name in enumerate(names):
+        vg = target.vertex_groups.get(name) or target.vertex_groups.new(name=name)
+        idx = np.arange(len(T))
+        vg.remove(idx.tolist())
+        nz = np.flatnonzero(weights[:, j] > 0)
+        for i in nz:  # Blender writes one weight value per call
+            vg.add([int(i)], float(weights[i, j]), "REPLACE")
+    return names

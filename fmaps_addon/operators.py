@@ -1,0 +1,83 @@
+"""Operators: active object = source, the other selected meshes = targets (as Data Transfer does)."""
+
+from __future__ import annotations
+
+import time
+
+import bpy
+
+import fmaps_core as fc
+
+from . import api
+
+
+def _targets(context):
+    src = context.active_object
+    return [o for o in context.selected_objects if o is not src and o.type == "MESH"]
+
+
+def _poll(cls, context):
+    src = context.active_object
+    if src is None or src.type != "MESH":
+        cls.poll_message_set("The active object (the source) must be a mesh")
+        return False
+    if context.mode != "OBJECT":
+        cls.poll_message_set("Switch to Object mode")
+        return False
+    if not _targets(context):
+        cls.poll_message_set("Select the target meshes, then the source last (active)")
+        return False
+    return True
+
+
+class _FmapsOperator:
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _poll(cls, context)
+
+    def execute(self, context):
+        settings = context.scene.fmaps
+        src = context.active_object
+        done = []
+        t = time.perf_counter()
+        wm = context.window_manager
+        targets = _targets(context)
+        wm.progress_begin(0, len(targets))
+        try:
+            for i, tgt in enumerate(targets):
+                done.append(self.run(src, tgt, settings))
+                wm.progress_update(i + 1)
+        except fc.FmapsError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+        self.report({"INFO"}, f"{self.bl_label}: {', '.join(done)} ({time.perf_counter() - t:.1f} s)")
+        return {"FINISHED"}
+
+
+class FMAPS_OT_compute_map(_FmapsOperator, bpy.types.Operator):
+    """Compute the functional map from the active mesh to each selected mesh and store it on the target"""
+
+    bl_idname = "object.fmaps_compute_map"
+    bl_label = "Compute Functional Map"
+
+    def run(self, src, tgt, settings):
+        m = api.compute_map(src, tgt, k=settings.k, orientation=settings.orientation)
+        return f"{tgt.name} ({len(m.target_to_source)} vertices)"
+
+
+class FMAPS_OT_transfer_vertex_groups(_FmapsOperator, bpy.types.Operator):
+    """Transfer the active mesh's vertex groups to each selected mesh through the functional map"""
+
+    bl_idname = "object.fmaps_transfer_vertex_groups"
+    bl_label = "Transfer Vertex Groups"
+
+    def run(self, src, tgt, settings):
+        names = api.transfer_vertex_groups(src, tgt, k=settings.k, orientation=settings.orientation)
+        return f"{tgt.name}: {len(names)} groups"
+
+
+classes = (FMAPS_OT_compute_map, FMAPS_OT_transfer_vertex_groups)

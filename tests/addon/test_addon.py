@@ -1,0 +1,144 @@
+"""The Blender add-on in a bpy session: operators on generated characters, stored maps, bad selections."""
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bpy  # noqa: E402  (bpy==5.0.1 from PyPI, installed by make test)
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "sample_scenes"))
+sys.path.insert(0, str(ROOT))
+from make_pair import make_pair  # noqa: E402
+
+import fmaps_addon  # noqa: E402
+from fmaps_addon import api  # noqa: E402
+
+
+def _object(name, mesh):
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(mesh.vertices.tolist(), [], mesh.faces.tolist())
+    me.update()
+    obj = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def _source_weights(v):
+    """Smooth skin-like weights: a head group and one group per side (x > 0 and x < 0)."""
+    z = (v[:, 2] - v[:, 2].min()) / np.ptp(v[:, 2])
+    return {
+        "head": np.clip((z - 0.7) / 0.3, 0, 1),
+        "side.L": np.clip(v[:, 0] / np.abs(v[:, 0]).max() * 2, 0, 1),
+        "side.R": np.clip(-v[:, 0] / np.abs(v[:, 0]).max() * 2, 0, 1),
+    }
+
+
+@pytest.fixture(scope="module")
+def scene():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    fmaps_addon.register()
+    source, target, truth = make_pair(1500, 1700, bend=0.2)
+    src = _object("Source", source)
+    weights = _source_weights(source.vertices)
+    for name, w in weights.items():
+        vg = src.vertex_groups.new(name=name)
+        for i in np.flatnonzero(w > 0):
+            vg.add([int(i)], float(w[i]), "REPLACE")
+    tgt = _object("Target", target)
+    # A rotated, moved target: the add-on works in world space and the map must not care.
+    tgt.rotation_euler = (0.3, -0.2, 1.1)
+    tgt.location = (3.0, 0.0, 1.0)
+    bpy.context.view_layer.update()
+    yield {"src": src, "tgt": tgt, "truth": truth, "weights": weights}
+    fmaps_addon.unregister()
+
+
+def _select(active, *others):
+    for o in bpy.context.view_layer.objects:
+        o.select_set(False)
+    for o in (active, *others):
+        o.select_set(True)
+    bpy.context.view_layer.objects.active = active
+
+
+def _target_weights(obj, name):
+    out = np.zeros(len(obj.data.vertices))
+    gi = obj.vertex_groups[name].index
+    for v in obj.data.vertices:
+        for g in v.groups:
+            if g.group == gi:
+                out[v.index] = g.weight
+    return out
+
+
+def test_compute_map_stores_map_and_point_map(scene):
+    _select(scene["src"], scene["tgt"])
+    assert bpy.ops.object.fmaps_compute_map() == {"FINISHED"}
+    tgt = scene["tgt"]
+    record = json.loads(tgt[api.MAP_KEY])
+    kt, ks = record["shape"]
+    assert (kt, ks) == (100, 100) and len(record["C"]) == kt * ks and record["source"] == "Source"
+    attr = tgt.data.attributes[api.POINT_MAP_ATTRIBUTE]
+    assert attr.data_type == "INT" and attr.domain == "POINT"
+    T = api.stored_point_map(scene["src"], tgt)
+    assert T.shape == (len(tgt.data.vertices),) and T.min() >= 0 and T.max() < len(scene["src"].data.vertices)
+    # The stored map is the true one up to small errors (vertices of both meshes sample the same creature).
+    import fmaps_core as fc
+    source_mesh = fc.Mesh(*api.mesh_io.object_geometry(scene["src"]))
+    assert fc.geodesic_errors(source_mesh, T, scene["truth"]).mean() < 0.05
+
+
+def test_transfer_vertex_groups_matches_true_weights(scene):
+    _select(scene["src"], scene["tgt"])
+    assert bpy.ops.object.fmaps_transfer_vertex_groups() == {"FINISHED"}
+    tgt = scene["tgt"]
+    for name, w in scene["weights"].items():
+        got = _target_weights(tgt, name)
+        want = w[scene["truth"]]
+        assert np.mean(np.abs(got - want)) < 0.05, name
+    # Left stays left: the L group overlaps the true L weights, not the R ones.
+    got_l = _target_weights(tgt, "side.L")
+    assert np.dot(got_l, scene["weights"]["side.L"][scene["truth"]]) > 5 * np.dot(got_l, scene["weights"]["side.R"][scene["truth"]])
+
+
+def test_stored_map_is_invalid_after_geometry_change(scene):
+    src, tgt = scene["src"], scene["tgt"]
+    assert api.stored_point_map(src, tgt) is not None
+    co = tgt.data.vertices[0].co.copy()
+    tgt.data.vertices[0].co.z += 0.5
+    try:
+        assert api.stored_point_map(src, tgt) is None
+    finally:
+        tgt.data.vertices[0].co = co
+
+
+def test_one_object_selected_is_refused(scene):
+    _select(scene["src"])
+    assert not bpy.ops.object.fmaps_compute_map.poll()
+    with pytest.raises(RuntimeError):
+        bpy.ops.object.fmaps_compute_map()
+
+
+def test_mesh_without_faces_fails_and_writes_nothing(scene):
+    me = bpy.data.meshes.new("Points")
+    me.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [])
+    pts = bpy.data.objects.new("Points", me)
+    bpy.context.scene.collection.objects.link(pts)
+    _select(scene["src"], pts)
+    # Headless, an operator's ERROR report raises; the message is the one clear sentence.
+    with pytest.raises(RuntimeError, match="Points: the mesh has no faces"):
+        bpy.ops.object.fmaps_transfer_vertex_groups()
+    assert api.MAP_KEY not in pts and api.POINT_MAP_ATTRIBUTE not in pts.data.attributes
+    assert len(pts.vertex_groups) == 0
+
+
+def test_non_mesh_active_is_refused(scene):
+    empty = bpy.data.objects.new("Empty", None)
+    bpy.context.scene.collection.objects.link(empty)
+    _select(empty, scene["tgt"])
+    assert not bpy.ops.object.fmaps_compute_map.poll()
