@@ -30,6 +30,7 @@ class FMAPS_PT_main(bpy.types.Panel):
         layout.prop(settings, "orientation")
         layout.operator("object.fmaps_compute_map")
         layout.operator("object.fmaps_transfer_vertex_groups")
+        layout.operator("object.fmaps_transfer_coordinates")
 
 
 classes = (FMAPS_PG_settings, *operators.classes, FMAPS_PT_main)

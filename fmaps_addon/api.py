@@ -99,3 +99,22 @@ def transfer_vertex_groups(source, target, *, names=None, k: int = 100, orientat
         for i in nz:  # Blender writes one weight value per call
             vg.add([int(i)], float(weights[i, j]), "REPLACE")
     return names
+
+
+COORDINATES_ATTRIBUTE = "fmaps_coordinates"
+
+
+def transfer_coordinates(source, target, *, k: int = 100, orientation: str = "preserving"):
+    """The paper's Figure 7: source XYZ as colours, and their image on the target through C alone.
+
+    Writes the FLOAT_COLOR point attribute ``fmaps_coordinates`` on both objects (source: its own
+    coordinates scaled to [0, 1]; target: the same functions moved by C, no point map involved).
+    """
+    result = compute_map(source, target, k=k, orientation=orientation)
+    v, _ = mesh_io.object_geometry(source)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    colours = (v - lo) / np.where(hi > lo, hi - lo, 1.0)
+    moved = result.transfer(colours)
+    mesh_io.write_color_attribute(source.data, COORDINATES_ATTRIBUTE, colours)
+    mesh_io.write_color_attribute(target.data, COORDINATES_ATTRIBUTE, moved)
+    return moved

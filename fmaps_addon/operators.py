@@ -80,4 +80,15 @@ class FMAPS_OT_transfer_vertex_groups(_FmapsOperator, bpy.types.Operator):
         return f"{tgt.name}: {len(names)} groups"
 
 
-classes = (FMAPS_OT_compute_map, FMAPS_OT_transfer_vertex_groups)
+class FMAPS_OT_transfer_coordinates(_FmapsOperator, bpy.types.Operator):
+    """Colour the meshes by the source's XYZ moved through the functional map alone (no point map)"""
+
+    bl_idname = "object.fmaps_transfer_coordinates"
+    bl_label = "Transfer Coordinates as Colours"
+
+    def run(self, src, tgt, settings):
+        api.transfer_coordinates(src, tgt, k=settings.k, orientation=settings.orientation)
+        return f"{tgt.name}: colour attribute {api.COORDINATES_ATTRIBUTE}"
+
+
+classes = (FMAPS_OT_compute_map, FMAPS_OT_transfer_vertex_groups, FMAPS_OT_transfer_coordinates)

@@ -106,6 +106,23 @@ def test_transfer_vertex_groups_matches_true_weights(scene):
     assert np.dot(got_l, scene["weights"]["side.L"][scene["truth"]]) > 5 * np.dot(got_l, scene["weights"]["side.R"][scene["truth"]])
 
 
+def test_transfer_coordinates_through_C_only(scene):
+    _select(scene["src"], scene["tgt"])
+    assert bpy.ops.object.fmaps_transfer_coordinates() == {"FINISHED"}
+    src, tgt = scene["src"], scene["tgt"]
+    cols = {}
+    for obj in (src, tgt):
+        attr = obj.data.attributes[api.COORDINATES_ATTRIBUTE]
+        assert attr.data_type == "FLOAT_COLOR" and attr.domain == "POINT"
+        rgba = np.empty(len(obj.data.vertices) * 4, dtype=np.float32)
+        attr.data.foreach_get("color", rgba)
+        cols[obj.name] = rgba.reshape(-1, 4)[:, :3]
+    # The target's colours are the source's pulled back by the true map, up to the smoothing of C.
+    want = cols[src.name][scene["truth"]]
+    assert np.mean(np.abs(cols[tgt.name] - want)) < 0.05
+    assert np.corrcoef(cols[tgt.name][:, 2], want[:, 2])[0, 1] > 0.95
+
+
 def test_stored_map_is_invalid_after_geometry_change(scene):
     src, tgt = scene["src"], scene["tgt"]
     assert api.stored_point_map(src, tgt) is not None
