@@ -159,3 +159,42 @@ def test_non_mesh_active_is_refused(scene):
     bpy.context.scene.collection.objects.link(empty)
     _select(empty, scene["tgt"])
     assert not bpy.ops.object.fmaps_compute_map.poll()
+
+
+def test_batch_entry_point_and_save_reload(scene, tmp_path):
+    """The pipeline command on a saved scene; the map and the groups survive saving and reloading."""
+    import subprocess
+
+    blend, out = tmp_path / "scene.blend", tmp_path / "result.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
+    cmd = [sys.executable, "-m", "fmaps_addon.batch", str(blend), "--source", "Source", "--targets", "Target",
+           "--vertex-groups", "--k", "60", "--out", str(out)]
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    assert "Source -> Target: map, 3 vertex groups" in p.stdout
+    # Reload in a fresh process (opening a file here would invalidate this session's objects).
+    check = f"""
+import json, bpy, numpy as np
+from fmaps_addon import api
+bpy.ops.wm.open_mainfile(filepath={str(out)!r})
+src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
+head = np.zeros(len(tgt.data.vertices))
+gi = tgt.vertex_groups["head"].index
+for v in tgt.data.vertices:
+    for g in v.groups:
+        if g.group == gi:
+            head[v.index] = g.weight
+print(json.dumps({{"shape": json.loads(tgt[api.MAP_KEY])["shape"], "fresh": api.stored_point_map(src, tgt) is not None,
+                  "head": head.tolist()}}))
+"""
+    r = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got["shape"] == [60, 60] and got["fresh"]
+    assert np.mean(np.abs(np.array(got["head"]) - scene["weights"]["head"][scene["truth"]])) < 0.05
+    # Bad input: one line on stderr, exit 2, nothing saved.
+    never = tmp_path / "never.blend"
+    bad = subprocess.run([*cmd[:5], "Nobody", *cmd[6:-1], str(never)], capture_output=True, text=True, cwd=ROOT)
+    assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
+        f"fmaps batch: error: {blend}: no object named Nobody."]
+    assert not never.exists()

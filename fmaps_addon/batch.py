@@ -1,0 +1,66 @@
+"""Pipeline entry point: ``python -m fmaps_addon.batch scene.blend --source A --targets B C --vertex-groups
+--out result.blend`` (with the bpy module, or ``blender -b --python-expr`` calling :func:`main`).
+
+Opens the file, runs the headless actions for every target, saves to --out (never over the input unless
+--out names it). One clear line and exit status 2 on bad input; nothing saved then.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="python -m fmaps_addon.batch", description=__doc__.splitlines()[0])
+    p.add_argument("blend", help="input .blend file")
+    p.add_argument("--source", required=True, help="name of the source mesh object")
+    p.add_argument("--targets", nargs="+", required=True, help="names of the target mesh objects")
+    p.add_argument("--vertex-groups", action="store_true", help="transfer all vertex groups of the source")
+    p.add_argument("--coordinates", action="store_true", help="write the coordinate colours (Figure 7)")
+    p.add_argument("--k", type=int, default=100)
+    p.add_argument("--out", required=True, help="output .blend file")
+    return p
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    import os
+
+    import bpy
+
+    import fmaps_core as fc
+
+    from . import api
+
+    try:
+        if not os.path.isfile(args.blend):
+            raise api.AddonError(f"{args.blend}: no such file.")
+        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(args.blend))
+        objects = bpy.data.objects
+        missing = [n for n in [args.source, *args.targets] if n not in objects]
+        if missing:
+            raise api.AddonError(f"{args.blend}: no object named {', '.join(missing)}.")
+        src = objects[args.source]
+        for name in args.targets:
+            t = time.perf_counter()
+            tgt = objects[name]
+            api.compute_map(src, tgt, k=args.k)
+            done = ["map"]
+            if args.vertex_groups:
+                done.append(f"{len(api.transfer_vertex_groups(src, tgt, k=args.k))} vertex groups")
+            if args.coordinates:
+                api.transfer_coordinates(src, tgt, k=args.k)
+                done.append("coordinate colours")
+            print(f"{args.source} -> {name}: {', '.join(done)} ({time.perf_counter() - t:.1f} s)")
+        bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(args.out), copy=True)
+    except fc.FmapsError as exc:
+        print(f"fmaps batch: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
