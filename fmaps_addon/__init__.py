@@ -15,6 +15,12 @@ class FMAPS_PG_settings(bpy.types.PropertyGroup):
                ("any", "Any", "No orientation criterion")],
         default="preserving",
     )
+    group_pattern: bpy.props.StringProperty(name="Groups", default="*",
+                                            description="Vertex groups to transfer (glob pattern, e.g. *.L)")
+    max_influences: bpy.props.IntProperty(name="Max Influences", default=4, min=0, max=32,
+                                          description="Largest weights kept per vertex (0: all)")
+    normalize: bpy.props.BoolProperty(name="Normalize", default=True,
+                                      description="Scale each vertex's transferred weights to sum 1")
 
 
 class FMAPS_PT_main(bpy.types.Panel):
@@ -29,7 +35,11 @@ class FMAPS_PT_main(bpy.types.Panel):
         layout.prop(settings, "k")
         layout.prop(settings, "orientation")
         layout.operator("object.fmaps_compute_map")
-        layout.operator("object.fmaps_transfer_vertex_groups")
+        box = layout.box()
+        box.prop(settings, "group_pattern")
+        box.prop(settings, "max_influences")
+        box.prop(settings, "normalize")
+        box.operator("object.fmaps_transfer_vertex_groups")
         layout.operator("object.fmaps_transfer_coordinates")
 
 

@@ -75,28 +75,52 @@ def stored_point_map(source, target):
     return T.astype(np.int64)
 
 
-def transfer_vertex_groups(source, target, *, names=None, k: int = 100, orientation: str = "preserving"):
+def select_groups(obj, names=None, pattern=None):
+    """Group names to transfer: the given names, or those matching a glob ``pattern``, or all."""
+    import fnmatch
+
+    if names is not None:
+        return list(names)
+    all_names = [g.name for g in obj.vertex_groups]
+    return [n for n in all_names if fnmatch.fnmatchcase(n, pattern)] if pattern else all_names
+
+
+def limit_and_normalize(weights, max_influences: int = 4, normalize: bool = True):
+    """Keep the ``max_influences`` largest weights per vertex (0: all) and scale each row to sum 1."""
+    w = np.array(weights, dtype=np.float64)
+    if max_influences and w.shape[1] > max_influences:
+        drop = np.argsort(-w, axis=1)[:, max_influences:]
+        np.put_along_axis(w, drop, 0.0, axis=1)
+    if normalize:
+        total = w.sum(axis=1, keepdims=True)
+        w = np.divide(w, total, out=np.zeros_like(w), where=total > 0)
+    return w
+
+
+def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int = 100, orientation: str = "preserving",
+                           max_influences: int = 4, normalize: bool = True):
     """Pull the source's vertex groups back onto the target through the point map (replace weights).
 
-    Uses the stored map when it is still valid, computes one otherwise. Only the named groups (all by
-    default) are touched on the target; missing ones are created. Returns the names written.
+    Groups: ``names``, or those matching the glob ``pattern`` (e.g. "*.L"), or all. Per target vertex the
+    ``max_influences`` largest of the transferred weights are kept (0: all) and, with ``normalize``, scaled
+    to sum 1 as deform weights should. Uses the stored map when it is still valid, computes one otherwise.
+    Only the transferred groups are touched on the target; missing ones are created. Returns the names.
     """
-    names = [g.name for g in source.vertex_groups] if names is None else list(names)
+    names = select_groups(source, names, pattern)
     missing = [n for n in names if n not in source.vertex_groups]
     if missing:
         raise AddonError(f"{source.name}: no vertex group named {', '.join(missing)}.")
     if not names:
-        raise AddonError(f"{source.name}: has no vertex groups to transfer.")
+        raise AddonError(f"{source.name}: no vertex groups to transfer" + (f" match '{pattern}'." if pattern else "."))
     T = stored_point_map(source, target)
     if T is None:
         T = compute_map(source, target, k=k, orientation=orientation).target_to_source
-    weights = mesh_io.read_vertex_groups(source, names)[T]
+    weights = limit_and_normalize(mesh_io.read_vertex_groups(source, names)[T], max_influences, normalize)
+    everyone = list(range(len(T)))
     for j, name in enumerate(names):
         vg = target.vertex_groups.get(name) or target.vertex_groups.new(name=name)
-        idx = np.arange(len(T))
-        vg.remove(idx.tolist())
-        nz = np.flatnonzero(weights[:, j] > 0)
-        for i in nz:  # Blender writes one weight value per call
+        vg.remove(everyone)
+        for i in np.flatnonzero(weights[:, j] > 0):  # Blender writes one weight value per call
             vg.add([int(i)], float(weights[i, j]), "REPLACE")
     return names
 

@@ -76,7 +76,10 @@ class FMAPS_OT_transfer_vertex_groups(_FmapsOperator, bpy.types.Operator):
     bl_label = "Transfer Vertex Groups"
 
     def run(self, src, tgt, settings):
-        names = api.transfer_vertex_groups(src, tgt, k=settings.k, orientation=settings.orientation)
+        names = api.transfer_vertex_groups(
+            src, tgt, pattern=settings.group_pattern or "*", k=settings.k, orientation=settings.orientation,
+            max_influences=settings.max_influences, normalize=settings.normalize,
+        )
         return f"{tgt.name}: {len(names)} groups"
 
 

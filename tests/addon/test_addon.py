@@ -97,13 +97,41 @@ def test_transfer_vertex_groups_matches_true_weights(scene):
     _select(scene["src"], scene["tgt"])
     assert bpy.ops.object.fmaps_transfer_vertex_groups() == {"FINISHED"}
     tgt = scene["tgt"]
-    for name, w in scene["weights"].items():
-        got = _target_weights(tgt, name)
-        want = w[scene["truth"]]
-        assert np.mean(np.abs(got - want)) < 0.05, name
+    names = list(scene["weights"])
+    raw = np.column_stack([scene["weights"][n] for n in names])[scene["truth"]]
+    total = raw.sum(axis=1, keepdims=True)
+    want = np.divide(raw, total, out=np.zeros_like(raw), where=total > 0)  # deform weights sum to 1
+    got = np.column_stack([_target_weights(tgt, n) for n in names])
+    for j, name in enumerate(names):
+        assert np.mean(np.abs(got[:, j] - want[:, j])) < 0.05, name
+    sums = got.sum(axis=1)
+    assert np.allclose(sums[sums > 0], 1.0, atol=1e-5)
     # Left stays left: the L group overlaps the true L weights, not the R ones.
     got_l = _target_weights(tgt, "side.L")
     assert np.dot(got_l, scene["weights"]["side.L"][scene["truth"]]) > 5 * np.dot(got_l, scene["weights"]["side.R"][scene["truth"]])
+
+
+def test_pattern_and_influence_limit_touch_only_the_asked_groups(scene):
+    src, tgt = scene["src"], scene["tgt"]
+    before_head = _target_weights(tgt, "head")
+    tgt.vertex_groups["head"].add([0], 0.123, "REPLACE")  # a value the transfer must not overwrite
+    names = api.transfer_vertex_groups(src, tgt, pattern="side.*", max_influences=1, normalize=False)
+    assert names == ["side.L", "side.R"]
+    assert _target_weights(tgt, "head")[0] == pytest.approx(0.123)
+    both = np.column_stack([_target_weights(tgt, n) for n in names])
+    assert ((both > 0).sum(axis=1) <= 1).all()
+    raw = np.column_stack([scene["weights"][n] for n in names])[scene["truth"]]
+    kept = both.max(axis=1) > 0
+    assert np.mean(np.abs(both.max(axis=1)[kept] - raw.max(axis=1)[kept])) < 0.05  # not normalised
+    with pytest.raises(api.AddonError, match="no vertex groups to transfer match 'arm.*'"):
+        api.transfer_vertex_groups(src, tgt, pattern="arm.*")
+    tgt.vertex_groups["head"].add([0], float(before_head[0]), "REPLACE")
+
+
+def test_limit_and_normalize():
+    w = np.array([[0.5, 0.3, 0.1, 0.1], [0.0, 0.0, 0.0, 0.0], [0.2, 0.2, 0.0, 0.6]])
+    np.testing.assert_allclose(api.limit_and_normalize(w, 2), [[0.625, 0.375, 0, 0], [0, 0, 0, 0], [0.25, 0, 0, 0.75]])
+    np.testing.assert_allclose(api.limit_and_normalize(w, 0, normalize=False), w)
 
 
 def test_transfer_coordinates_through_C_only(scene):
