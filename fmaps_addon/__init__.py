@@ -41,6 +41,7 @@ class FMAPS_PT_main(bpy.types.Panel):
         box.prop(settings, "normalize")
         box.operator("object.fmaps_transfer_vertex_groups")
         layout.operator("object.fmaps_transfer_coordinates")
+        layout.operator("object.fmaps_transfer_segmentation")
 
 
 classes = (FMAPS_PG_settings, *operators.classes, FMAPS_PT_main)

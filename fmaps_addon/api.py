@@ -142,3 +142,54 @@ def transfer_coordinates(source, target, *, k: int = 100, orientation: str = "pr
     mesh_io.write_color_attribute(source.data, COORDINATES_ATTRIBUTE, colours)
     mesh_io.write_color_attribute(target.data, COORDINATES_ATTRIBUTE, moved)
     return moved
+
+
+SEGMENT_ATTRIBUTE = "fmaps_segment"
+SEGMENT_COLOR_ATTRIBUTE = "fmaps_segment_color"
+
+
+def _segment_labels(obj, attribute=None, groups_pattern=None):
+    """Per-vertex segment ids of the source: an INT point attribute, or the strongest vertex group."""
+    n = len(obj.data.vertices)
+    if attribute:
+        attr = obj.data.attributes.get(attribute)
+        if attr is None or attr.data_type != "INT" or attr.domain != "POINT":
+            raise AddonError(f"{obj.name}: no INT point attribute named {attribute!r}.")
+        labels = np.empty(n, dtype=np.int32)
+        attr.data.foreach_get("value", labels)
+        return labels.astype(np.int64)
+    names = select_groups(obj, None, groups_pattern)
+    if not names:
+        raise AddonError(f"{obj.name}: no vertex groups to use as segments.")
+    w = mesh_io.read_vertex_groups(obj, names)
+    return np.where(w.max(axis=1) > 0, w.argmax(axis=1), -1)
+
+
+def _palette(labels):
+    """A distinct colour per segment id (golden-ratio hues), grey for -1."""
+    import colorsys
+
+    out = np.full((len(labels), 3), 0.5)
+    for s in np.unique(labels[labels >= 0]):
+        out[labels == s] = colorsys.hsv_to_rgb((0.618034 * (s + 1)) % 1.0, 0.65, 0.95)
+    return out
+
+
+def transfer_segmentation(source, target, *, attribute=None, groups_pattern=None, k: int = 100,
+                          orientation: str = "preserving"):
+    """The paper's Figure 12: source segments as indicator functions through C, argmax on the target.
+
+    Segments come from an INT point attribute of the source or, by default, from its vertex groups (the
+    strongest group per vertex; -1 where a vertex is in none). Writes ``fmaps_segment`` (INT) and ``fmaps_segment_color`` (FLOAT_COLOR)
+    on both objects. Returns the target labels.
+    """
+    labels = _segment_labels(source, attribute, groups_pattern)
+    ids = np.unique(labels)  # -1 (in no group) is a segment of its own
+    result = compute_map(source, target, k=k, orientation=orientation)
+    indicators = (labels[:, None] == ids[None, :]).astype(np.float64)
+    soft = result.transfer(indicators)  # (n_target, n_segments), no point map involved
+    target_labels = ids[np.argmax(soft, axis=1)]
+    for obj, lab in ((source, labels), (target, target_labels)):
+        mesh_io.write_int_attribute(obj.data, SEGMENT_ATTRIBUTE, lab)
+        mesh_io.write_color_attribute(obj.data, SEGMENT_COLOR_ATTRIBUTE, _palette(lab))
+    return target_labels

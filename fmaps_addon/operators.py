@@ -94,4 +94,17 @@ class FMAPS_OT_transfer_coordinates(_FmapsOperator, bpy.types.Operator):
         return f"{tgt.name}: colour attribute {api.COORDINATES_ATTRIBUTE}"
 
 
-classes = (FMAPS_OT_compute_map, FMAPS_OT_transfer_vertex_groups, FMAPS_OT_transfer_coordinates)
+class FMAPS_OT_transfer_segmentation(_FmapsOperator, bpy.types.Operator):
+    """Transfer the source's segments (strongest vertex group per vertex) through the functional map"""
+
+    bl_idname = "object.fmaps_transfer_segmentation"
+    bl_label = "Transfer Segmentation"
+
+    def run(self, src, tgt, settings):
+        labels = api.transfer_segmentation(src, tgt, groups_pattern=settings.group_pattern or "*",
+                                           k=settings.k, orientation=settings.orientation)
+        return f"{tgt.name}: {len(set(labels.tolist()))} segments"
+
+
+classes = (FMAPS_OT_compute_map, FMAPS_OT_transfer_vertex_groups, FMAPS_OT_transfer_coordinates,
+           FMAPS_OT_transfer_segmentation)

@@ -128,6 +128,24 @@ def test_pattern_and_influence_limit_touch_only_the_asked_groups(scene):
     tgt.vertex_groups["head"].add([0], float(before_head[0]), "REPLACE")
 
 
+def test_transfer_segmentation_from_vertex_groups(scene):
+    _select(scene["src"], scene["tgt"])
+    assert bpy.ops.object.fmaps_transfer_segmentation() == {"FINISHED"}
+    src, tgt = scene["src"], scene["tgt"]
+    labels = {}
+    for obj in (src, tgt):
+        attr = obj.data.attributes[api.SEGMENT_ATTRIBUTE]
+        assert attr.data_type == "INT" and attr.domain == "POINT"
+        lab = np.empty(len(obj.data.vertices), dtype=np.int32)
+        attr.data.foreach_get("value", lab)
+        labels[obj.name] = lab
+        assert obj.data.attributes[api.SEGMENT_COLOR_ATTRIBUTE].data_type == "FLOAT_COLOR"
+    # Segments of the source pulled back by the true map agree with the transferred ones almost everywhere.
+    want = labels[src.name][scene["truth"]]
+    assert len(np.unique(want)) == 4  # head, side.L, side.R and -1 (in no group)
+    assert np.mean(labels[tgt.name] == want) > 0.9
+
+
 def test_limit_and_normalize():
     w = np.array([[0.5, 0.3, 0.1, 0.1], [0.0, 0.0, 0.0, 0.0], [0.2, 0.2, 0.0, 0.6]])
     np.testing.assert_allclose(api.limit_and_normalize(w, 2), [[0.625, 0.375, 0, 0], [0, 0, 0, 0], [0.25, 0, 0, 0.75]])
