@@ -142,7 +142,7 @@ def test_transfer_segmentation_from_vertex_groups(scene):
         assert obj.data.attributes[api.SEGMENT_COLOR_ATTRIBUTE].data_type == "FLOAT_COLOR"
     # Segments of the source pulled back by the true map agree with the transferred ones almost everywhere.
     want = labels[src.name][scene["truth"]]
-    assert len(np.unique(want)) == 4  # head, side.L, side.R and -1 (in no group)
+    assert len(np.unique(want)) == 3  # head, side.L, side.R
     assert np.mean(labels[tgt.name] == want) > 0.9
 
 
