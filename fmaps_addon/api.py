@@ -11,6 +11,7 @@ import fmaps_core as fc
 
 from . import mesh_io
 
+HINT_PREFIX = "fmaps:"  # vertex groups named alike on both meshes become region constraints
 MAP_KEY = "fmaps_map"  # custom property on the target: C, its shape and what produced it
 POINT_MAP_ATTRIBUTE = "fmaps_target_to_source"
 
@@ -34,15 +35,31 @@ def _geometry_key(mesh):
     return mesh.geometry_hash()[:16]
 
 
+def hint_regions(source, target):
+    """Region pairs from vertex groups named ``fmaps:<anything>`` on both meshes (weight > 0.5 is inside)."""
+    names = sorted(g.name for g in source.vertex_groups
+                   if g.name.startswith(HINT_PREFIX) and g.name in target.vertex_groups)
+    if not names:
+        return [], []
+    ws = mesh_io.read_vertex_groups(source, names) > 0.5
+    wt = mesh_io.read_vertex_groups(target, names) > 0.5
+    empty = [n for j, n in enumerate(names) if not ws[:, j].any() or not wt[:, j].any()]
+    if empty:
+        raise AddonError(f"hint group {', '.join(empty)} is empty on {source.name} or {target.name}; paint it on both.")
+    return names, [(ws[:, j], wt[:, j]) for j in range(len(names))]
+
+
 def compute_map(source, target, *, k: int = 100, orientation: str = "preserving"):
     """Functional map source -> target, stored on the target (custom data + INT point attribute).
 
-    Everything is computed before anything is written, so a failure leaves the target as it was.
-    Returns the fmaps_core.Match.
+    Vertex groups named ``fmaps:...`` on both meshes (e.g. ``fmaps:hand.L``) are corresponding regions the
+    map must keep (§5.3). Everything is computed before anything is written, so a failure leaves the
+    target as it was. Returns the fmaps_core.Match.
     """
     t = time.perf_counter()
     src, tgt = _as_core_mesh(source), _as_core_mesh(target)
-    result = fc.match(src, tgt, k=k, orientation=orientation)
+    hints, regions = hint_regions(source, target)
+    result = fc.match(src, tgt, k=k, orientation=orientation, regions=regions or None)
     record = {
         "C": result.C.ravel().tolist(),
         "shape": list(result.C.shape),
@@ -53,6 +70,7 @@ def compute_map(source, target, *, k: int = 100, orientation: str = "preserving"
         "target_geometry": _geometry_key(tgt),
         "version": fc.__version__,
         "chosen": result.info.get("chosen", ""),
+        "hints": hints,
         "seconds": time.perf_counter() - t,
     }
     target[MAP_KEY] = json.dumps(record)
@@ -76,12 +94,13 @@ def stored_point_map(source, target):
 
 
 def select_groups(obj, names=None, pattern=None):
-    """Group names to transfer: the given names, or those matching a glob ``pattern``, or all."""
+    """Group names to transfer: the given names, or those matching a glob ``pattern``, or all (hint groups
+    ``fmaps:...`` are constraints, not weights, and are left out unless named)."""
     import fnmatch
 
     if names is not None:
         return list(names)
-    all_names = [g.name for g in obj.vertex_groups]
+    all_names = [g.name for g in obj.vertex_groups if not g.name.startswith(HINT_PREFIX)]
     return [n for n in all_names if fnmatch.fnmatchcase(n, pattern)] if pattern else all_names
 
 

@@ -146,6 +146,27 @@ def test_transfer_segmentation_from_vertex_groups(scene):
     assert np.mean(labels[tgt.name] == want) > 0.9
 
 
+def test_hint_groups_steer_the_map():
+    """Vertex groups fmaps:* painted on both meshes fix a map the spectrum alone gets wrong (k=30 here)."""
+    import fmaps_core as fc
+
+    source, target, truth = make_pair(1500, 1700, bend=0.2)
+    src, tgt = _object("HintSource", source), _object("HintTarget", target)
+    mesh = fc.Mesh(*api.mesh_io.object_geometry(src))
+    before = fc.geodesic_errors(mesh, api.compute_map(src, tgt, k=30).target_to_source, truth).mean()
+    v = source.vertices
+    for name, d in (("fmaps:head", (0, 0, 1)), ("fmaps:arm.R", (1, 0.2, 0.3)), ("fmaps:arm.L", (-1, 0.1, 0.2))):
+        score = (v - v.mean(axis=0)) @ (np.asarray(d) / np.linalg.norm(d))
+        inside = score > np.percentile(score, 90)
+        src.vertex_groups.new(name=name).add(np.flatnonzero(inside).tolist(), 1.0, "REPLACE")
+        tgt.vertex_groups.new(name=name).add(np.flatnonzero(inside[truth]).tolist(), 1.0, "REPLACE")
+    m = api.compute_map(src, tgt, k=30)
+    after = fc.geodesic_errors(mesh, m.target_to_source, truth).mean()
+    assert before > 0.2 and after < 0.05, (before, after)
+    assert json.loads(tgt[api.MAP_KEY])["hints"] == ["fmaps:arm.L", "fmaps:arm.R", "fmaps:head"]
+    assert api.select_groups(src) == []  # hint groups are constraints, not weights to transfer
+
+
 def test_limit_and_normalize():
     w = np.array([[0.5, 0.3, 0.1, 0.1], [0.0, 0.0, 0.0, 0.0], [0.2, 0.2, 0.0, 0.6]])
     np.testing.assert_allclose(api.limit_and_normalize(w, 2), [[0.625, 0.375, 0, 0], [0, 0, 0, 0], [0.25, 0, 0, 0.75]])
