@@ -1,4 +1,4 @@
-"""Headless actions on Blender objects: compute a functional map, transfer vertex groups (no operator context)."""
+"""Headless actions on Blender objects: compute and store a map, transfer vertex groups, coordinates, segments."""
 
 from __future__ import annotations
 
