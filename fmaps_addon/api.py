@@ -49,6 +49,16 @@ def hint_regions(source, target):
     return names, [(ws[:, j], wt[:, j]) for j in range(len(names))]
 
 
+def _hint_key(names, regions):
+    import hashlib
+
+    h = hashlib.sha1(json.dumps(names).encode())
+    for a, b in regions:
+        h.update(np.packbits(a).tobytes())
+        h.update(np.packbits(b).tobytes())
+    return h.hexdigest()[:16]
+
+
 def compute_map(source, target, *, k: int = 100, orientation: str = "preserving"):
     """Functional map source -> target, stored on the target (custom data + INT point attribute).
 
@@ -71,6 +81,7 @@ def compute_map(source, target, *, k: int = 100, orientation: str = "preserving"
         "version": fc.__version__,
         "chosen": result.info.get("chosen", ""),
         "hints": hints,
+        "hint_key": _hint_key(hints, regions),
         "seconds": time.perf_counter() - t,
     }
     target[MAP_KEY] = json.dumps(record)
@@ -79,14 +90,16 @@ def compute_map(source, target, *, k: int = 100, orientation: str = "preserving"
 
 
 def stored_point_map(source, target):
-    """The stored target_to_source map if it was made from this source and both geometries are unchanged."""
+    """The stored target_to_source map if it was made from this source, with both geometries and the hint
+    groups unchanged; None otherwise."""
     raw = target.get(MAP_KEY)
     if raw is None or POINT_MAP_ATTRIBUTE not in target.data.attributes:
         return None
     record = json.loads(raw)
     src, tgt = _as_core_mesh(source), _as_core_mesh(target)
     if (record.get("source") != source.name or record.get("source_geometry") != _geometry_key(src)
-            or record.get("target_geometry") != _geometry_key(tgt)):
+            or record.get("target_geometry") != _geometry_key(tgt)
+            or record.get("hint_key") != _hint_key(*hint_regions(source, target))):
         return None
     T = np.empty(len(target.data.vertices), dtype=np.int32)
     target.data.attributes[POINT_MAP_ATTRIBUTE].data.foreach_get("value", T)

@@ -165,6 +165,9 @@ def test_hint_groups_steer_the_map():
     assert before > 0.2 and after < 0.05, (before, after)
     assert json.loads(tgt[api.MAP_KEY])["hints"] == ["fmaps:arm.L", "fmaps:arm.R", "fmaps:head"]
     assert api.select_groups(src) == []  # hint groups are constraints, not weights to transfer
+    assert api.stored_point_map(src, tgt) is not None
+    tgt.vertex_groups["fmaps:head"].add([0], 1.0, "REPLACE")  # a changed hint makes the stored map stale
+    assert api.stored_point_map(src, tgt) is None
 
 
 def test_limit_and_normalize():
