@@ -66,6 +66,15 @@ def _select(active, *others):
     bpy.context.view_layer.objects.active = active
 
 
+def _attribute(obj, name, data_type, field, width=1):
+    """Values of a POINT attribute of the given type, read in bulk."""
+    attr = obj.data.attributes[name]
+    assert attr.data_type == data_type and attr.domain == "POINT"
+    out = np.empty(len(obj.data.vertices) * width, dtype=np.int32 if data_type == "INT" else np.float32)
+    attr.data.foreach_get(field, out)
+    return out.reshape(-1, width) if width > 1 else out
+
+
 def _target_weights(obj, name):
     out = np.zeros(len(obj.data.vertices))
     gi = obj.vertex_groups[name].index
@@ -134,11 +143,7 @@ def test_transfer_segmentation_from_vertex_groups(scene):
     src, tgt = scene["src"], scene["tgt"]
     labels = {}
     for obj in (src, tgt):
-        attr = obj.data.attributes[api.SEGMENT_ATTRIBUTE]
-        assert attr.data_type == "INT" and attr.domain == "POINT"
-        lab = np.empty(len(obj.data.vertices), dtype=np.int32)
-        attr.data.foreach_get("value", lab)
-        labels[obj.name] = lab
+        labels[obj.name] = _attribute(obj, api.SEGMENT_ATTRIBUTE, "INT", "value")
         assert obj.data.attributes[api.SEGMENT_COLOR_ATTRIBUTE].data_type == "FLOAT_COLOR"
     # Segments of the source pulled back by the true map agree with the transferred ones almost everywhere.
     want = labels[src.name][scene["truth"]]
@@ -182,11 +187,7 @@ def test_transfer_coordinates_through_C_only(scene):
     src, tgt = scene["src"], scene["tgt"]
     cols = {}
     for obj in (src, tgt):
-        attr = obj.data.attributes[api.COORDINATES_ATTRIBUTE]
-        assert attr.data_type == "FLOAT_COLOR" and attr.domain == "POINT"
-        rgba = np.empty(len(obj.data.vertices) * 4, dtype=np.float32)
-        attr.data.foreach_get("color", rgba)
-        cols[obj.name] = rgba.reshape(-1, 4)[:, :3]
+        cols[obj.name] = _attribute(obj, api.COORDINATES_ATTRIBUTE, "FLOAT_COLOR", "color", width=4)[:, :3]
     # The target's colours are the source's pulled back by the true map, up to the smoothing of C.
     want = cols[src.name][scene["truth"]]
     assert np.mean(np.abs(cols[tgt.name] - want)) < 0.05

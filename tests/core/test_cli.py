@@ -370,23 +370,29 @@ def test_failed_run_leaves_existing_outputs_untouched(failure, pair, tmp_path):
     assert _files(tmp_path) == sorted(["m.npz", "t2s.txt", inputs])  # no temporary files either
 
 
-def test_interrupt_writes_nothing(pair, tmp_path, monkeypatch):
-    match_module = importlib.import_module("fmaps_core.match")  # the package's 'match' is the function
+def _interrupted_run(monkeypatch, tmp_path, module, name, extra):
+    """Run the CLI with ``module.name`` raising KeyboardInterrupt; returns (rc, stderr, output folder)."""
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(match_module, "match", interrupted)
+    # importlib: the package's 'match' attribute is the function, not the module
+    monkeypatch.setattr(importlib.import_module(module), name, interrupted)
     outdir = tmp_path / "out"
     outdir.mkdir()
-    rc, _, stderr = _run(["match", pair["source"], pair["target"], "--out", outdir / "m.npz",
-                          "--point-map", outdir / "t2s.txt"])
+    rc, _, stderr = _run(["match", *extra[:2], "--out", outdir / "m.npz", *extra[2:]])
+    return rc, stderr, outdir
+
+
+def test_interrupt_writes_nothing(pair, tmp_path, monkeypatch):
+    rc, stderr, outdir = _interrupted_run(monkeypatch, tmp_path, "fmaps_core.match", "match",
+                                          [pair["source"], pair["target"], "--point-map", tmp_path / "out" / "t2s.txt"])
     assert rc == 130
     assert stderr.strip() == "fmaps: interrupted; nothing written"
     assert _files(outdir) == []
 
 
-# ---------------------------------------------------------------------------------------------- known defects
+# ------------------------------------------------------------------------------ formerly known defects (fixed)
 @pytest.fixture()
 def canned_match(base_run, monkeypatch):
     """Replace the pipeline by the base run's result, for failures that happen after matching."""
@@ -464,16 +470,8 @@ def test_cache_dir_naming_a_file_fails_cleanly(pair, tmp_path):
 
 
 def test_interrupt_after_writing_does_not_claim_nothing_written(pair, tmp_path, canned_match, monkeypatch):
-    evaluate_module = importlib.import_module("fmaps_core.evaluate")
-
-    def interrupted(*args, **kwargs):
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(evaluate_module, "geodesic_errors", interrupted)
-    outdir = tmp_path / "out"
-    outdir.mkdir()
-    rc, _, stderr = _run(["match", pair["source"], pair["target"], "--out", outdir / "m.npz",
-                          "--truth", pair["truth"]])
+    rc, stderr, outdir = _interrupted_run(monkeypatch, tmp_path, "fmaps_core.evaluate", "geodesic_errors",
+                                          [pair["source"], pair["target"], "--truth", pair["truth"]])
     assert rc == 130
     # Either nothing is written, or the message does not say so.
     assert _files(outdir) == [] or "nothing written" not in stderr
