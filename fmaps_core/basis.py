@@ -13,6 +13,7 @@ from .errors import BasisError, MapError, OptionError
 from .clean import operator_surface
 from .laplacian import laplacian
 from .mesh import Mesh
+from .parallel import fork_map
 
 __all__ = ["Basis", "compute_basis", "compute_bases"]
 
@@ -218,27 +219,6 @@ def compute_basis(
 def _basis_job(args):
     mesh, k, kwargs = args
     return compute_basis(mesh, k, **kwargs)
-
-
-def fork_map(fn, items, n_jobs: int = 1) -> list:
-    """``[fn(x) for x in items]``, with ``n_jobs`` > 1 in forked worker processes (``fn`` module-level).
-
-    The eigensolver is single-threaded Python around ARPACK, so two meshes on two cores take the time
-    of one. Forking is used only where the platform has it (not on Windows); elsewhere, and with
-    ``n_jobs=1`` (the default, safe inside Blender), the items are done one after the other.
-    """
-    import multiprocessing as mp
-
-    items = list(items)
-    if n_jobs <= 1 or len(items) < 2 or "fork" not in mp.get_all_start_methods():
-        return [fn(x) for x in items]
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(max_workers=min(n_jobs, len(items)) - 1 or 1, mp_context=mp.get_context("fork")) as pool:
-        # The last item is done here while the workers take the others.
-        futures = [pool.submit(fn, x) for x in items[:-1]]
-        last = fn(items[-1])
-        return [f.result() for f in futures] + [last]
 
 
 def compute_bases(meshes, k: int = 100, *, n_jobs: int = 1, **kwargs) -> list:

@@ -7,6 +7,7 @@ import numpy as np
 from .basis import Basis
 from .errors import OptionError
 from .geometry import face_normals
+from .grid import radius_pairs
 from .operators import orientation_sign
 
 __all__ = ["hks", "wks", "landmark_functions", "region_functions", "normalize_functions", "height_functions",
@@ -101,9 +102,9 @@ def vertex_normals(vertices, faces, face_geometry=None) -> np.ndarray:
     ``face_geometry``: the (normals, areas) of :func:`geometry.face_normals`, when already at hand.
     """
     n, area = face_normals(vertices, faces) if face_geometry is None else face_geometry
-    vn = np.zeros((len(vertices), 3))
-    for c in range(3):
-        np.add.at(vn, faces[:, c], n * area[:, None])
+    weighted = np.tile(n * area[:, None], (3, 1))  # each face's weighted normal, once per corner
+    corners = np.asarray(faces).T.ravel()
+    vn = np.stack([np.bincount(corners, weighted[:, a], len(vertices)) for a in range(3)], axis=1)
     vn *= orientation_sign(vertices, faces)
     norm = np.linalg.norm(vn, axis=1, keepdims=True)
     return np.where(norm > 0, vn / np.where(norm > 0, norm, 1.0), 0.0)
@@ -121,8 +122,6 @@ def height_functions(vertices, faces, basis: Basis, radii=(0.04, 0.08, 0.16), n_
     not count), then fitted in the first ``k`` eigenfunctions of ``basis`` by least squares, which
     gives every vertex a smooth value at a cost independent of the mesh size.
     """
-    from scipy.spatial import cKDTree
-
     v = np.asarray(vertices, float)
     mass = basis.mass
     face_geometry = face_normals(v, faces)
@@ -134,8 +133,8 @@ def height_functions(vertices, faces, basis: Basis, radii=(0.04, 0.08, 0.16), n_
     probes = np.sort(rng.choice(live, size=min(n_probes, len(live)), replace=False))
     # All (query, probe) pairs within the largest radius at once; the smaller balls are subsets.
     radii = sorted(float(r) for r in radii)
-    pairs = cKDTree(x[queries]).sparse_distance_matrix(cKDTree(x[probes]), radii[-1], output_type="ndarray")
-    rows, cols, dist = pairs["i"], probes[pairs["j"]], pairs["v"]
+    rows, cols, dist = radius_pairs(x[queries], x[probes], radii[-1])
+    cols = probes[cols]
     at = queries[rows]
     keep = np.einsum("ij,ij->i", normals[at], normals[cols]) > 0
     rows, cols, dist, at = rows[keep], cols[keep], dist[keep], at[keep]

@@ -7,7 +7,8 @@ import time
 
 import numpy as np
 
-from .basis import Basis, compute_basis, fork_map
+from .basis import Basis, compute_basis
+from .parallel import fork_map
 from .descriptors import height_functions, hks, landmark_functions, normalize_functions, region_functions, wks
 from .errors import MapError, OptionError
 from .fmap import FunctionalMap
@@ -235,9 +236,40 @@ def _side_job(args):
     H = normalize_functions(hks(basis, 10)[:, 4:], basis.mass)
     return basis, {
         "D": D, "n_plain": n_plain, "A": basis.project(D, k_top), "dcomm": multiplication_operators(basis, D, k_top),
-        "ops": orientation_operators(mesh.vertices, mesh.faces, basis, np.hstack([D, H]), k_orient, normalize=False),
+        # The descriptors' operators serve the solve, at most k_top; the smooth ones the score, at k_orient.
+        "ops": orientation_operators(mesh.vertices, mesh.faces, basis, np.hstack([D, H]),
+                                     [k_top] * D.shape[1] + [k_orient] * H.shape[1], normalize=False),
         "seconds_basis": seconds_basis,
     }
+
+
+_SELECT_CONTEXTS = {}  # match's candidate-scoring inputs, by key, for _score_candidates (forked workers inherit it)
+
+
+def _score_candidates(args):
+    """Refine each start cheaply and score it: descriptor fit, orientation residual, patch rigidity."""
+    key, starts = args
+    ctx = _SELECT_CONTEXTS[key]
+    bs, bt, ss, st, k_select = ctx["bs"], ctx["bt"], ctx["ss"], ctx["st"], ctx["k_select"]
+    out = []
+    for label, C0 in starts:
+        # Cheap ZoomOut to k_select in steps of 2: a point map sharp enough to show wrong patches.
+        C = zoomout(C0, bs, bt, k_final=k_select, step=2, n_samples=500, point_map=False)
+        # Descriptor preservation of the candidate's point map, on vertex samples.
+        T_sub = nearest_neighbors(bt.evecs[st, :k_select], bs.evecs[ss, :k_select] @ C.T)
+        fit = float(np.sum(bt.mass[st, None] * ctx["col_w"] * (ctx["Dt"][st] - ctx["Ds"][ss][T_sub]) ** 2)
+                    / bt.mass[st].sum())
+        ko = ctx["k_orient"]
+        ori = _orientation_residual(C[:ko, :ko], ctx["score_s"], ctx["score_t"])
+        cand = {"start": label, "C0": C0, "C": C, "descriptor_fit": fit, "orientation_residual": ori}
+        if ctx["patches"] is not None:
+            # Median over patches: a front/back mix-up misplaces most patches a little (and a mirror
+            # all of them), a good map with a few wrong spots only those.
+            residuals = ctx["patches"](ctx["xs"][T_sub], handedness=int(ctx["wanted"]))
+            residuals = residuals[np.isfinite(residuals)]
+            cand["patch_rigidity"] = float(np.median(residuals)) if residuals.size else 0.0
+        out.append(cand)
+    return out
 
 
 def _landmark_pairs(landmarks, n_source, n_target):
@@ -468,22 +500,19 @@ def match(
         xs = (src.vertices[ss] - src.vertices[ss].mean(axis=0)) / np.sqrt(max(src.area, 1e-300))
         xt = (tgt.vertices[st] - tgt.vertices[st].mean(axis=0)) / np.sqrt(max(tgt.area, 1e-300))
         patches = PatchRigidity(xt, rigid_radius, centers=np.arange(0, len(st), 3))  # a third as centres
-    candidates = []
-    for label, C0 in starts:
-        # Cheap ZoomOut to k_select in steps of 2: a point map sharp enough to show wrong patches.
-        C = zoomout(C0, bs, bt, k_final=k_select, step=2, n_samples=500, point_map=False)
-        # Descriptor preservation of the candidate's point map, on vertex samples.
-        T_sub = nearest_neighbors(bt.evecs[st, :k_select], bs.evecs[ss, :k_select] @ C.T)
-        fit = float(np.sum(bt.mass[st, None] * col_w * (Dt[st] - Ds[ss][T_sub]) ** 2) / bt.mass[st].sum())
-        ori = _orientation_residual(C[:k_orient, :k_orient], score_s, score_t)
-        cand = {"start": label, "C0": C0, "C": C, "descriptor_fit": fit, "orientation_residual": ori}
-        if w_rigid:
-            # Median over patches: a front/back mix-up misplaces most patches a little (and a mirror
-            # all of them), a good map with a few wrong spots only those.
-            residuals = patches(xs[T_sub], handedness=int(wanted))
-            residuals = residuals[np.isfinite(residuals)]
-            cand["patch_rigidity"] = float(np.median(residuals)) if residuals.size else 0.0
-        candidates.append(cand)
+    context = dict(bs=bs, bt=bt, ss=ss, st=st, Ds=Ds, Dt=Dt, col_w=col_w, k_select=k_select, k_orient=k_orient,
+                   score_s=score_s, score_t=score_t, wanted=wanted,
+                   xs=xs if w_rigid else None, patches=patches if w_rigid else None)
+    # The candidates are independent: with n_jobs=2 each half is scored in its own process. Forked
+    # workers see the context as it is at the fork, so only the starts travel.
+    key = id(context)
+    _SELECT_CONTEXTS[key] = context
+    try:
+        half = (len(starts) + 1) // 2
+        chunks = [starts[:half], starts[half:]] if n_jobs > 1 and len(starts) > 1 else [starts]
+        candidates = [c for chunk in fork_map(_score_candidates, [(key, chunk) for chunk in chunks], n_jobs) for c in chunk]
+    finally:
+        del _SELECT_CONTEXTS[key]
     best_fit = min(c["descriptor_fit"] for c in candidates)
     for c in candidates:
         ori = c["orientation_residual"]

@@ -10,6 +10,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .errors import MeshError
+from .grid import close_pairs
 
 __all__ = ["Mesh", "triangulate", "weld_duplicates"]
 
@@ -19,12 +20,10 @@ WELD_TOLERANCE = 1e-9  # relative to the largest extent of the mesh
 
 def weld_duplicates(vertices, tolerance: float = WELD_TOLERANCE) -> np.ndarray:
     """Representative per vertex: the lowest index among the vertices at the same position (within tolerance)."""
-    from scipy.spatial import cKDTree  # imported here: it adds 50 ms to every start-up
-
     v = np.asarray(vertices, float)
     n = len(v)
     extent = float(np.ptp(v, axis=0).max()) if n else 0.0
-    pairs = cKDTree(v).query_pairs(max(tolerance * extent, 0.0), output_type="ndarray") if n > 1 else np.zeros((0, 2), int)
+    pairs = close_pairs(v, max(tolerance * extent, 0.0)) if n > 1 else np.zeros((0, 2), int)
     if len(pairs) == 0:
         return np.arange(n)
     graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))

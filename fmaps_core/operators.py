@@ -26,15 +26,20 @@ def orientation_sign(vertices, faces) -> float:
     return 1.0 if vol >= 0 else -1.0
 
 
-def orientation_operators(vertices, faces, basis: Basis, functions, k: int, normalize: bool = True) -> np.ndarray:
+def orientation_operators(vertices, faces, basis: Basis, functions, k, normalize: bool = True) -> np.ndarray:
     """(d, k, k) orientation-aware operators of Ren et al. 2018, one per descriptor f.
 
     O_f(g) = <N x grad f, grad g>: the derivative of g along the rotated gradient of f. A reflection
     reverses N and so negates O_f, which lets the energy tell a map from its mirror image. Face
-    normals are made outward first, so the term means the same on meshes wound either way.
+    normals are made outward first, so the term means the same on meshes wound either way. ``k`` may
+    also give one size per function: operator d is then computed in the first k[d] eigenfunctions
+    only (zero beyond), for callers that use only that block.
     """
     vertices = np.asarray(vertices, float)
     faces = np.asarray(faces, np.int64)
+    f = np.asarray(functions, float)
+    sizes = np.broadcast_to(np.asarray(k, dtype=np.int64), (f.shape[1],))
+    k = int(sizes.max()) if len(sizes) else int(np.max(k))
     normals, areas = face_normals(vertices, faces)
     normals = normals * orientation_sign(vertices, faces)
     G = gradient_matrix(vertices, faces)
@@ -42,17 +47,16 @@ def orientation_operators(vertices, faces, basis: Basis, functions, k: int, norm
     phi = basis.evecs[:, :k]
     grad_phi = (G @ phi).reshape(3, m, k)
     avg_phi = face_average_matrix(len(vertices), faces) @ phi  # (m, k)
-    f = np.asarray(functions, float)
     grad_f = (G @ f).reshape(3, m, -1).transpose(1, 2, 0)  # (m, d, 3)
     norm = np.linalg.norm(grad_f, axis=2, keepdims=True)
     grad_f = np.where(norm > 0, grad_f / np.where(norm > 0, norm, 1.0), 0.0)
     rot = np.cross(normals[:, None, :], grad_f)  # (m, d, 3)
     weighted_avg = avg_phi * areas[:, None]
-    ops = np.empty((f.shape[1], k, k))
-    for d in range(f.shape[1]):
+    ops = np.zeros((f.shape[1], k, k))
+    for d, kd in enumerate(sizes):
         # W[t, j] = <rot_f(t), grad phi_j(t)>;  O_d = avg_phi^T diag(area) W
-        W = sum(rot[:, d, c, None] * grad_phi[c] for c in range(3))
-        ops[d] = weighted_avg.T @ W
+        W = sum(rot[:, d, c, None] * grad_phi[c, :, :kd] for c in range(3))
+        ops[d, :kd, :kd] = weighted_avg[:, :kd].T @ W
     return normalize_operators(ops) if normalize else ops
 
 

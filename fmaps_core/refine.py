@@ -95,8 +95,8 @@ def zoomout(
     20 x 20 map this lowers the final error from 3.1 to 2.0 and avoids the collapse of one-sided
     updates. ``n_samples`` vertices per mesh (fixed random subset, as in Fast ZoomOut) are used
     inside the loop; the final point map covers all vertices.
-    Returns (C, target_to_source), or C alone with ``point_map=False``; ``n_threads`` for the final
-    point map.
+    Returns (C, target_to_source), or C alone with ``point_map=False``; ``n_threads`` for the
+    nearest-neighbour searches (the same result with any number).
     """
     C = np.asarray(C, float)
     if C.shape[0] != C.shape[1]:
@@ -116,11 +116,11 @@ def zoomout(
     for k in sizes:
         kc = C.shape[0]
         # target -> source: Phi_t[i] against source deltas mapped by C (§6.1).
-        T_ts = nearest_neighbors(phi_t[:, :kc], phi_s[:, :kc] @ C.T, method)
+        T_ts = nearest_neighbors(phi_t[:, :kc], phi_s[:, :kc] @ C.T, method, n_threads)
         C_new = ls_t.solve(phi_s[T_ts, :k], k)
         if bidirectional:
             # source -> target with C^T as the inverse map; its functional map is transposed back.
-            T_st = nearest_neighbors(phi_s[:, :kc], phi_t[:, :kc] @ C, method)
+            T_st = nearest_neighbors(phi_s[:, :kc], phi_t[:, :kc] @ C, method, n_threads)
             C_new = 0.5 * (C_new + ls_s.solve(phi_t[T_st, :k], k).T)
         C = C_new
     if not point_map:

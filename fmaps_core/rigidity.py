@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import OptionError
+from .grid import radius_pairs
 
 __all__ = ["PatchRigidity", "patch_rigidity"]
 
@@ -34,12 +35,9 @@ class PatchRigidity:
             raise OptionError(f"patch rigidity needs (m, 3) points, got shape {p.shape}.")
         if not radius > 0:
             raise OptionError(f"patch radius must be positive, got {radius}.")
-        from scipy.spatial import cKDTree
-
         centers = np.arange(len(p)) if centers is None else np.asarray(centers, dtype=np.int64)
-        hoods = cKDTree(p).query_ball_point(p[centers], radius) if len(centers) else []
-        self.n = np.array([len(h) for h in hoods], dtype=np.int64)
-        self.cols = np.concatenate([np.asarray(h, dtype=np.int64) for h in hoods]) if len(hoods) else np.zeros(0, np.int64)
+        rows, self.cols, _ = radius_pairs(p[centers], p, radius)  # rows ascending: patch by patch
+        self.n = np.bincount(rows, minlength=len(centers)).astype(np.int64)
         self.starts = np.concatenate([[0], np.cumsum(self.n)[:-1]]).astype(np.int64)
         self.radius = float(radius)
         self.n_points = len(p)

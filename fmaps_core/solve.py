@@ -50,7 +50,8 @@ def _commutator_normal(Ps, Pt):
     ks, kt = Ps.shape[1], Pt.shape[1]
     n = ks * kt
     H = np.kron(np.einsum("fij,fkj->ik", Ps, Ps), np.eye(kt)) + np.kron(np.eye(ks), np.einsum("fji,fjk->ik", Pt, Pt))
-    cross = np.einsum("fjl,fim->jilm", Ps, Pt).reshape(n, n)  # sum_f P_s[j,l] P_t[i,m] at (j*kt+i, l*kt+m)
+    # sum_f P_s[j,l] P_t[i,m] at (j*kt+i, l*kt+m): one matrix product over f, then the axes reordered.
+    cross = (Ps.reshape(len(Ps), -1).T @ Pt.reshape(len(Pt), -1)).reshape(ks, ks, kt, kt).transpose(0, 2, 1, 3).reshape(n, n)
     return H - cross - cross.T
 
 

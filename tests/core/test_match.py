@@ -163,3 +163,12 @@ def test_bad_descriptor_and_basis(bilateral_pair, bilateral_bases, asym):
         match(42, bilateral_pair.target)
     with pytest.raises(fc.MeshError):
         match("no/such/file.obj", bilateral_pair.target)
+
+
+def test_two_processes_give_the_serial_result(bilateral_pair, default):
+    """n_jobs=2 spreads bases and candidate scoring over processes; the map must not change."""
+    two = match(bilateral_pair.source, bilateral_pair.target, **OPTS, n_jobs=2)
+    one = match(bilateral_pair.source, bilateral_pair.target, **OPTS, n_jobs=1)
+    np.testing.assert_allclose(two.C, one.C, atol=1e-10)
+    np.testing.assert_array_equal(two.target_to_source, one.target_to_source)
+    assert [c["start"] for c in two.info["candidates"]] == [c["start"] for c in one.info["candidates"]]

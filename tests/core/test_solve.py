@@ -73,3 +73,13 @@ def test_heights_ignore_rigid_motion_scale_and_winding(asym, asym_basis):
     np.testing.assert_allclose(H2, H, atol=1e-6 * np.abs(H).max())
     # ... and they are not constant: they describe the shape.
     assert np.all(H.std(axis=0) > 0.1 * np.abs(H).mean(axis=0))
+
+
+def test_commutator_normal_equals_its_kronecker_form():
+    # sum_f K_f^T K_f with K_f = P_s^T kron I - I kron P_t, here for a rectangular map (k_t != k_s).
+    from fmaps_core.solve import _commutator_normal
+
+    rng = np.random.default_rng(5)
+    Ps, Pt = rng.normal(size=(4, 3, 3)), rng.normal(size=(4, 5, 5))
+    K = [np.kron(p.T, np.eye(5)) - np.kron(np.eye(3), t) for p, t in zip(Ps, Pt)]
+    np.testing.assert_allclose(_commutator_normal(Ps, Pt), sum(k.T @ k for k in K), atol=1e-12)

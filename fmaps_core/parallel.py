@@ -1,0 +1,102 @@
+"""Independent jobs on the machine's cores: forked worker processes, no threads, no pickled inputs.
+
+The eigensolver is single-threaded Python around ARPACK, so the two meshes of a match on two cores
+take the time of one. Each worker is a plain ``os.fork`` of the caller: it sees the caller's memory
+as it is at the fork (inputs travel for free) and sends back only its pickled results. No helper
+thread is started, so nothing is forked while another thread holds a lock (which is what Python
+3.12+ warns about for process pools with fork).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+
+__all__ = ["fork_map"]
+
+
+def _can_fork() -> bool:
+    import multiprocessing as mp
+
+    return hasattr(os, "fork") and "fork" in mp.get_all_start_methods()
+
+
+def _read_all(fd) -> bytes:
+    chunks = []
+    while True:
+        chunk = os.read(fd, 1 << 20)
+        if not chunk:
+            return b"".join(chunks)
+        chunks.append(chunk)
+
+
+def fork_map(fn, items, n_jobs: int = 1) -> list:
+    """``[fn(x) for x in items]``, with ``n_jobs`` > 1 spread over forked processes.
+
+    The items are dealt round-robin into ``n_jobs`` groups; this process does the first group while
+    one forked child does each other. An exception in a child is raised here. Where the platform
+    cannot fork (Windows), and with ``n_jobs=1`` (the default, safe inside Blender), the items are
+    done one after the other. BLAS runs single-threaded meanwhile (restored after): processes that
+    each spin BLAS threads on shared cores slow each other down.
+    """
+    items = list(items)
+    n_groups = min(int(n_jobs), len(items))
+    if n_groups <= 1 or not _can_fork():
+        return [fn(x) for x in items]
+    from ._blas import blas_threads
+
+    groups = [list(range(g, len(items), n_groups)) for g in range(n_groups)]
+    children = []  # (pid, read end, indices)
+    results = [None] * len(items)
+    with blas_threads(1):
+        try:
+            for indices in groups[1:]:
+                r, w = os.pipe()
+                pid = os.fork()
+                if pid == 0:  # the child: compute, send, and leave without running the parent's exit code
+                    os.close(r)
+                    status = 0
+                    try:
+                        try:
+                            payload = (True, [fn(items[i]) for i in indices])
+                        except BaseException as exc:  # sent to the parent, which raises it
+                            payload = (False, exc)
+                        data = pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
+                        view = memoryview(data)
+                        while view:
+                            view = view[os.write(w, view):]
+                    except BaseException:
+                        status = 1
+                    finally:
+                        os._exit(status)
+                os.close(w)
+                children.append((pid, r, indices))
+            for i in groups[0]:
+                results[i] = fn(items[i])
+            error = None
+            while children:
+                pid, r, indices = children.pop(0)
+                data = _read_all(r)
+                os.close(r)
+                _, status = os.waitpid(pid, 0)
+                if not data:
+                    error = error or RuntimeError(f"a worker process ended without a result (status {status}).")
+                    continue
+                ok, value = pickle.loads(data)
+                if not ok:
+                    error = error or value
+                    continue
+                for i, v in zip(indices, value):
+                    results[i] = v
+            if error is not None:
+                raise error
+        finally:
+            for pid, r, _ in children:  # only left when this process failed first: stop the others
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                    os.waitpid(pid, 0)
+                except OSError:
+                    pass
+                os.close(r)
+    return results

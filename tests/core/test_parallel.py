@@ -1,0 +1,51 @@
+"""fork_map: the serial result from forked workers, errors raised in the caller, no process left."""
+
+import os
+
+import pytest
+
+from fmaps_core.errors import OptionError
+from fmaps_core.parallel import fork_map
+
+
+def children():
+    """Pids of this process's children, running or ended but not reaped (Linux /proc)."""
+    out = set()
+    for name in os.listdir("/proc"):
+        try:
+            with open(f"/proc/{name}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == os.getpid():  # zombies too: a worker not reaped is a leak
+            out.add(int(name))
+    return out
+
+
+def square_and_pid(x):
+    return x * x, os.getpid()
+
+
+def fail_on_three(x):
+    if x == 3:
+        raise OptionError(f"bad item {x}")
+    return x
+
+
+@pytest.mark.parametrize("n_jobs", [1, 2, 3, 8])
+def test_results_in_order_and_spread_over_processes(n_jobs):
+    out = fork_map(square_and_pid, range(7), n_jobs)
+    assert [v for v, _ in out] == [x * x for x in range(7)]
+    assert len({pid for _, pid in out}) == min(n_jobs, 7)
+    assert out[0][1] == os.getpid()  # the first group runs in the caller
+
+
+@pytest.mark.parametrize("n_jobs", [1, 2])
+def test_an_error_in_any_process_is_raised_here(n_jobs):
+    # item 3 falls to a worker with n_jobs=2 (items 1, 3, 5) and to the caller with n_jobs=1
+    before = children()
+    with pytest.raises(OptionError, match="bad item 3"):
+        fork_map(fail_on_three, range(6), n_jobs)
+    with pytest.raises(OptionError, match="bad item 3"):
+        fork_map(fail_on_three, [3, 1], 2)  # in the caller, while a worker runs
+    assert children() <= before  # every worker was reaped
