@@ -62,17 +62,24 @@ def run_pyfm(python, source, target, out):
 
 
 def whole_process(source, target, repeats):
-    """Wall time and peak RSS of the whole `fmaps match` process (imports included)."""
+    """Wall time and peak RSS of the whole `fmaps match` process (imports included), median of ``repeats``.
+
+    As an installed package runs: with its bytecode compiled (PYTHONDONTWRITEBYTECODE, set on some
+    machines, would make every run compile fmaps_core again, 0.04 s) and after one untimed run that
+    writes it and warms the file cache.
+    """
+    env = {key: value for key, value in os.environ.items() if key != "PYTHONDONTWRITEBYTECODE"}
     times, peaks = [], []
     out = os.path.join("/tmp", f"fmaps_bench_{os.getpid()}.npz")
-    for _ in range(repeats):
+    for i in range(repeats + 1):
         t = time.perf_counter()
         p = subprocess.run(["/usr/bin/time", "-f", "%M", sys.executable, "-m", "fmaps_core", "match", source, target,
-                            "--out", out], capture_output=True, text=True)
-        times.append(time.perf_counter() - t)
+                            "--out", out], capture_output=True, text=True, env=env)
         if p.returncode != 0:
             raise RuntimeError(p.stderr)
-        peaks.append(int(p.stderr.strip().splitlines()[-1]) / 1024)
+        if i:
+            times.append(time.perf_counter() - t)
+            peaks.append(int(p.stderr.strip().splitlines()[-1]) / 1024)
     return float(np.median(times)), float(max(peaks))
 
 

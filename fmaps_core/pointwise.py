@@ -33,6 +33,7 @@ def nearest_neighbors(queries, points, method: str = "auto", n_threads: int = 1)
         raise MapError(f"nearest-neighbour method must be 'auto', 'brute' or 'kdtree', got {method!r}.")
     Yf = Y.astype(np.float32)
     y2 = np.einsum("ij,ij->i", Yf, Yf)
+    Yf *= -2.0  # exact (a power of two), and one pass over the distances fewer
     out = np.empty(len(X), dtype=np.int64)
     block = max(1, _BLOCK_ELEMENTS // max(len(Y), 1))
     if n_threads > 1 and len(X) > 256:
@@ -41,7 +42,6 @@ def nearest_neighbors(queries, points, method: str = "auto", n_threads: int = 1)
     def run(s):
         # |x - y|^2 = |x|^2 - 2 x.y + |y|^2; |x|^2 is constant per row and drops out of the argmin.
         d = X[s : s + block].astype(np.float32) @ Yf.T
-        d *= -2.0
         d += y2
         out[s : s + block] = np.argmin(d, axis=1)
 
