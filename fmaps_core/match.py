@@ -18,6 +18,7 @@ from .operators import multiplication_operators, normalize_operators, orientatio
 from .proxy import match_proxy
 from .pointwise import nearest_neighbors, pointwise_from_fmap
 from .refine import icp, zoomout
+from .align import rigid_alignments
 from .rigidity import PatchRigidity
 from .solve import solve_energy
 
@@ -332,6 +333,8 @@ def match(
     w_pin: float = 3.0,
     k_select: int = 50,
     w_rigid: float = 5.0,
+    rigid_starts: int = 2,
+    w_coords: float = 3.0,
     w_orient_select: float = 0.5,
     rigid_radius: float = 0.2,
     refine: str = "zoomout",
@@ -358,7 +361,10 @@ def match(
     orientation ["preserving"]: "preserving" keeps left and right, "reversing" asks for the mirror map,
     "any" drops the orientation criteria; sign_modes [6] and sign_candidates [8]: coarse sign-flip
     candidates over the first eigenfunctions (0 to skip), each solved with those eigenfunctions pinned
-    by weight w_pin [3] (0: the bare sign-flip diagonal); extrinsic [True] adds local surface heights
+    by weight w_pin [3] (0: the bare sign-flip diagonal); rigid_starts [2]: starts from the best rigid
+    alignments of the two shapes (align.py), the aligned coordinates solved with the descriptors at
+    weight w_coords [3] (rigid_starts=0 skips them; they fix FAUST 001 -> 019, where every spectral
+    start is turned front to back); extrinsic [True] adds local surface heights
     (rigid- and scale-invariant integral invariants) to the descriptors, which tell a body's front from
     its back where the intrinsic spectrum cannot; k_select [50] size at which candidates are
     compared; in that comparison w_orient_select [0.5] weighs the orientation residual and w_rigid [5]
@@ -453,42 +459,55 @@ def match(
     orient = {}  # k -> the descriptor orientation operators in the first k eigenfunctions, normalised
     for ki in k_inits:  # k_top is the largest
         orient[ki] = (normalize_operators(ops_s[:nd, :ki, :ki]), normalize_operators(ops_t[:nd, :ki, :ki]))
+
+    def solve(A_, B_, ki, sign):
+        """The energy with constraint functions A_ -> B_ (rows: the first ki eigenfunctions)."""
+        return solve_energy(
+            A_, B_, bs.evals[:ki], bt.evals[:ki],
+            dcomm_source=dcomm_s[:, :ki, :ki], dcomm_target=dcomm_t[:, :ki, :ki],
+            orient_source=orient[ki][0], orient_target=orient[ki][1],
+            w_descr=w_descr, w_lap=w_lap, w_dcomm=w_dcomm,
+            w_orient=w_orient if sign != 0 else 0.0, orient_sign=sign if sign != 0 else 1.0,
+        )
+
     for ki in k_inits:
-        orient_s, orient_t = orient[ki]
         for sign in ([1.0, -1.0] if wanted != 0 else [0.0]):
-            C0 = solve_energy(
-                A[:ki], B[:ki], bs.evals[:ki], bt.evals[:ki],
-                dcomm_source=dcomm_s[:, :ki, :ki], dcomm_target=dcomm_t[:, :ki, :ki],
-                orient_source=orient_s, orient_target=orient_t,
-                w_descr=w_descr, w_lap=w_lap, w_dcomm=w_dcomm,
-                w_orient=w_orient if sign != 0 else 0.0, orient_sign=sign if sign != 0 else 1.0,
-            )
-            starts.append((f"energy solve k={ki}" + (f", orientation {sign:+.0f}" if sign else ""), C0))
+            starts.append((f"energy solve k={ki}" + (f", orientation {sign:+.0f}" if sign else ""),
+                           solve(A[:ki], B[:ki], ki, sign)))
     if sign_modes and sign_candidates:
         # Sign-flip starts: the energy solved again with the first eigenfunctions pinned to +-themselves
         # (extra constraint pairs w_pin e_i -> w_pin s_i e_i), so that the descriptors, the extrinsic ones
         # among them, decide the rest of the map instead of the refinement alone: what tells a body's
         # front from its back is beyond the first eigenfunctions.
-        orient_s, orient_t = orient[k_top]
         signs = _sign_candidates(A, B, min(sign_modes, k_top), sign_candidates)
         if w_pin > 0 and signs:
             E = np.zeros((k_top, len(signs[0])))
             E[np.arange(E.shape[1]), np.arange(E.shape[1])] = w_pin
-            signs = solve_energy(
-                np.hstack([A, E]), np.stack([np.hstack([B, E @ D]) for D in signs]),
-                bs.evals[:k_top], bt.evals[:k_top],
-                dcomm_source=dcomm_s, dcomm_target=dcomm_t, orient_source=orient_s, orient_target=orient_t,
-                w_descr=w_descr, w_lap=w_lap, w_dcomm=w_dcomm,
-                w_orient=w_orient if wanted != 0 else 0.0, orient_sign=wanted if wanted != 0 else 1.0,
-            )
+            signs = solve(np.hstack([A, E]), np.stack([np.hstack([B, E @ D]) for D in signs]), k_top, wanted)
         for i, C0 in enumerate(signs):
             starts.append((f"sign-flip start {i}", C0))
-    timings["solve"] = time.perf_counter() - t
-
-    t = time.perf_counter()
     rng = np.random.default_rng(1)
     ss = np.sort(rng.choice(bs.n_vertices, min(bs.n_vertices, 1000), replace=False))
     st = np.sort(rng.choice(bt.n_vertices, min(bt.n_vertices, 1000), replace=False))
+    if rigid_starts:
+        # Extrinsic starts: the best rigid alignments of the two shapes (align.py); the aligned vertex
+        # coordinates join the descriptors as three more corresponding functions, and the energy is
+        # solved again: the rest of the map stays intrinsic, the coordinates pick the side.
+        def coordinates(v, mass):
+            # Centred, and scaled together (not axis by axis, which would depend on how the shape is
+            # turned) to the descriptors' unit norm per function on average.
+            x = v - (mass[:, None] * v).sum(axis=0) / max(mass.sum(), 1e-300)
+            return x / max(np.sqrt((mass * np.sum(x**2, axis=1)).sum() / 3.0), 1e-300)
+
+        xs_u, xt_u = coordinates(src.vertices, bs.mass), coordinates(tgt.vertices, bt.mass)
+        Bc = w_coords * bt.project(xt_u, k_top)
+        for i, (_, R) in enumerate(rigid_alignments(xs_u[ss], xt_u[st], bs.mass[ss], bt.mass[st],
+                                                    handedness=int(wanted), n_keep=rigid_starts)):
+            Ac = w_coords * bs.project(xs_u @ R.T, k_top)
+            starts.append((f"rigid alignment {i}", solve(np.hstack([A, Ac]), np.hstack([B, Bc]), k_top, wanted)))
+    timings["solve"] = time.perf_counter() - t
+
+    t = time.perf_counter()
     # In the score, the user's landmark and region functions weigh as much as all descriptors together:
     # they are what tells the wanted map from a symmetric one.
     n_user = Ds.shape[1] - n_plain
