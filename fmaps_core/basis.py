@@ -112,8 +112,15 @@ def _eigs(L, mass, k, name):
     # D = M^(-1/2), x = D y: ARPACK then needs no M products and M-inner products (10% faster).
     d = 1.0 / np.sqrt(mass)
     D = sp.diags(d)
+    S = (D @ L @ D).tocsc()
     try:
-        w, y = sla.eigsh((D @ L @ D).tocsc(), k=k, sigma=sigma, which="LM", v0=v0, tol=1e-9)
+        # The shift-inverted operator from a symmetric-mode LU (minimum degree on S + S^T, diagonal
+        # pivots): the matrix is symmetric positive definite, and its factors are a third sparser
+        # than with scipy's default column ordering, so each of ARPACK's ~2.5k solves is faster.
+        lu = sla.splu((S - sigma * sp.identity(n, format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A",
+                      diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        OPinv = sla.LinearOperator((n, n), matvec=lu.solve, dtype=float)
+        w, y = sla.eigsh(S, k=k, sigma=sigma, which="LM", v0=v0, tol=1e-9, OPinv=OPinv)
         v = d[:, None] * y
     except (sla.ArpackNoConvergence, sla.ArpackError, RuntimeError) as exc:
         raise BasisError(
