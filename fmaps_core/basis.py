@@ -120,10 +120,7 @@ def _eigs(L, mass, k, name):
         lu = sla.splu((S - sigma * sp.identity(n, format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A",
                       diag_pivot_thresh=0.0, options={"SymmetricMode": True})
         OPinv = sla.LinearOperator((n, n), matvec=lu.solve, dtype=float)
-        # A Krylov space of 1.7 k vectors instead of ARPACK's default 2 k + 1: as few solves and less
-        # reorthogonalisation (5-15% faster for k = 50..150 on 5k-7k vertices).
-        ncv = min(n - 1, max(20, int(1.7 * k) + 1))
-        w, y = sla.eigsh(S, k=k, sigma=sigma, which="LM", v0=v0, tol=1e-9, OPinv=OPinv, ncv=ncv)
+        w, y = sla.eigsh(S, k=k, sigma=sigma, which="LM", v0=v0, tol=1e-9, OPinv=OPinv)
         v = d[:, None] * y
     except (sla.ArpackNoConvergence, sla.ArpackError, RuntimeError) as exc:
         raise BasisError(
