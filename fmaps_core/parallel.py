@@ -12,14 +12,15 @@ from __future__ import annotations
 import os
 import pickle
 import signal
+import sys
 
 __all__ = ["fork_map"]
 
 
 def _can_fork() -> bool:
-    import multiprocessing as mp
-
-    return hasattr(os, "fork") and "fork" in mp.get_all_start_methods()
+    """Linux only: macOS has fork, but its system libraries are not safe to use in a forked child (Python's
+    multiprocessing stopped forking there in 3.8), and Windows has none."""
+    return sys.platform.startswith("linux") and hasattr(os, "fork")
 
 
 def _read_all(fd) -> bytes:
@@ -35,8 +36,8 @@ def fork_map(fn, items, n_jobs: int = 1) -> list:
     """``[fn(x) for x in items]``, with ``n_jobs`` > 1 spread over forked processes.
 
     The items are dealt round-robin into ``n_jobs`` groups; this process does the first group while
-    one forked child does each other. An exception in a child is raised here. Where the platform
-    cannot fork (Windows), and with ``n_jobs=1`` (the default, safe inside Blender), the items are
+    one forked child does each other. An exception in a child is raised here. Off Linux (see
+    :func:`_can_fork`), and with ``n_jobs=1`` (the default, safe inside Blender), the items are
     done one after the other. BLAS runs single-threaded meanwhile (restored after): processes that
     each spin BLAS threads on shared cores slow each other down.
     """

@@ -49,3 +49,12 @@ def test_an_error_in_any_process_is_raised_here(n_jobs):
     with pytest.raises(OptionError, match="bad item 3"):
         fork_map(fail_on_three, [3, 1], 2)  # in the caller, while a worker runs
     assert children() <= before  # every worker was reaped
+
+
+def test_serial_where_forking_is_unsafe(monkeypatch):
+    from fmaps_core import parallel
+
+    monkeypatch.setattr(parallel, "_can_fork", lambda: False)  # macOS, Windows
+    out = fork_map(square_and_pid, range(5), 2)
+    assert [v for v, _ in out] == [x * x for x in range(5)]
+    assert {pid for _, pid in out} == {os.getpid()}
