@@ -375,7 +375,8 @@ def match(
     against 1.63 with 1000 and 2, for 40% more refinement time); laplacian_weights
     ["auto"]: "cotangent", "uniform", "robust" (Sharp & Crane 2020) or "auto" (robust on non-manifold
     or zero-area faces); meshes in several parts are matched part by part (see parts.py); cache_dir [None] for bases on disk; n_jobs [1] processes for the two
-    meshes' bases and descriptors (2 halves their time; forks, so keep 1 inside Blender) and threads for the final point map; precomputed source_basis /
+    meshes' bases and descriptors and for scoring the candidates (forked, on Linux only; keep 1 inside Blender),
+    and threads for the refinement's nearest-neighbour searches; precomputed source_basis /
     target_basis may be passed (they are scaled to unit area internally). A mesh with more than
     proxy_above [50000] vertices (None: never) is matched on a geodesic-Voronoi proxy of about
     proxy_vertices [12000] vertices and the map lifted back to every vertex (see proxy.py). method ["default"] or
