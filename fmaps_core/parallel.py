@@ -18,9 +18,16 @@ __all__ = ["fork_map"]
 
 
 def _can_fork() -> bool:
-    """Linux only: macOS has fork, but its system libraries are not safe to use in a forked child (Python's
-    multiprocessing stopped forking there in 3.8), and Windows has none."""
-    return sys.platform.startswith("linux") and hasattr(os, "fork")
+    """Linux only, and only while this process runs no other thread.
+
+    macOS has fork, but its system libraries are not safe to use in a forked child (Python's
+    multiprocessing stopped forking there in 3.8), and Windows has none. A thread of the host (a
+    notebook kernel's, a server's) may hold a lock at the moment of the fork that the child then waits
+    for forever; Python 3.12+ warns about exactly that.
+    """
+    import threading
+
+    return sys.platform.startswith("linux") and hasattr(os, "fork") and threading.active_count() == 1
 
 
 def _read_all(fd) -> bytes:
@@ -36,8 +43,8 @@ def fork_map(fn, items, n_jobs: int = 1) -> list:
     """``[fn(x) for x in items]``, with ``n_jobs`` > 1 spread over forked processes.
 
     The items are dealt round-robin into ``n_jobs`` groups; this process does the first group while
-    one forked child does each other. An exception in a child is raised here. Off Linux (see
-    :func:`_can_fork`), and with ``n_jobs=1`` (the default, safe inside Blender), the items are
+    one forked child does each other. An exception in a child is raised here. Off Linux or beside
+    other threads (see :func:`_can_fork`), and with ``n_jobs=1`` (the default, safe inside Blender), the items are
     done one after the other. BLAS runs single-threaded meanwhile (restored after): processes that
     each spin BLAS threads on shared cores slow each other down.
     """

@@ -165,10 +165,16 @@ def test_bad_descriptor_and_basis(bilateral_pair, bilateral_bases, asym):
         match("no/such/file.obj", bilateral_pair.target)
 
 
-def test_two_processes_give_the_serial_result(bilateral_pair, default):
+@pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")  # forced, see test_parallel
+def test_two_processes_give_the_serial_result(bilateral_pair, default, monkeypatch):
     """n_jobs=2 spreads bases and candidate scoring over processes; the map must not change."""
+    from fmaps_core import parallel
+
+    forks = []
+    monkeypatch.setattr(parallel, "_can_fork", lambda: forks.append(1) or True)  # even beside a test's threads
     two = match(bilateral_pair.source, bilateral_pair.target, **OPTS, n_jobs=2)
     one = match(bilateral_pair.source, bilateral_pair.target, **OPTS, n_jobs=1)
     np.testing.assert_allclose(two.C, one.C, atol=1e-10)
     np.testing.assert_array_equal(two.target_to_source, one.target_to_source)
     assert [c["start"] for c in two.info["candidates"]] == [c["start"] for c in one.info["candidates"]]
+    assert len(forks) == 2  # bases, then candidates

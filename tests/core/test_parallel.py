@@ -32,16 +32,31 @@ def fail_on_three(x):
     return x
 
 
+# Forcing a fork beside threads an earlier test left (dask's) makes Python 3.12+ warn; that is what these
+# tests do on purpose, so the warning is expected here.
+FORK_BESIDE_THREADS = pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")
+
+
+@pytest.fixture
+def forkable(monkeypatch):
+    """Forking allowed even if an earlier test left a thread running in this process (dask does)."""
+    from fmaps_core import parallel
+
+    monkeypatch.setattr(parallel, "_can_fork", lambda: True)
+
+
+@FORK_BESIDE_THREADS
 @pytest.mark.parametrize("n_jobs", [1, 2, 3, 8])
-def test_results_in_order_and_spread_over_processes(n_jobs):
+def test_results_in_order_and_spread_over_processes(forkable, n_jobs):
     out = fork_map(square_and_pid, range(7), n_jobs)
     assert [v for v, _ in out] == [x * x for x in range(7)]
     assert len({pid for _, pid in out}) == min(n_jobs, 7)
     assert out[0][1] == os.getpid()  # the first group runs in the caller
 
 
+@FORK_BESIDE_THREADS
 @pytest.mark.parametrize("n_jobs", [1, 2])
-def test_an_error_in_any_process_is_raised_here(n_jobs):
+def test_an_error_in_any_process_is_raised_here(forkable, n_jobs):
     # item 3 falls to a worker with n_jobs=2 (items 1, 3, 5) and to the caller with n_jobs=1
     before = children()
     with pytest.raises(OptionError, match="bad item 3"):
@@ -58,3 +73,19 @@ def test_serial_where_forking_is_unsafe(monkeypatch):
     out = fork_map(square_and_pid, range(5), 2)
     assert [v for v, _ in out] == [x * x for x in range(5)]
     assert {pid for _, pid in out} == {os.getpid()}
+
+
+def test_serial_beside_other_threads():
+    import threading
+
+    from fmaps_core import parallel
+
+    stop = threading.Event()
+    helper = threading.Thread(target=stop.wait)
+    helper.start()
+    try:
+        assert not parallel._can_fork()
+        assert {pid for _, pid in fork_map(square_and_pid, range(4), 2)} == {os.getpid()}
+    finally:
+        stop.set()
+        helper.join()
