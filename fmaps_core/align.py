@@ -18,7 +18,7 @@ import numpy as np
 
 from .pointwise import nearest_neighbors
 
-__all__ = ["rigid_alignments"]
+__all__ = ["rigid_alignments", "unit_rms"]
 
 
 def _frame(x, w):
@@ -26,6 +26,13 @@ def _frame(x, w):
     c = (x * w[:, None]).T @ x / max(w.sum(), 1e-300)
     _, vecs = np.linalg.eigh(c)
     return vecs[:, ::-1]
+
+
+def unit_rms(points, weights) -> np.ndarray:
+    """Points centred at their weighted mean and scaled to unit weighted RMS distance from it."""
+    w = np.asarray(weights, float)
+    x = points - (points * w[:, None]).sum(axis=0) / max(w.sum(), 1e-300)
+    return x / max(np.sqrt((w * np.sum(x**2, axis=1)).sum() / max(w.sum(), 1e-300)), 1e-300)
 
 
 def _kabsch(p, q, w, handedness):
@@ -52,11 +59,7 @@ def rigid_alignments(source_points, target_points, source_weights=None, target_w
     ws = np.ones(len(xs)) if source_weights is None else np.asarray(source_weights, float)
     wt = np.ones(len(xt)) if target_weights is None else np.asarray(target_weights, float)
 
-    def normalised(x, w):
-        x = x - (x * w[:, None]).sum(axis=0) / max(w.sum(), 1e-300)
-        return x / max(np.sqrt((w * np.sum(x**2, axis=1)).sum() / max(w.sum(), 1e-300)), 1e-300)
-
-    xs, xt = normalised(xs, ws), normalised(xt, wt)
+    xs, xt = unit_rms(xs, ws), unit_rms(xt, wt)
     Fs, Ft = _frame(xs, ws), _frame(xt, wt)
     # The search runs on a subset: the rotation is a coarse, global quantity.
     keep_s = np.unique(np.linspace(0, len(xs) - 1, min(n_points, len(xs))).astype(np.int64))

@@ -223,11 +223,6 @@ def compute_basis(
     return basis
 
 
-def _basis_job(args):
-    mesh, k, kwargs = args
-    return compute_basis(mesh, k, **kwargs)
-
-
 def compute_bases(meshes, k: int = 100, *, n_jobs: int = 1, **kwargs) -> list:
     """:func:`compute_basis` for several meshes; with ``n_jobs`` > 1 in forked processes (:func:`fork_map`)."""
-    return fork_map(_basis_job, [(m, k, kwargs) for m in meshes], n_jobs)
+    return fork_map(lambda mesh: compute_basis(mesh, k, **kwargs), meshes, n_jobs)

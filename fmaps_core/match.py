@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from .basis import Basis, compute_basis
-from .parallel import fork_map
+from .parallel import fork_map, n_processes
 from .descriptors import height_functions, hks, landmark_functions, normalize_functions, region_functions, wks
 from .errors import MapError, OptionError
 from .fmap import FunctionalMap
@@ -18,7 +18,7 @@ from .operators import multiplication_operators, normalize_operators, orientatio
 from .proxy import match_proxy
 from .pointwise import nearest_neighbors, pointwise_from_fmap
 from .refine import icp, zoomout
-from .align import rigid_alignments
+from .align import rigid_alignments, unit_rms
 from .rigidity import PatchRigidity
 from .solve import solve_energy
 
@@ -139,14 +139,10 @@ def _unit_basis(mesh, basis, k, weights, cache_dir, role):
     return basis.scaled_to_unit_area()
 
 
-def _unit_basis_job(args):
-    return _unit_basis(*args)
-
-
 def unit_bases(src, tgt, k, source_basis=None, target_basis=None, n_jobs=1, laplacian_weights="cotangent", cache_dir=None):
     """Bases of both meshes scaled to unit area, computing those not given (in n_jobs processes)."""
     both = source_basis is None and target_basis is None  # a process only pays for two eigenproblems
-    return tuple(fork_map(_unit_basis_job, [(src, source_basis, k, laplacian_weights, cache_dir, "source"),
+    return tuple(fork_map(lambda job: _unit_basis(*job), [(src, source_basis, k, laplacian_weights, cache_dir, "source"),
                                             (tgt, target_basis, k, laplacian_weights, cache_dir, "target")],
                           n_jobs if both else 1))
 
@@ -244,13 +240,8 @@ def _side_job(args):
     }
 
 
-_SELECT_CONTEXTS = {}  # match's candidate-scoring inputs, by key, for _score_candidates (forked workers inherit it)
-
-
-def _score_candidates(args):
+def _score_candidates(ctx, starts):
     """Refine each start cheaply and score it: descriptor fit, orientation residual, patch rigidity."""
-    key, starts = args
-    ctx = _SELECT_CONTEXTS[key]
     bs, bt, ss, st, k_select = ctx["bs"], ctx["bt"], ctx["ss"], ctx["st"], ctx["k_select"]
     out = []
     for label, C0 in starts:
@@ -440,8 +431,9 @@ def match(
     ], n_jobs)
     k = min(k, bs.k, bt.k)
     k_inits, k_top, k_select, k_orient = _sizes(k, k_inits, k_select)
-    timings["basis"] = side_s["seconds_basis"] + side_t["seconds_basis"] if n_jobs <= 1 else max(
-        side_s["seconds_basis"], side_t["seconds_basis"])
+    # Wall time: the two bases side by side when they ran in two processes.
+    seconds = (side_s["seconds_basis"], side_t["seconds_basis"])
+    timings["basis"] = max(seconds) if n_processes(n_jobs, 2) > 1 else sum(seconds)
     Ds, Dt = side_s["D"], side_t["D"]
     n_plain = side_s["n_plain"]
     # Everything below is computed once at the largest size: the leading block of a projection or
@@ -494,13 +486,9 @@ def match(
         # Extrinsic starts: the best rigid alignments of the two shapes (align.py); the aligned vertex
         # coordinates join the descriptors as three more corresponding functions, and the energy is
         # solved again: the rest of the map stays intrinsic, the coordinates pick the side.
-        def coordinates(v, mass):
-            # Centred, and scaled together (not axis by axis, which would depend on how the shape is
-            # turned) to the descriptors' unit norm per function on average.
-            x = v - (mass[:, None] * v).sum(axis=0) / max(mass.sum(), 1e-300)
-            return x / max(np.sqrt((mass * np.sum(x**2, axis=1)).sum() / 3.0), 1e-300)
-
-        xs_u, xt_u = coordinates(src.vertices, bs.mass), coordinates(tgt.vertices, bt.mass)
+        # Centred, and scaled together (not axis by axis, which would depend on how the shape is turned)
+        # to the descriptors' unit norm per function on average (the unit-area mass sums to 1).
+        xs_u, xt_u = np.sqrt(3.0) * unit_rms(src.vertices, bs.mass), np.sqrt(3.0) * unit_rms(tgt.vertices, bt.mass)
         Bc = w_coords * bt.project(xt_u, k_top)
         for i, (_, R) in enumerate(rigid_alignments(xs_u[ss], xt_u[st], bs.mass[ss], bt.mass[st],
                                                     handedness=int(wanted), n_keep=rigid_starts)):
@@ -523,16 +511,11 @@ def match(
     context = dict(bs=bs, bt=bt, ss=ss, st=st, Ds=Ds, Dt=Dt, col_w=col_w, k_select=k_select, k_orient=k_orient,
                    score_s=score_s, score_t=score_t, wanted=wanted,
                    xs=xs if w_rigid else None, patches=patches if w_rigid else None)
-    # The candidates are independent: with n_jobs=2 each half is scored in its own process. Forked
-    # workers see the context as it is at the fork, so only the starts travel.
-    key = id(context)
-    _SELECT_CONTEXTS[key] = context
-    try:
-        half = (len(starts) + 1) // 2
-        chunks = [starts[:half], starts[half:]] if n_jobs > 1 and len(starts) > 1 else [starts]
-        candidates = [c for chunk in fork_map(_score_candidates, [(key, chunk) for chunk in chunks], n_jobs) for c in chunk]
-    finally:
-        del _SELECT_CONTEXTS[key]
+    # The candidates are independent: with n_jobs=2 each half is scored in its own process (a fork sees
+    # the context in memory; only the results travel back).
+    half = (len(starts) + 1) // 2
+    chunks = [starts[:half], starts[half:]] if n_jobs > 1 and len(starts) > 1 else [starts]
+    candidates = [c for chunk in fork_map(lambda chunk: _score_candidates(context, chunk), chunks, n_jobs) for c in chunk]
     best_fit = min(c["descriptor_fit"] for c in candidates)
     for c in candidates:
         ori = c["orientation_residual"]

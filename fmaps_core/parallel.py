@@ -39,6 +39,12 @@ def _read_all(fd) -> bytes:
         chunks.append(chunk)
 
 
+def n_processes(n_jobs: int, n_items: int) -> int:
+    """How many processes :func:`fork_map` runs ``n_items`` items in (1: here, one after the other)."""
+    n = min(int(n_jobs), n_items)
+    return n if n > 1 and _can_fork() else 1
+
+
 def fork_map(fn, items, n_jobs: int = 1) -> list:
     """``[fn(x) for x in items]``, with ``n_jobs`` > 1 spread over forked processes.
 
@@ -49,8 +55,8 @@ def fork_map(fn, items, n_jobs: int = 1) -> list:
     each spin BLAS threads on shared cores slow each other down.
     """
     items = list(items)
-    n_groups = min(int(n_jobs), len(items))
-    if n_groups <= 1 or not _can_fork():
+    n_groups = n_processes(n_jobs, len(items))
+    if n_groups == 1:
         return [fn(x) for x in items]
     from ._blas import blas_threads
 

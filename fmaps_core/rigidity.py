@@ -37,13 +37,14 @@ class PatchRigidity:
             raise OptionError(f"patch radius must be positive, got {radius}.")
         centers = np.arange(len(p)) if centers is None else np.asarray(centers, dtype=np.int64)
         rows, self.cols, _ = radius_pairs(p[centers], p, radius)  # rows ascending: patch by patch
-        self.n = np.bincount(rows, minlength=len(centers)).astype(np.int64)
+        self.n = np.bincount(rows, minlength=len(centers))
+        self.safe_n = np.maximum(self.n, 1).astype(float)  # divisor for the means (empty patches: 1)
         self.starts = np.concatenate([[0], np.cumsum(self.n)[:-1]]).astype(np.int64)
         self.radius = float(radius)
         self.n_points = len(p)
-        rows = np.repeat(np.arange(len(self.n)), self.n)
         # Target side, fixed: each patch's points about their mean, and their spread.
-        self.p_centred = p[self.cols] - (self._sums(p[self.cols]) / np.maximum(self.n, 1)[:, None])[rows]
+        members = p[self.cols]
+        self.p_centred = members - (self._sums(members) / self.safe_n[:, None])[rows]
         self.p_spread = self._sums(np.sum(self.p_centred**2, axis=1)[:, None])[:, 0]
 
     def _sums(self, values):
@@ -58,7 +59,7 @@ class PatchRigidity:
         if q_all.shape != (self.n_points, 3):
             raise OptionError(f"patch rigidity: expected ({self.n_points}, 3) matched points, got {q_all.shape}.")
         q = q_all[self.cols]
-        safe = np.maximum(self.n, 1).astype(float)
+        safe = self.safe_n
         q_sum = self._sums(q)
         # H = sum (p - p_mean)(q - q_mean)^T = sum (p - p_mean) q^T, since the centred p sum to zero.
         H = self._sums((self.p_centred[:, :, None] * q[:, None, :]).reshape(-1, 9)).reshape(-1, 3, 3)

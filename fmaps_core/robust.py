@@ -124,12 +124,15 @@ def _intrinsic_delaunay_loop(tris, twin, length, max_flips=None, edges=None):
             return -1e300 if a >= max(b, c) else 1e300  # flat triangle: angle pi opposite the longest side
         return (b * b + c * c - a * a) / (4.0 * q**0.5)
 
-    # First pass vectorised: only edges failing the test enter the stack.
-    L = np.asarray(ln).reshape(-1, 3)
-    cot, _ = _cotangents(L[:, 0], L[:, 1], L[:, 2])
-    # cot[:, i] is the corner opposite side i; side i of triangle t is halfedge 3t + i.
-    co = cot.ravel()
-    bad = np.flatnonzero(co + co[np.asarray(twin)] < -1e-12) if edges is None else np.asarray(edges, np.int64)
+    if edges is None:
+        # First pass vectorised: only edges failing the test enter the stack.
+        L = np.asarray(ln).reshape(-1, 3)
+        cot, _ = _cotangents(L[:, 0], L[:, 1], L[:, 2])
+        # cot[:, i] is the corner opposite side i; side i of triangle t is halfedge 3t + i.
+        co = cot.ravel()
+        bad = np.flatnonzero(co + co[np.asarray(twin)] < -1e-12)
+    else:
+        bad = np.asarray(edges, np.int64)
     # The stack holds edge ids: a flip moves halfedges to new slots, edge ids stay with their edges.
     first = np.flatnonzero(np.arange(nh) < np.asarray(twin))
     edge_arr = np.empty(nh, np.int64)

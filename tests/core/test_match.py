@@ -168,10 +168,14 @@ def test_bad_descriptor_and_basis(bilateral_pair, bilateral_bases, asym):
 @pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")  # forced, see test_parallel
 def test_two_processes_give_the_serial_result(bilateral_pair, default, monkeypatch):
     """n_jobs=2 spreads bases and candidate scoring over processes; the map must not change."""
+    import os
+
     from fmaps_core import parallel
 
     forks = []
-    monkeypatch.setattr(parallel, "_can_fork", lambda: forks.append(1) or True)  # even beside a test's threads
+    monkeypatch.setattr(parallel, "_can_fork", lambda: True)  # even beside a test's threads
+    real_fork = os.fork
+    monkeypatch.setattr(parallel.os, "fork", lambda: forks.append(1) or real_fork())  # counted in this process
     two = match(bilateral_pair.source, bilateral_pair.target, **OPTS, n_jobs=2)
     one = match(bilateral_pair.source, bilateral_pair.target, **OPTS, n_jobs=1)
     np.testing.assert_allclose(two.C, one.C, atol=1e-10)
