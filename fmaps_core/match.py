@@ -253,7 +253,8 @@ def _score_candidates(ctx, starts):
                     / bt.mass[st].sum())
         ko = ctx["k_orient"]
         ori = _orientation_residual(C[:ko, :ko], ctx["score_s"], ctx["score_t"])
-        cand = {"start": label, "C0": C0, "C": C, "descriptor_fit": fit, "orientation_residual": ori}
+        cand = {"start": label, "C0": C0, "C": C, "descriptor_fit": fit, "orientation_residual": ori,
+                "images": ctx["xs"][T_sub]}
         if ctx["patches"] is not None:
             # Median over patches: a front/back mix-up misplaces most patches a little (and a mirror
             # all of them), a good map with a few wrong spots only those.
@@ -262,6 +263,33 @@ def _score_candidates(ctx, starts):
             cand["patch_rigidity"] = float(np.median(residuals)) if residuals.size else 0.0
         out.append(cand)
     return out
+
+
+def _select(candidates, margin: float, radius: float):
+    """The lowest score, unless three or more candidates tie within ``margin`` (relative) of it: then the
+    tied candidate whose point map the most others in the tie reach too (mean distance of the sample
+    images below ``radius``), lowest score among equals. Returns (chosen, names of those agreeing with it
+    when that overrode the lowest score, else []).
+
+    A map with one limb swapped can fit the descriptors a little better than the right one (proxy meshes,
+    FAUST 012 -> 025 at 110k vertices: 0.301 against 0.335 and 0.337), and a swap is locally rigid; but
+    starts that converge to one map from different sides are evidence for it, and the swaps seen were
+    reached once.
+    """
+    best = min(candidates, key=lambda c: c["score"])
+    tied = [c for c in candidates if c["score"] <= best["score"] * (1.0 + margin)] if margin > 0 else [best]
+    if len(tied) < 3:
+        return best, []
+    images = np.stack([c["images"] for c in tied])  # (m, n_samples, 3), units of sqrt(area)
+    dist = np.linalg.norm(images[:, None] - images[None, :], axis=3).mean(axis=2)  # (m, m)
+    agree = (dist < radius) & ~np.eye(len(tied), dtype=bool)
+    votes = agree.sum(axis=1)
+    top = [i for i in range(len(tied)) if votes[i] == votes.max()]
+    chosen = tied[min(top, key=lambda i: tied[i]["score"])]
+    if chosen is best:
+        return best, []
+    i = tied.index(chosen)
+    return chosen, [tied[j]["start"] for j in np.flatnonzero(agree[i])]
 
 
 def _landmark_pairs(landmarks, n_source, n_target):
@@ -328,6 +356,8 @@ def match(
     w_coords: float = 3.0,
     w_orient_select: float = 0.5,
     rigid_radius: float = 0.2,
+    consensus_margin: float = 0.2,
+    consensus_radius: float = 0.03,
     refine: str = "zoomout",
     zoomout_step: int = 4,
     icp_iterations: int = 20,
@@ -360,7 +390,10 @@ def match(
     its back where the intrinsic spectrum cannot; k_select [50] size at which candidates are
     compared; in that comparison w_orient_select [0.5] weighs the orientation residual and w_rigid [5]
     how far the candidate's point map is from moving each surface patch of radius rigid_radius [0.2,
-    fraction of sqrt(area)] rigidly (see rigidity.py; 0 to skip); refine ["zoomout"], "icp" or "none";
+    fraction of sqrt(area)] rigidly (see rigidity.py; 0 to skip); candidates scoring within consensus_margin
+    [0.2, relative] of the best are a near tie, and among three or more of them the one whose point map most
+    others reach too (mean distance below consensus_radius [0.03, fraction of sqrt(area)]) is chosen (0: the
+    lowest score alone; see _select); refine ["zoomout"], "icp" or "none";
     zoomout_step [4]; icp_iterations [20]; n_samples [2000] vertices per shape in the refinement's
     inner loop (None: all; on 25 FAUST pairs 2000 samples and steps of 4 give a median error of 1.45
     against 1.63 with 1000 and 2, for 40% more refinement time); laplacian_weights
@@ -503,14 +536,15 @@ def match(
     col_w = np.ones(Ds.shape[1])
     if n_user:
         col_w[n_plain:] = n_plain / n_user
+    # Vertex positions in units of sqrt(area): the patch radius, the residual and the consensus radius are
+    # scale-free.
+    xs = (src.vertices[ss] - src.vertices[ss].mean(axis=0)) / np.sqrt(max(src.area, 1e-300))
     if w_rigid:
-        # Vertex positions in units of sqrt(area): the patch radius and the residual are scale-free.
-        xs = (src.vertices[ss] - src.vertices[ss].mean(axis=0)) / np.sqrt(max(src.area, 1e-300))
         xt = (tgt.vertices[st] - tgt.vertices[st].mean(axis=0)) / np.sqrt(max(tgt.area, 1e-300))
         patches = PatchRigidity(xt, rigid_radius, centers=np.arange(0, len(st), 3))  # a third as centres
     context = dict(bs=bs, bt=bt, ss=ss, st=st, Ds=Ds, Dt=Dt, col_w=col_w, k_select=k_select, k_orient=k_orient,
                    score_s=score_s, score_t=score_t, wanted=wanted,
-                   xs=xs if w_rigid else None, patches=patches if w_rigid else None)
+                   xs=xs, patches=patches if w_rigid else None)
     # The candidates are independent: with n_jobs=2 each half is scored in its own process (a fork sees
     # the context in memory; only the results travel back).
     half = (len(starts) + 1) // 2
@@ -521,7 +555,7 @@ def match(
         ori = c["orientation_residual"]
         penalty = 0.0 if wanted == 0 else w_orient_select * (ori if wanted > 0 else 2.0 - ori)
         c["score"] = c["descriptor_fit"] / max(best_fit, 1e-300) - 1.0 + penalty + w_rigid * c.get("patch_rigidity", 0.0)
-    chosen = min(candidates, key=lambda c: c["score"])
+    chosen, agreeing = _select(candidates, consensus_margin, consensus_radius)
     timings["select"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -544,8 +578,10 @@ def match(
                    f"{chosen['descriptor_fit'] / max(best_fit, 1e-300) - 1.0:.3f} + {w_orient_select:g} x orientation penalty "
                    f"(residual {chosen['orientation_residual']:.2f})"
                    + (f" + {w_rigid:g} x patch rigidity {chosen['patch_rigidity']:.3f}" if w_rigid else "")
-                   + f" among {len(candidates)} candidates"),
-        "candidates": [{kk: v for kk, v in c.items() if kk not in ("C0", "C")} for c in candidates],
+                   + f" among {len(candidates)} candidates"
+                   + (f"; chosen over a lower score in a near tie: its map is also reached from {', '.join(agreeing)}"
+                      if agreeing else "")),
+        "candidates": [{kk: v for kk, v in c.items() if kk not in ("C0", "C", "images")} for c in candidates],
     }
     timings["total"] = time.perf_counter() - t_start
     return Match(C, T, bs, bt, timings=timings, info=info)

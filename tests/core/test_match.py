@@ -182,3 +182,35 @@ def test_two_processes_give_the_serial_result(bilateral_pair, default, monkeypat
     np.testing.assert_array_equal(two.target_to_source, one.target_to_source)
     assert [c["start"] for c in two.info["candidates"]] == [c["start"] for c in one.info["candidates"]]
     assert len(forks) == 2  # bases, then candidates
+
+
+def _candidates(rng, scores_and_offsets):
+    """Candidates with the given scores whose sample images are one map moved by the given offsets."""
+    base = rng.normal(size=(300, 3))
+    out = []
+    for i, (score, offset) in enumerate(scores_and_offsets):
+        images = base + offset
+        out.append({"start": f"c{i}", "score": score, "images": images})
+    return out
+
+
+def test_a_near_tie_goes_to_the_map_several_starts_reach():
+    from fmaps_core.match import _select
+
+    rng = np.random.default_rng(0)
+    swap = np.zeros((300, 3))
+    swap[:30] = 0.5  # a tenth of the samples sent half a unit away: one limb on the other side
+    noise = 1e-3 * rng.normal(size=(300, 3))
+    cands = _candidates(rng, [(0.30, swap), (0.335, 0.0), (0.337, noise), (0.9, 0.0)])
+    chosen, agreeing = _select(cands, margin=0.2, radius=0.03)
+    assert chosen["start"] == "c1" and agreeing == ["c2"]  # c3 agrees too but is no near tie
+    # Two in the tie, or no tie margin: the lowest score decides.
+    chosen, agreeing = _select(cands[:2] + cands[3:], margin=0.2, radius=0.03)
+    assert chosen["start"] == "c0" and agreeing == []
+    assert _select(cands, margin=0.0, radius=0.03) == (cands[0], [])
+    # Maps that differ by more than the radius do not vote for each other: the lowest score again.
+    far = _candidates(rng, [(0.30, swap), (0.335, 0.0), (0.337, 0.1)])
+    assert _select(far, margin=0.2, radius=0.03)[0]["start"] == "c0"
+    # The lowest score is kept when it is itself reached twice.
+    cands = _candidates(rng, [(0.30, 0.0), (0.31, noise), (0.32, swap)])
+    assert _select(cands, margin=0.2, radius=0.03) == (cands[0], [])
