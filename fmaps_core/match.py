@@ -267,29 +267,32 @@ def _score_candidates(ctx, starts):
 
 def _select(candidates, margin: float, radius: float):
     """The lowest score, unless three or more candidates tie within ``margin`` (relative) of it: then the
-    tied candidate whose point map the most others in the tie reach too (mean distance of the sample
-    images below ``radius``), lowest score among equals. Returns (chosen, names of those agreeing with it
-    when that overrode the lowest score, else []).
+    lowest score of the largest group of tied candidates that reach one map (linked where the mean distance
+    of their sample images is below ``radius``; among groups of one size, the group holding the lowest
+    score). Returns (chosen, names of the others in its group when that overrode the lowest score, else []).
 
     A map with one limb swapped can fit the descriptors a little better than the right one (proxy meshes,
     FAUST 012 -> 025 at 110k vertices: 0.301 against 0.335 and 0.337), and a swap is locally rigid; but
     starts that converge to one map from different sides are evidence for it, and the swaps seen were
-    reached once.
+    reached once. Groups, not votes: a map that is half wrong lies near several right ones and would
+    collect their votes.
     """
+    from scipy.sparse.csgraph import connected_components
+
     best = min(candidates, key=lambda c: c["score"])
     tied = [c for c in candidates if c["score"] <= best["score"] * (1.0 + margin)] if margin > 0 else [best]
     if len(tied) < 3:
         return best, []
     images = np.stack([c["images"] for c in tied])  # (m, n_samples, 3), units of sqrt(area)
     dist = np.linalg.norm(images[:, None] - images[None, :], axis=3).mean(axis=2)  # (m, m)
-    agree = (dist < radius) & ~np.eye(len(tied), dtype=bool)
-    votes = agree.sum(axis=1)
-    top = [i for i in range(len(tied)) if votes[i] == votes.max()]
-    chosen = tied[min(top, key=lambda i: tied[i]["score"])]
-    if chosen is best:
+    _, group = connected_components(dist < radius, directed=False)
+    size = np.bincount(group)
+    members = [[i for i in range(len(tied)) if group[i] == g] for g in np.flatnonzero(size == size.max())]
+    lowest = [min(m, key=lambda i: tied[i]["score"]) for m in members]
+    i = min(lowest, key=lambda i: tied[i]["score"])
+    if tied[i] is best:
         return best, []
-    i = tied.index(chosen)
-    return chosen, [tied[j]["start"] for j in np.flatnonzero(agree[i])]
+    return tied[i], [tied[j]["start"] for j in range(len(tied)) if group[j] == group[i] and j != i]
 
 
 def _landmark_pairs(landmarks, n_source, n_target):
@@ -391,9 +394,9 @@ def match(
     compared; in that comparison w_orient_select [0.5] weighs the orientation residual and w_rigid [5]
     how far the candidate's point map is from moving each surface patch of radius rigid_radius [0.2,
     fraction of sqrt(area)] rigidly (see rigidity.py; 0 to skip); candidates scoring within consensus_margin
-    [0.2, relative] of the best are a near tie, and among three or more of them the one whose point map most
-    others reach too (mean distance below consensus_radius [0.03, fraction of sqrt(area)]) is chosen (0: the
-    lowest score alone; see _select); refine ["zoomout"], "icp" or "none";
+    [0.2, relative] of the best are a near tie, and among three or more of them the lowest score of the
+    largest group that reach one map (mean distance below consensus_radius [0.03, fraction of sqrt(area)]) is
+    chosen (0: the lowest score alone; see _select); refine ["zoomout"], "icp" or "none";
     zoomout_step [4]; icp_iterations [20]; n_samples [2000] vertices per shape in the refinement's
     inner loop (None: all; on 25 FAUST pairs 2000 samples and steps of 4 give a median error of 1.45
     against 1.63 with 1000 and 2, for 40% more refinement time); laplacian_weights

@@ -203,14 +203,30 @@ def test_a_near_tie_goes_to_the_map_several_starts_reach():
     noise = 1e-3 * rng.normal(size=(300, 3))
     cands = _candidates(rng, [(0.30, swap), (0.335, 0.0), (0.337, noise), (0.9, 0.0)])
     chosen, agreeing = _select(cands, margin=0.2, radius=0.03)
-    assert chosen["start"] == "c1" and agreeing == ["c2"]  # c3 agrees too but is no near tie
+    assert chosen["start"] == "c1" and agreeing == ["c2"]  # c3 reaches it too but is no near tie
     # Two in the tie, or no tie margin: the lowest score decides.
     chosen, agreeing = _select(cands[:2] + cands[3:], margin=0.2, radius=0.03)
     assert chosen["start"] == "c0" and agreeing == []
     assert _select(cands, margin=0.0, radius=0.03) == (cands[0], [])
-    # Maps that differ by more than the radius do not vote for each other: the lowest score again.
+    # Maps that differ by more than the radius are no group: the lowest score again.
     far = _candidates(rng, [(0.30, swap), (0.335, 0.0), (0.337, 0.1)])
     assert _select(far, margin=0.2, radius=0.03)[0]["start"] == "c0"
-    # The lowest score is kept when it is itself reached twice.
+    # The lowest score is kept when its own group is the largest.
     cands = _candidates(rng, [(0.30, 0.0), (0.31, noise), (0.32, swap)])
     assert _select(cands, margin=0.2, radius=0.03) == (cands[0], [])
+
+
+def test_a_half_wrong_map_near_the_group_does_not_take_it_over():
+    """A map a little wrong everywhere lies within the radius of each right one: it belongs to their group
+    but is chosen only if it scores lowest in it."""
+    from fmaps_core.match import _select
+
+    rng = np.random.default_rng(1)
+    half = np.full((300, 3), 0.012)  # 0.021 from each right map, under the radius
+    swap = np.zeros((300, 3))
+    swap[:30] = 0.5
+    cands = _candidates(rng, [(0.30, swap), (0.33, half), (0.331, 0.0), (0.332, 0.0), (0.333, 0.0)])
+    assert _select(cands, margin=0.2, radius=0.03)[0]["start"] == "c1"  # lowest of the group of four
+    cands = _candidates(rng, [(0.30, swap), (0.34, half), (0.331, 0.0), (0.332, 0.0), (0.333, 0.0)])
+    chosen, agreeing = _select(cands, margin=0.2, radius=0.03)
+    assert chosen["start"] == "c2" and sorted(agreeing) == ["c1", "c3", "c4"]
