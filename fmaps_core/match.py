@@ -147,7 +147,7 @@ def unit_bases(src, tgt, k, source_basis=None, target_basis=None, n_jobs=1, lapl
                           n_jobs if both else 1))
 
 
-def match_bases(source, target, k: int = 100, *, laplacian_weights: str = "auto", proxy_vertices: int = 12000,
+def match_bases(source, target, k: int = 100, *, laplacian_weights: str = "auto", proxy_vertices: int = 24000,
                 proxy_above: int | None = 50000, source_basis: Basis | None = None, target_basis: Basis | None = None,
                 cache_dir=None, n_jobs: int = 1):
     """The two bases that :func:`match` with these options expresses C in, on every input vertex.
@@ -370,7 +370,7 @@ def match(
     n_jobs: int = 1,
     source_basis: Basis | None = None,
     target_basis: Basis | None = None,
-    proxy_vertices: int = 12000,
+    proxy_vertices: int = 24000,
     proxy_above: int | None = 50000,
     method: str = "default",
 ) -> Match:
@@ -406,7 +406,7 @@ def match(
     and threads for the refinement's nearest-neighbour searches; precomputed source_basis /
     target_basis may be passed (they are scaled to unit area internally). A mesh with more than
     proxy_above [50000] vertices (None: never) is matched on a geodesic-Voronoi proxy of about
-    proxy_vertices [12000] vertices and the map lifted back to every vertex (see proxy.py). method ["default"] or
+    proxy_vertices [24000] vertices and the map lifted back to every vertex (see proxy.py). method ["default"] or
     "paper2012", the paper's segment-based pipeline (:func:`fmaps_core.paper2012.match`; it uses k,
     n_descriptors, descriptor_step, icp_iterations, laplacian_weights, cache_dir, n_jobs and the bases).
 

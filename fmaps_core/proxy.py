@@ -61,7 +61,7 @@ def _seeds(points, candidates, cell):
     return candidates[order[np.r_[True, label[order][1:] != label[order][:-1]]]]
 
 
-def cluster_proxy(mesh: Mesh, n_vertices: int = 12000) -> Proxy:
+def cluster_proxy(mesh: Mesh, n_vertices: int = 24000) -> Proxy:
     """Proxy with about ``n_vertices`` vertices: geodesic Voronoi cells of evenly spread seed vertices.
 
     Seeds are one vertex per cell of a uniform grid (the cell size is searched for); every vertex joins
