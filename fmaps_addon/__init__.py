@@ -3,11 +3,16 @@
 import bpy
 
 from . import operators
+from ._core import fc
 
 
 class FMAPS_PG_settings(bpy.types.PropertyGroup):
     k: bpy.props.IntProperty(name="Eigenfunctions", default=100, min=20, max=300,
                              description="Laplace-Beltrami eigenfunctions per mesh (the paper uses 100)")
+    proxy_vertices: bpy.props.IntProperty(
+        name="Proxy Size", default=fc.proxy.DEFAULT_VERTICES, min=2000, max=200000,
+        description="Meshes above 50,000 vertices are matched on proxies of about this many vertices and the "
+                    "map lifted to every vertex: fewer is faster, more is finer")
     orientation: bpy.props.EnumProperty(
         name="Orientation",
         items=[("preserving", "Keep Left/Right", "Orientation-preserving map (characters)"),
@@ -60,6 +65,7 @@ class FMAPS_PT_main(bpy.types.Panel):
         layout = self.layout
         settings = context.scene.fmaps
         layout.prop(settings, "k")
+        layout.prop(settings, "proxy_vertices")
         layout.prop(settings, "orientation")
         layout.prop(settings, "evaluated")
         layout.operator("object.fmaps_compute_map")

@@ -46,7 +46,9 @@ def _geometry_key(mesh):
 
 
 _BASES = {}  # (geometry key, k) -> unit-area Basis of a whole mesh, for this session: the eigenproblem is the slow part
-_MATCH_BASES = {}  # (source key, target key, k) -> the bases a map's C is expressed in (see fmaps_core.match_bases)
+_MATCH_BASES = {}  # (source key, target key, k, proxy size) -> the bases a map's C is expressed in (fmaps_core.match_bases)
+# Maps stored before the record held the proxy size were made with proxies of this size.
+LEGACY_PROXY_VERTICES = 12000
 _BASES_KEPT = 8
 
 
@@ -58,13 +60,15 @@ def _keep(cache, key, value):
     return cache[key]
 
 
-def _match_bases(src, tgt, k):
+def _match_bases(src, tgt, k, proxy_vertices):
     """The bases C lives in: the meshes' own, or their main parts' or proxies' (meshes in several parts or
-    above 50k vertices), rebuilt deterministically when the map was stored in an earlier session."""
-    key = (_geometry_key(src), _geometry_key(tgt), int(k))
+    above 50k vertices), rebuilt deterministically when the map was stored in an earlier session; with the
+    proxy size the map was made with, or C would be read in other bases."""
+    key = (_geometry_key(src), _geometry_key(tgt), int(k), int(proxy_vertices))
     if key in _MATCH_BASES:
         return _MATCH_BASES[key]
-    return _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, k, **_cached_bases(src, tgt, k)))
+    return _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, k, proxy_vertices=int(proxy_vertices),
+                                                   **_cached_bases(src, tgt, k)))
 
 
 def _cached_bases(src, tgt, k):
@@ -72,9 +76,10 @@ def _cached_bases(src, tgt, k):
     return {nm: _BASES.get((_geometry_key(m), int(k))) for nm, m in (("source_basis", src), ("target_basis", tgt))}
 
 
-def _remember(src, tgt, result, k):
+def _remember(src, tgt, result, k, proxy_vertices):
     """Keep the bases of a fresh match: per pair, and per mesh where they are the whole mesh's own."""
-    _keep(_MATCH_BASES, (_geometry_key(src), _geometry_key(tgt), int(k)), (result.source_basis, result.target_basis))
+    _keep(_MATCH_BASES, (_geometry_key(src), _geometry_key(tgt), int(k), int(proxy_vertices)),
+          (result.source_basis, result.target_basis))
     if "parts" not in result.info and "proxy" not in result.info:
         _keep(_BASES, (_geometry_key(src), int(k)), result.source_basis)
         _keep(_BASES, (_geometry_key(tgt), int(k)), result.target_basis)
@@ -132,11 +137,14 @@ def _write_map(source, target, C, T, record):
     mesh_io.write_int_attribute(target.data, POINT_MAP_ATTRIBUTE, T)
 
 
-def compute_map(source, target, *, k: int = 100, orientation: str = "preserving", evaluated: bool = False, meshes=None):
+def compute_map(source, target, *, k: int = 100, orientation: str = "preserving", evaluated: bool = False, meshes=None,
+                proxy_vertices: int = fc.proxy.DEFAULT_VERTICES):
     """Functional map source -> target, stored on the target (custom data + INT point attribute).
 
     Vertex groups named ``fmaps:...`` on both meshes are constraints the map must keep: regions (e.g.
     ``fmaps:hand.L`` painted over the hand, §5.3) or, when only a vertex or a few are painted, landmarks.
+    Meshes above 50,000 vertices are matched on proxies of about ``proxy_vertices`` vertices (fewer: faster,
+    coarser).
     With ``evaluated`` the meshes are taken with shape keys and deform modifiers applied. Everything is
     computed before anything is written, so a failure leaves the target as it was. ``meshes``: the two
     fmaps_core meshes if already read. Returns the Match.
@@ -144,14 +152,15 @@ def compute_map(source, target, *, k: int = 100, orientation: str = "preserving"
     t = time.perf_counter()
     src, tgt = meshes or (_as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated))
     hints, regions, landmarks = hint_constraints(source, target, src.vertices, tgt.vertices)
-    result = fc.match(src, tgt, k=k, orientation=orientation, regions=regions or None,
+    result = fc.match(src, tgt, k=k, orientation=orientation, regions=regions or None, proxy_vertices=int(proxy_vertices),
                       landmarks=landmarks if len(landmarks) else None, **_cached_bases(src, tgt, k))
-    _remember(src, tgt, result, k)
+    _remember(src, tgt, result, k, proxy_vertices)
     record = {
         "source": source.name,
         "k": int(k),
         "orientation": orientation,
         "evaluated": bool(evaluated),
+        "proxy_vertices": int(proxy_vertices),
         "source_geometry": _geometry_key(src),
         "target_geometry": _geometry_key(tgt),
         "version": fc.__version__,
@@ -196,14 +205,20 @@ def stored_point_map(source, target, evaluated: bool = False):
 class _Map:
     """What a transfer needs: C, the point map, the meshes and (on demand) their bases."""
 
-    def __init__(self, C, T, src, tgt, bases=None):
+    def __init__(self, C, T, src, tgt, bases=None, proxy_vertices=LEGACY_PROXY_VERTICES):
         self.C, self.T, self.src, self.tgt = C, T, src, tgt
         self._bases = bases
+        self.proxy_vertices = proxy_vertices
+
+    @classmethod
+    def stored(cls, record, T, src, tgt):
+        """The map of a stored record, its bases rebuilt on demand with the record's proxy size."""
+        return cls(record["C"], T, src, tgt, proxy_vertices=record.get("proxy_vertices", LEGACY_PROXY_VERTICES))
 
     @property
     def bases(self):
         if self._bases is None:
-            self._bases = _match_bases(self.src, self.tgt, max(self.C.shape))
+            self._bases = _match_bases(self.src, self.tgt, max(self.C.shape), self.proxy_vertices)
         return self._bases
 
     def transfer(self, functions):
@@ -211,14 +226,15 @@ class _Map:
         return fc.transfer_function(self.C, *self.bases, functions)
 
 
-def _current_map(source, target, k, orientation, evaluated):
+def _current_map(source, target, k, orientation, evaluated, proxy_vertices):
     """The stored map if still valid, a freshly computed (and stored) one otherwise."""
     src, tgt = _as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated)
     record = stored_record(source, target, evaluated, (src, tgt))
     if record is not None:
-        return _Map(record["C"], _read_point_map(target), src, tgt)
-    m = compute_map(source, target, k=k, orientation=orientation, evaluated=evaluated, meshes=(src, tgt))
-    return _Map(m.C, m.target_to_source, src, tgt, (m.source_basis, m.target_basis))
+        return _Map.stored(record, _read_point_map(target), src, tgt)
+    m = compute_map(source, target, k=k, orientation=orientation, evaluated=evaluated, meshes=(src, tgt),
+                    proxy_vertices=proxy_vertices)
+    return _Map(m.C, m.target_to_source, src, tgt, (m.source_basis, m.target_basis), proxy_vertices)
 
 
 def select_groups(obj, names=None, pattern=None):
@@ -248,7 +264,8 @@ def moved_weights(m, source_weights, method: str = "barycentric"):
 
 def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int = 100, orientation: str = "preserving",
                            max_influences: int = 4, normalize: bool = True, method: str = "barycentric",
-                           mode: str = "replace", factor: float = 1.0, evaluated: bool = False):
+                           mode: str = "replace", factor: float = 1.0, evaluated: bool = False,
+                           proxy_vertices: int = fc.proxy.DEFAULT_VERTICES):
     """Move the source's vertex groups onto the target; returns the names written.
 
     Groups: ``names``, or those matching the glob ``pattern`` (e.g. "*.L"), or all; matched by name, so
@@ -276,7 +293,7 @@ def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int =
         raise AddonError(f"{source.name}: no vertex group named {', '.join(missing)}.")
     if not names:
         raise AddonError(f"{source.name}: no vertex groups to transfer" + (f" match '{pattern}'." if pattern else "."))
-    m = _current_map(source, target, k, orientation, evaluated)
+    m = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
     new = limit_and_normalize(moved_weights(m, mesh_io.read_vertex_groups(source, names), method),
                               max_influences, normalize)
     if mode != "replace":
@@ -302,7 +319,7 @@ def refine_map(source, target, *, method: str = "icp", k_start: int = 20, icp_it
     record = stored_record(source, target, evaluated, (src, tgt))
     if record is None:
         raise AddonError(f"{target.name}: no valid stored map from {source.name}; compute the map first.")
-    m = _Map(record["C"], None, src, tgt)
+    m = _Map.stored(record, None, src, tgt)
     bs, bt = m.bases
     if method == "icp":
         C, T = fc.icp(m.C, bs, bt, n_iter=icp_iterations)
@@ -329,14 +346,15 @@ def preview_map(target):
 COORDINATES_ATTRIBUTE = "fmaps_coordinates"
 
 
-def transfer_coordinates(source, target, *, k: int = 100, orientation: str = "preserving", evaluated: bool = False):
+def transfer_coordinates(source, target, *, k: int = 100, orientation: str = "preserving", evaluated: bool = False,
+                         proxy_vertices: int = fc.proxy.DEFAULT_VERTICES):
     """The paper's Figure 7: source XYZ as colours, and their image on the target through C alone.
 
     Writes the FLOAT_COLOR point attribute ``fmaps_coordinates`` on both objects (source: its own
     coordinates scaled to [0, 1]; target: the same functions moved by C, no point map involved, clipped
     to [0, 1]; ``fmaps_core.transfer_coordinates``).
     """
-    m = _current_map(source, target, k, orientation, evaluated)
+    m = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
     colours, moved = fc.transfer_coordinates(m.C, *m.bases, m.src.vertices)
     mesh_io.write_color_attribute(source.data, COORDINATES_ATTRIBUTE, colours)
     mesh_io.write_color_attribute(target.data, COORDINATES_ATTRIBUTE, moved)
@@ -373,7 +391,8 @@ def _palette(labels):
 
 
 def transfer_segmentation(source, target, *, attribute=None, groups_pattern=None, k: int = 100,
-                          orientation: str = "preserving", evaluated: bool = False):
+                          orientation: str = "preserving", evaluated: bool = False,
+                          proxy_vertices: int = fc.proxy.DEFAULT_VERTICES):
     """The paper's Figure 12: source segments as indicator functions through C, argmax on the target.
 
     Segments come from an INT point attribute of the source or, by default, from its vertex groups (the
@@ -381,7 +400,7 @@ def transfer_segmentation(source, target, *, attribute=None, groups_pattern=None
     on both objects. Returns the target labels.
     """
     labels = _segment_labels(source, attribute, groups_pattern)
-    m = _current_map(source, target, k, orientation, evaluated)
+    m = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
     # -1 (in no group) is a segment of its own; no point map involved.
     target_labels = fc.transfer_segmentation(m.C, *m.bases, labels).labels
     for obj, lab in ((source, labels), (target, target_labels)):

@@ -29,6 +29,8 @@ def _parser():
                    help="transfer the source's segments (from this INT point attribute, or its vertex groups)")
     p.add_argument("--coordinates", action="store_true", help="write the coordinate colours (Figure 7)")
     p.add_argument("--k", type=int, default=100)
+    p.add_argument("--proxy-vertices", type=int, default=None,
+                   help="proxy size for meshes above 50,000 vertices [24000]: fewer is faster, more is finer")
     p.add_argument("--out", required=True, help="output .blend file")
     return p
 
@@ -54,7 +56,8 @@ def main(argv=None) -> int:
         for name in args.targets:
             t = time.perf_counter()
             tgt = objects[name]
-            api.compute_map(src, tgt, k=args.k, evaluated=args.evaluated)
+            api.compute_map(src, tgt, k=args.k, evaluated=args.evaluated,
+                            proxy_vertices=args.proxy_vertices or fc.proxy.DEFAULT_VERTICES)
             done = ["map"]
             if args.vertex_groups:
                 names = api.transfer_vertex_groups(src, tgt, k=args.k, method=args.method, mode=args.mode,

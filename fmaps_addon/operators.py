@@ -72,7 +72,8 @@ class FMAPS_OT_compute_map(_FmapsOperator, bpy.types.Operator):
     bl_label = "Compute Functional Map"
 
     def run(self, src, tgt, settings):
-        m = api.compute_map(src, tgt, k=settings.k, orientation=settings.orientation, evaluated=settings.evaluated)
+        m = api.compute_map(src, tgt, k=settings.k, orientation=settings.orientation, evaluated=settings.evaluated,
+                            proxy_vertices=settings.proxy_vertices)
         return f"{tgt.name} ({len(m.target_to_source)} vertices)"
 
 
@@ -87,6 +88,7 @@ class FMAPS_OT_transfer_vertex_groups(_FmapsOperator, bpy.types.Operator):
             src, tgt, pattern=settings.group_pattern or "*", k=settings.k, orientation=settings.orientation,
             max_influences=settings.max_influences, normalize=settings.normalize, method=settings.transfer_method,
             mode=settings.blend_mode, factor=settings.mix_factor, evaluated=settings.evaluated,
+            proxy_vertices=settings.proxy_vertices,
         )
         return f"{tgt.name}: {len(names)} groups"
 
@@ -98,7 +100,8 @@ class FMAPS_OT_transfer_coordinates(_FmapsOperator, bpy.types.Operator):
     bl_label = "Transfer Coordinates as Colours"
 
     def run(self, src, tgt, settings):
-        api.transfer_coordinates(src, tgt, k=settings.k, orientation=settings.orientation, evaluated=settings.evaluated)
+        api.transfer_coordinates(src, tgt, k=settings.k, orientation=settings.orientation, evaluated=settings.evaluated,
+                                 proxy_vertices=settings.proxy_vertices)
         return f"{tgt.name}: colour attribute {api.COORDINATES_ATTRIBUTE}"
 
 
@@ -111,7 +114,7 @@ class FMAPS_OT_transfer_segmentation(_FmapsOperator, bpy.types.Operator):
     def run(self, src, tgt, settings):
         labels = api.transfer_segmentation(src, tgt, groups_pattern=settings.group_pattern or "*",
                                            k=settings.k, orientation=settings.orientation,
-                                           evaluated=settings.evaluated)
+                                           evaluated=settings.evaluated, proxy_vertices=settings.proxy_vertices)
         return f"{tgt.name}: {len(set(labels.tolist()))} segments"
 
 

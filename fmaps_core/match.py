@@ -15,7 +15,7 @@ from .fmap import FunctionalMap
 from .mesh import Mesh
 from .parts import match_parts, parts_summary, several_parts
 from .operators import multiplication_operators, normalize_operators, orientation_operators
-from .proxy import match_proxy
+from .proxy import DEFAULT_VERTICES, match_proxy
 from .pointwise import nearest_neighbors, pointwise_from_fmap
 from .refine import icp, zoomout
 from .align import rigid_alignments, unit_rms
@@ -147,7 +147,7 @@ def unit_bases(src, tgt, k, source_basis=None, target_basis=None, n_jobs=1, lapl
                           n_jobs if both else 1))
 
 
-def match_bases(source, target, k: int = 100, *, laplacian_weights: str = "auto", proxy_vertices: int = 24000,
+def match_bases(source, target, k: int = 100, *, laplacian_weights: str = "auto", proxy_vertices: int = DEFAULT_VERTICES,
                 proxy_above: int | None = 50000, source_basis: Basis | None = None, target_basis: Basis | None = None,
                 cache_dir=None, n_jobs: int = 1):
     """The two bases that :func:`match` with these options expresses C in, on every input vertex.
@@ -155,7 +155,9 @@ def match_bases(source, target, k: int = 100, *, laplacian_weights: str = "auto"
     Usually the unit-area bases of the meshes; for meshes in several parts those of the main parts
     (zero off them), for meshes above ``proxy_above`` vertices those of their proxies, interpolated to
     every vertex. Deterministic, so a loaded Match's C can be used again:
-    ``fmaps_core.transfer_function(m.C, *match_bases(source, target, max(m.C.shape)), f)``.
+    ``fmaps_core.transfer_function(m.C, *match_bases(source, target, max(m.C.shape)), f)``, with the options
+    the match had: for a proxy match ``proxy_vertices=m.info["proxy"]["proxy_vertices"]`` (a Match saved
+    without that entry was made with 12000).
     ``source_basis`` / ``target_basis``: precomputed bases of the meshes, used (as by match) only when
     neither the parts nor the proxy path applies.
     """
@@ -370,7 +372,7 @@ def match(
     n_jobs: int = 1,
     source_basis: Basis | None = None,
     target_basis: Basis | None = None,
-    proxy_vertices: int = 24000,
+    proxy_vertices: int = DEFAULT_VERTICES,
     proxy_above: int | None = 50000,
     method: str = "default",
 ) -> Match:

@@ -20,7 +20,11 @@ from .basis import Basis
 from .mesh import Mesh
 from .pointwise import nearest_neighbors
 
-__all__ = ["Proxy", "cluster_proxy", "match_proxy"]
+__all__ = ["DEFAULT_VERTICES", "Proxy", "cluster_proxy", "match_proxy"]
+
+# Proxy size of match() and match_bases(). A proxy match records the size it used in info["proxy"]["proxy_vertices"];
+# earlier builds used 12000 and did not record it.
+DEFAULT_VERTICES = 24000
 
 _BLOCK = 16384  # full-resolution vertices located on the proxy at once
 
@@ -61,7 +65,7 @@ def _seeds(points, candidates, cell):
     return candidates[order[np.r_[True, label[order][1:] != label[order][:-1]]]]
 
 
-def cluster_proxy(mesh: Mesh, n_vertices: int = 24000) -> Proxy:
+def cluster_proxy(mesh: Mesh, n_vertices: int = DEFAULT_VERTICES) -> Proxy:
     """Proxy with about ``n_vertices`` vertices: geodesic Voronoi cells of evenly spread seed vertices.
 
     Seeds are one vertex per cell of a uniform grid (the cell size is searched for); every vertex joins
@@ -198,6 +202,7 @@ def match_proxy(src: Mesh, tgt: Mesh, match_fn, options: dict):
     info.update(
         source=src.name, target=tgt.name, source_vertices=src.n_vertices, target_vertices=tgt.n_vertices,
         proxy={"source_vertices": ps.mesh.n_vertices if ps else None, "target_vertices": pt.mesh.n_vertices if pt else None,
+               "proxy_vertices": size, "proxy_above": above,
                "note": f"matched on vertex-clustering proxies (meshes above {above} vertices), lifted barycentrically"},
     )
     timings = dict(inner.timings, proxy=t_proxy, lift=time.perf_counter() - t1)

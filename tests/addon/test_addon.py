@@ -203,7 +203,7 @@ def test_batch_entry_point_and_save_reload(scene, tmp_path):
     blend, out = tmp_path / "scene.blend", tmp_path / "result.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
     cmd = [sys.executable, "-m", "fmaps_addon.batch", str(blend), "--source", "Source", "--targets", "Target",
-           "--vertex-groups", "--k", "60", "--out", str(out)]
+           "--vertex-groups", "--k", "60", "--proxy-vertices", "30000", "--out", str(out)]
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 0, p.stderr
     assert "Source -> Target: map, 3 vertex groups" in p.stdout
@@ -219,13 +219,14 @@ for v in tgt.data.vertices:
     for g in v.groups:
         if g.group == gi:
             head[v.index] = g.weight
-print(json.dumps({{"shape": json.loads(tgt[api.MAP_KEY])["shape"], "fresh": api.stored_point_map(src, tgt) is not None,
+record = json.loads(tgt[api.MAP_KEY])
+print(json.dumps({{"shape": record["shape"], "proxy": record["proxy_vertices"], "fresh": api.stored_point_map(src, tgt) is not None,
                   "head": head.tolist()}}))
 """
     r = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
-    assert got["shape"] == [60, 60] and got["fresh"]
+    assert got["shape"] == [60, 60] and got["fresh"] and got["proxy"] == 30000  # the option reaches the record
     assert np.mean(np.abs(np.array(got["head"]) - scene["weights"]["head"][scene["truth"]])) < 0.05
     # Bad input: one line on stderr, exit 2, nothing saved.
     never = tmp_path / "never.blend"

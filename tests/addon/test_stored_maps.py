@@ -52,3 +52,38 @@ def test_parts_map_reused_after_reload_in_a_new_session(tmp_path):
         np.testing.assert_allclose(after, before, atol=1e-5)
     finally:
         fmaps_addon.unregister()
+
+
+def test_proxy_map_reused_with_the_proxy_size_it_was_made_with(tmp_path):
+    """A mesh above 50k vertices is matched on a proxy; the stored map records the proxy size, and a new
+    session rebuilds the bases C lives in at that size, not at the current default."""
+    from shapes import creature
+
+    import fmaps_core as fc
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    fmaps_addon.register()
+    try:
+        source = creature(symmetric=False, subdivisions=7)  # 163,842 vertices
+        assert source.n_vertices > 50000
+        target, _ = posed(creature(symmetric=False, subdivisions=3), seed=6)
+        src, tgt = new_object("Source", source), new_object("Target", target)
+        select(src, tgt)
+        m = api.compute_map(src, tgt, k=20, proxy_vertices=2000)
+        assert m.info["proxy"]["proxy_vertices"] == 2000 and m.info["proxy"]["target_vertices"] is None
+        # The colours C gives in the bases the match made it in.
+        want = fc.transfer_coordinates(m.C, m.source_basis, m.target_basis, source.vertices)[1]
+        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "proxy.blend"))
+        api._BASES.clear()
+        api._MATCH_BASES.clear()
+        bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "proxy.blend"))
+        src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
+        record = api.stored_record(src, tgt)
+        assert record["proxy_vertices"] == 2000
+        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
+        # A map stored before the record held the size was made with 12,000-vertex proxies.
+        del record["proxy_vertices"]
+        assert api._Map.stored(record, None, None, None).proxy_vertices == api.LEGACY_PROXY_VERTICES == 12000
+    finally:
+        fmaps_addon.unregister()

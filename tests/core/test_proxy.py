@@ -77,6 +77,7 @@ def test_match_bases_rebuilds_the_lifted_proxy_bases(dense):
     target, _ = posed(small, seed=6)
     opts = dict(proxy_vertices=600, proxy_above=1000)
     m = fc.match(dense, target, k=30, k_init=15, **opts)
+    assert m.info["proxy"]["proxy_vertices"] == 600 and m.info["proxy"]["proxy_above"] == 1000  # what rebuilds them
     bs, bt = fc.match_bases(dense, target, 30, **opts)
     for got, want in ((bs, m.source_basis), (bt, m.target_basis)):
         assert np.allclose(got.mass, want.mass) and np.allclose(got.evecs, want.evecs, atol=1e-8)
