@@ -27,6 +27,10 @@ def _parser():
                    help="default pipeline, or the paper's segment-based one (§7.1)")
     m.add_argument("--landmarks", help="text file of landmark pairs, one 'source_index target_index' per line")
     m.add_argument("--cache-dir", help="directory to cache Laplace-Beltrami bases in")
+    m.add_argument("--proxy-vertices", type=int, default=None,
+                   help="proxy size for meshes above --proxy-above vertices (default 24000): fewer is faster")
+    m.add_argument("--proxy-above", type=int, default=50000,
+                   help="meshes above this many vertices are matched on a proxy (default 50000; 0: never)")
     m.add_argument("--jobs", type=int, default=2, help="processes for the two meshes' bases and descriptors (default 2)")
     m.add_argument("--truth", help="text file of true target_to_source indices: print the geodesic error")
     i = sub.add_parser("improve", help="improve a given target-to-source point map (paper §8.1: map -> C -> ICP -> map)")
@@ -108,7 +112,8 @@ def run_match(args) -> int:
     result = match(
         source, target, k=args.k, k_init=args.k_init, descriptors=args.descriptors, refine=args.refine,
         orientation=args.orientation, landmarks=landmarks, cache_dir=args.cache_dir, n_jobs=args.jobs,
-        method=args.method,
+        method=args.method, proxy_above=args.proxy_above or None,
+        **({} if args.proxy_vertices is None else {"proxy_vertices": args.proxy_vertices}),
     )
     stages = ", ".join(f"{k} {v:.2f}s" for k, v in result.timings.items() if k != "total")
     print(f"stages: {stages}")

@@ -137,11 +137,13 @@ def test_cli_result_equals_library_match(base_run, pair):
 def test_options_reach_the_match(pair, tmp_path):
     out = tmp_path / "m.npz"
     rc, stdout, stderr = _run(["match", pair["source"], pair["target"], "--out", out, "--k", K, "--k-init", 10,
-                               "--refine", "none", "--orientation", "any", "--descriptors", "hks"])
+                               "--refine", "none", "--orientation", "any", "--descriptors", "hks",
+                               "--proxy-above", 400, "--proxy-vertices", 300])
     assert rc == 0, stderr
     m = _assert_valid_match(out)
     assert m.info["k_init"] == [10] and m.info["refine"] == "none"
     assert m.info["orientation"] == "any" and m.info["descriptors"] == "hks"
+    assert m.info["proxy"]["proxy_vertices"] == 300 and m.info["proxy"]["proxy_above"] == 400
     # "any" drops the orientation solve: one energy start instead of two.
     assert [c["start"] for c in m.info["candidates"]].count("energy solve k=10") == 1
     assert _files(tmp_path) == ["m.npz"]  # no --point-map, no text file
