@@ -12,7 +12,8 @@ class FMAPS_PG_settings(bpy.types.PropertyGroup):
     proxy_vertices: bpy.props.IntProperty(
         name="Proxy Size", default=fc.proxy.DEFAULT_VERTICES, min=2000, max=200000,
         description="Meshes above 50,000 vertices are matched on proxies of about this many vertices and the "
-                    "map lifted to every vertex: fewer is faster, more is finer")
+                    "map lifted to every vertex: fewer is faster, more is finer. Used when a map is computed; a "
+                    "stored map keeps the size it was made with until it is computed again")
     orientation: bpy.props.EnumProperty(
         name="Orientation",
         items=[("preserving", "Keep Left/Right", "Orientation-preserving map (characters)"),

@@ -47,8 +47,6 @@ def _geometry_key(mesh):
 
 _BASES = {}  # (geometry key, k) -> unit-area Basis of a whole mesh, for this session: the eigenproblem is the slow part
 _MATCH_BASES = {}  # (source key, target key, k, proxy size) -> the bases a map's C is expressed in (fmaps_core.match_bases)
-# Maps stored before the record held the proxy size were made with proxies of this size.
-LEGACY_PROXY_VERTICES = 12000
 _BASES_KEPT = 8
 
 
@@ -205,7 +203,7 @@ def stored_point_map(source, target, evaluated: bool = False):
 class _Map:
     """What a transfer needs: C, the point map, the meshes and (on demand) their bases."""
 
-    def __init__(self, C, T, src, tgt, bases=None, proxy_vertices=LEGACY_PROXY_VERTICES):
+    def __init__(self, C, T, src, tgt, bases=None, *, proxy_vertices):
         self.C, self.T, self.src, self.tgt = C, T, src, tgt
         self._bases = bases
         self.proxy_vertices = proxy_vertices
@@ -213,7 +211,8 @@ class _Map:
     @classmethod
     def stored(cls, record, T, src, tgt):
         """The map of a stored record, its bases rebuilt on demand with the record's proxy size."""
-        return cls(record["C"], T, src, tgt, proxy_vertices=record.get("proxy_vertices", LEGACY_PROXY_VERTICES))
+        # Maps stored before the record held the proxy size were made with fc.proxy.LEGACY_VERTICES.
+        return cls(record["C"], T, src, tgt, proxy_vertices=record.get("proxy_vertices", fc.proxy.LEGACY_VERTICES))
 
     @property
     def bases(self):
@@ -234,7 +233,7 @@ def _current_map(source, target, k, orientation, evaluated, proxy_vertices):
         return _Map.stored(record, _read_point_map(target), src, tgt)
     m = compute_map(source, target, k=k, orientation=orientation, evaluated=evaluated, meshes=(src, tgt),
                     proxy_vertices=proxy_vertices)
-    return _Map(m.C, m.target_to_source, src, tgt, (m.source_basis, m.target_basis), proxy_vertices)
+    return _Map(m.C, m.target_to_source, src, tgt, (m.source_basis, m.target_basis), proxy_vertices=proxy_vertices)
 
 
 def select_groups(obj, names=None, pattern=None):

@@ -15,7 +15,7 @@ from .fmap import FunctionalMap
 from .mesh import Mesh
 from .parts import match_parts, parts_summary, several_parts
 from .operators import multiplication_operators, normalize_operators, orientation_operators
-from .proxy import DEFAULT_VERTICES, match_proxy
+from .proxy import DEFAULT_VERTICES, LEGACY_VERTICES, match_proxy
 from .pointwise import nearest_neighbors, pointwise_from_fmap
 from .refine import icp, zoomout
 from .align import rigid_alignments, unit_rms
@@ -126,6 +126,17 @@ class Match:
             raise MapError(f"{path}: not a fmaps match file ({exc}).") from None
         return cls(C, T, timings=timings, info=info)
 
+    def rebuild_bases(self, source, target, **options):
+        """Set and return the bases C is expressed in, e.g. after :meth:`load`: :func:`match_bases` with
+        k = max(C.shape) and the proxy size and threshold this match recorded (a proxy match saved before
+        they were recorded used 12000 and 50000). ``options``: laplacian_weights, cache_dir, n_jobs."""
+        proxy = self.info.get("proxy") or {}
+        size = proxy.get("proxy_vertices", LEGACY_VERTICES if proxy else DEFAULT_VERTICES)
+        above = proxy.get("proxy_above", self.info.get("proxy_above", 50000))
+        self.source_basis, self.target_basis = match_bases(source, target, max(self.C.shape), proxy_vertices=size,
+                                                           proxy_above=above, **options)
+        return self.source_basis, self.target_basis
+
     def __repr__(self) -> str:
         return f"Match(C={self.C.shape}, target_vertices={len(self.target_to_source)})"
 
@@ -156,13 +167,14 @@ def match_bases(source, target, k: int = 100, *, laplacian_weights: str = "auto"
     (zero off them), for meshes above ``proxy_above`` vertices those of their proxies, interpolated to
     every vertex. Deterministic, so a loaded Match's C can be used again:
     ``fmaps_core.transfer_function(m.C, *match_bases(source, target, max(m.C.shape)), f)``, with the options
-    the match had: for a proxy match ``proxy_vertices=m.info["proxy"]["proxy_vertices"]`` (a Match saved
-    without that entry was made with 12000).
+    the match had (:meth:`Match.rebuild_bases` reads the proxy's from ``m.info``).
     ``source_basis`` / ``target_basis``: precomputed bases of the meshes, used (as by match) only when
     neither the parts nor the proxy path applies.
     """
     from .parts import _extended
     from .proxy import _lift_basis, cluster_proxy
+
+    _check_proxy(proxy_vertices, proxy_above)
 
     src, tgt = as_mesh(source, "source"), as_mesh(target, "target")
     common = dict(laplacian_weights=laplacian_weights, proxy_vertices=proxy_vertices, cache_dir=cache_dir, n_jobs=n_jobs)
@@ -267,34 +279,51 @@ def _score_candidates(ctx, starts):
     return out
 
 
+def _check_proxy(proxy_vertices, proxy_above):
+    """One clear error for a proxy size or threshold that cannot work (a proxy needs some vertices)."""
+    for name, value, low in (("proxy_vertices", proxy_vertices, 100), ("proxy_above", proxy_above, 0)):
+        if name == "proxy_above" and value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise OptionError(f"{name} must be a whole number of at least {low}"
+                              + (" (or None: never use a proxy)" if name == "proxy_above" else "") + f", got {value!r}.")
+
+
 def _select(candidates, margin: float, radius: float):
-    """The lowest score, unless three or more candidates tie within ``margin`` (relative) of it: then the
-    lowest score of the largest group of tied candidates that reach one map (linked where the mean distance
-    of their sample images is below ``radius``; among groups of one size, the group holding the lowest
-    score). Returns (chosen, names of the others in its group when that overrode the lowest score, else []).
+    """The lowest score, unless three or more candidates tie with it (score within ``margin`` of it,
+    relative, at least margin x 0.05): then the tied candidates are grouped by the map they reach (linked
+    where the mean distance of their sample images is below ``radius``) and the lowest score wins among the
+    members of the largest group that are close to at least half of the others in it. Returns (chosen,
+    names of its group's other members when that overrode a lower score, else []).
 
     A map with one limb swapped can fit the descriptors a little better than the right one (proxy meshes,
     FAUST 012 -> 025 at 110k vertices: 0.301 against 0.335 and 0.337), and a swap is locally rigid; but
     starts that converge to one map from different sides are evidence for it, and the swaps seen were
     reached once. Groups, not votes: a map that is half wrong lies near several right ones and would
-    collect their votes.
+    collect their votes; and only members close to most of their group, as links chain: a wrong map near
+    a half-wrong one near the right ones is in their group but not close to them.
     """
     from scipy.sparse.csgraph import connected_components
 
     best = min(candidates, key=lambda c: c["score"])
-    tied = [c for c in candidates if c["score"] <= best["score"] * (1.0 + margin)] if margin > 0 else [best]
+    limit = best["score"] + margin * max(abs(best["score"]), 0.05)
+    tied = [c for c in candidates if c["score"] <= limit] if margin > 0 else [best]
     if len(tied) < 3:
         return best, []
     images = np.stack([c["images"] for c in tied])  # (m, n_samples, 3), units of sqrt(area)
     dist = np.linalg.norm(images[:, None] - images[None, :], axis=3).mean(axis=2)  # (m, m)
-    _, group = connected_components(dist < radius, directed=False)
+    close = (dist < radius) & ~np.eye(len(tied), dtype=bool)
+    _, group = connected_components(close, directed=False)
     size = np.bincount(group)
-    members = [[i for i in range(len(tied)) if group[i] == g] for g in np.flatnonzero(size == size.max())]
-    lowest = [min(m, key=lambda i: tied[i]["score"]) for m in members]
-    i = min(lowest, key=lambda i: tied[i]["score"])
-    if tied[i] is best:
-        return best, []
-    return tied[i], [tied[j]["start"] for j in range(len(tied)) if group[j] == group[i] and j != i]
+    winners = []
+    for g in np.flatnonzero(size == size.max()):
+        members = np.flatnonzero(group == g)
+        central = [i for i in members if 2 * close[i, members].sum() >= len(members) - 1]
+        winners.append(min(central, key=lambda i: tied[i]["score"]))
+    i = min(winners, key=lambda i: tied[i]["score"])
+    if tied[i]["score"] <= best["score"]:
+        return tied[i], []
+    return tied[i], [tied[j]["start"] for j in np.flatnonzero(group == group[i]) if j != i]
 
 
 def _landmark_pairs(landmarks, n_source, n_target):
@@ -434,6 +463,7 @@ def match(
     timings = {}
     src = as_mesh(source, "source")
     tgt = as_mesh(target, "target")
+    _check_proxy(proxy_vertices, proxy_above)
     if orientation not in ("preserving", "reversing", "any"):
         raise OptionError(f"orientation must be 'preserving', 'reversing' or 'any', got {orientation!r}.")
     if refine not in ("zoomout", "icp", "none"):
@@ -561,6 +591,7 @@ def match(
         penalty = 0.0 if wanted == 0 else w_orient_select * (ori if wanted > 0 else 2.0 - ori)
         c["score"] = c["descriptor_fit"] / max(best_fit, 1e-300) - 1.0 + penalty + w_rigid * c.get("patch_rigidity", 0.0)
     chosen, agreeing = _select(candidates, consensus_margin, consensus_radius)
+    best_score = min(c["score"] for c in candidates)
     timings["select"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -577,15 +608,15 @@ def match(
     info = {
         "source": src.name, "target": tgt.name,
         "source_vertices": src.n_vertices, "target_vertices": tgt.n_vertices,
-        "k": k, "k_init": k_inits, "k_select": k_select, "descriptors": descriptors, "refine": refine,
+        "k": k, "proxy_above": proxy_above, "k_init": k_inits, "k_select": k_select, "descriptors": descriptors, "refine": refine,
         "orientation": orientation, "chosen": chosen["start"],
-        "reason": (f"lowest score {chosen['score']:.3f} = relative descriptor misfit "
+        "reason": (("lowest " if not agreeing else "") + f"score {chosen['score']:.3f} = relative descriptor misfit "
                    f"{chosen['descriptor_fit'] / max(best_fit, 1e-300) - 1.0:.3f} + {w_orient_select:g} x orientation penalty "
                    f"(residual {chosen['orientation_residual']:.2f})"
                    + (f" + {w_rigid:g} x patch rigidity {chosen['patch_rigidity']:.3f}" if w_rigid else "")
                    + f" among {len(candidates)} candidates"
-                   + (f"; chosen over a lower score in a near tie: its map is also reached from {', '.join(agreeing)}"
-                      if agreeing else "")),
+                   + (f"; chosen over the lowest score {best_score:.3f} in a near tie: its map is also reached "
+                      f"from {', '.join(agreeing)}" if agreeing else "")),
         "candidates": [{kk: v for kk, v in c.items() if kk not in ("C0", "C", "images")} for c in candidates],
     }
     timings["total"] = time.perf_counter() - t_start

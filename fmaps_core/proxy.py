@@ -20,11 +20,12 @@ from .basis import Basis
 from .mesh import Mesh
 from .pointwise import nearest_neighbors
 
-__all__ = ["DEFAULT_VERTICES", "Proxy", "cluster_proxy", "match_proxy"]
+__all__ = ["DEFAULT_VERTICES", "LEGACY_VERTICES", "Proxy", "cluster_proxy", "match_proxy"]
 
 # Proxy size of match() and match_bases(). A proxy match records the size it used in info["proxy"]["proxy_vertices"];
-# earlier builds used 12000 and did not record it.
+# earlier builds used LEGACY_VERTICES and did not record it.
 DEFAULT_VERTICES = 24000
+LEGACY_VERTICES = 12000
 
 _BLOCK = 16384  # full-resolution vertices located on the proxy at once
 
@@ -200,7 +201,7 @@ def match_proxy(src: Mesh, tgt: Mesh, match_fn, options: dict):
     bt = _lift_basis(inner.target_basis, pt, tgt)
     info = dict(inner.info)
     info.update(
-        source=src.name, target=tgt.name, source_vertices=src.n_vertices, target_vertices=tgt.n_vertices,
+        source=src.name, target=tgt.name, source_vertices=src.n_vertices, target_vertices=tgt.n_vertices, proxy_above=above,
         proxy={"source_vertices": ps.mesh.n_vertices if ps else None, "target_vertices": pt.mesh.n_vertices if pt else None,
                "proxy_vertices": size, "proxy_above": above,
                "note": f"matched on vertex-clustering proxies (meshes above {above} vertices), lifted barycentrically"},

@@ -93,7 +93,6 @@ def render_match(source, target, result, out_dir):
 def main(argv=None):
     import sys
 
-    from .basis import compute_basis
     from .match import Match
     from .mesh import Mesh
 
@@ -106,10 +105,9 @@ def main(argv=None):
     try:
         source, target = Mesh.load(args.source), Mesh.load(args.target)
         result = Match.load(args.match)
-        k_t, k_s = result.C.shape
-        # The npz holds no bases; recompute them (deterministic) to transfer through C.
-        result.source_basis = compute_basis(source, k_s).scaled_to_unit_area()
-        result.target_basis = compute_basis(target, k_t).scaled_to_unit_area()
+        # The npz holds no bases; rebuild the ones C lives in (deterministic; main parts or proxies where
+        # the match used them).
+        result.rebuild_bases(source, target)
         render_match(source, target, result, args.out)
     except FmapsError as exc:
         print(f"fmaps render: error: {exc}", file=sys.stderr)

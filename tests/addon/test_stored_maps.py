@@ -57,6 +57,8 @@ def test_parts_map_reused_after_reload_in_a_new_session(tmp_path):
 def test_proxy_map_reused_with_the_proxy_size_it_was_made_with(tmp_path):
     """A mesh above 50k vertices is matched on a proxy; the stored map records the proxy size, and a new
     session rebuilds the bases C lives in at that size, not at the current default."""
+    import json
+
     from shapes import creature
 
     import fmaps_core as fc
@@ -82,8 +84,14 @@ def test_proxy_map_reused_with_the_proxy_size_it_was_made_with(tmp_path):
         record = api.stored_record(src, tgt)
         assert record["proxy_vertices"] == 2000
         np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
-        # A map stored before the record held the size was made with 12,000-vertex proxies.
-        del record["proxy_vertices"]
-        assert api._Map.stored(record, None, None, None).proxy_vertices == api.LEGACY_PROXY_VERTICES == 12000
+        # A map stored before the record held the size was made with 12,000-vertex proxies: read in those bases.
+        raw = json.loads(tgt[api.MAP_KEY])
+        del raw["proxy_vertices"]
+        tgt[api.MAP_KEY] = json.dumps(raw)
+        api._MATCH_BASES.clear()
+        read = api._as_core_mesh(src), api._as_core_mesh(tgt)  # the geometry as the add-on reads it (float32)
+        legacy = fc.transfer_coordinates(m.C, *fc.match_bases(*read, 20, proxy_vertices=12000), read[0].vertices)[1]
+        assert np.abs(legacy - want).max() > 1e-3  # the bases differ, so the check below can fail
+        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), legacy, atol=1e-5)
     finally:
         fmaps_addon.unregister()

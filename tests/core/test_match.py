@@ -1,5 +1,7 @@
 """The match() pipeline on shapes with a known map, its invariances, options and the Match object."""
 
+import importlib
+
 import numpy as np
 import pytest
 
@@ -141,6 +143,10 @@ def test_summary_and_timings(default):
         dict(k_init=1),
         dict(refine="newton"),
         dict(orientation="left"),
+        dict(proxy_vertices=0),
+        dict(proxy_vertices=-5),
+        dict(proxy_vertices=2000.5),
+        dict(proxy_above=-1),
         dict(landmarks=[(0, 1, 2)]),
         dict(landmarks=[0, 1]),
         dict(landmarks=[(0.0, 1.0)]),
@@ -217,16 +223,55 @@ def test_a_near_tie_goes_to_the_map_several_starts_reach():
 
 
 def test_a_half_wrong_map_near_the_group_does_not_take_it_over():
-    """A map a little wrong everywhere lies within the radius of each right one: it belongs to their group
-    but is chosen only if it scores lowest in it."""
+    """Links chain: a wrong map near a half-wrong one near the right maps is in their group, but only members
+    close to at least half of the group can win."""
     from fmaps_core.match import _select
 
     rng = np.random.default_rng(1)
-    half = np.full((300, 3), 0.012)  # 0.021 from each right map, under the radius
+    half = np.full((300, 3), 0.0167)  # 0.029 from each right map, under the radius
+    wrong = np.full((300, 3), 0.0334)  # 0.029 from the half-wrong map, 0.058 from the right ones
+    cands = _candidates(rng, [(0.30, wrong), (0.33, half), (0.331, 0.0), (0.332, 0.0), (0.333, 0.0)])
+    chosen, agreeing = _select(cands, margin=0.2, radius=0.03)
+    assert chosen["start"] == "c1" and sorted(agreeing) == ["c0", "c2", "c3", "c4"]  # close to all, lowest of them
+    cands = _candidates(rng, [(0.30, wrong), (0.34, half), (0.331, 0.0), (0.332, 0.0), (0.333, 0.0)])
+    chosen, agreeing = _select(cands, margin=0.2, radius=0.03)
+    assert chosen["start"] == "c2" and sorted(agreeing) == ["c0", "c1", "c3", "c4"]
+
+
+def test_near_tie_window_when_the_lowest_score_is_zero():
+    """Scores are relative misfits, so the best can be exactly 0 (no rigidity, any orientation): the window
+    keeps a floor instead of closing."""
+    from fmaps_core.match import _select
+
+    rng = np.random.default_rng(2)
     swap = np.zeros((300, 3))
     swap[:30] = 0.5
-    cands = _candidates(rng, [(0.30, swap), (0.33, half), (0.331, 0.0), (0.332, 0.0), (0.333, 0.0)])
-    assert _select(cands, margin=0.2, radius=0.03)[0]["start"] == "c1"  # lowest of the group of four
-    cands = _candidates(rng, [(0.30, swap), (0.34, half), (0.331, 0.0), (0.332, 0.0), (0.333, 0.0)])
+    cands = _candidates(rng, [(0.0, swap), (0.005, 0.0), (0.006, 0.0)])
+    assert _select(cands, margin=0.2, radius=0.03)[0]["start"] == "c1"
+    # Equal scores: the lowest score wins and nothing is reported as overridden.
+    cands = _candidates(rng, [(0.3, 0.0), (0.3, 0.0), (0.3, swap)])
     chosen, agreeing = _select(cands, margin=0.2, radius=0.03)
-    assert chosen["start"] == "c2" and sorted(agreeing) == ["c1", "c3", "c4"]
+    assert chosen["score"] == 0.3 and agreeing == []
+
+
+def test_an_overriding_near_tie_is_reported_and_saved(bilateral_pair, bilateral_bases, monkeypatch, tmp_path):
+    """When the tie rule picks a candidate over the lowest score, the reason says so; the sample images the
+    rule compared stay out of info, so the Match saves."""
+    module = importlib.import_module("fmaps_core.match")
+    real = module._select
+
+    def second_best(candidates, margin, radius):
+        ranked = sorted(candidates, key=lambda c: c["score"])
+        assert all(c["images"].shape == ranked[0]["images"].shape for c in candidates)
+        return ranked[1], [ranked[2]["start"]]
+
+    monkeypatch.setattr(module, "_select", second_best)
+    m = run(bilateral_pair, bilateral_bases)
+    ranked = sorted(m.info["candidates"], key=lambda c: c["score"])
+    assert m.info["chosen"] == ranked[1]["start"]
+    assert m.info["reason"].startswith("score ") and f"chosen over the lowest score {ranked[0]['score']:.3f}" in m.info["reason"]
+    assert ranked[2]["start"] in m.info["reason"]
+    assert all("images" not in c for c in m.info["candidates"])
+    m.save(tmp_path / "m.npz")
+    assert fc.Match.load(tmp_path / "m.npz").info["chosen"] == ranked[1]["start"]
+    monkeypatch.setattr(module, "_select", real)

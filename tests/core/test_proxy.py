@@ -83,3 +83,34 @@ def test_match_bases_rebuilds_the_lifted_proxy_bases(dense):
         assert np.allclose(got.mass, want.mass) and np.allclose(got.evecs, want.evecs, atol=1e-8)
     plain = fc.compute_basis(dense, 30).scaled_to_unit_area()
     assert not np.allclose(np.abs(plain.evecs[:, 1]), np.abs(bs.evecs[:, 1]), atol=1e-3)
+
+
+def test_a_loaded_proxy_match_rebuilds_its_bases(dense, tmp_path, monkeypatch):
+    """Match.rebuild_bases reads the proxy size and threshold from the saved info; a file saved before they were
+    recorded was made with 12000-vertex proxies."""
+    import importlib
+    import json
+
+    small = creature(symmetric=False, subdivisions=3)
+    target, _ = posed(small, seed=6)
+    m = fc.match(dense, target, k=30, k_init=15, proxy_vertices=600, proxy_above=1000)
+    m.save(tmp_path / "m.npz")
+    loaded = fc.Match.load(tmp_path / "m.npz")
+    bs, bt = loaded.rebuild_bases(dense, target)
+    assert np.allclose(bs.evecs, m.source_basis.evecs, atol=1e-8) and np.allclose(bt.evecs, m.target_basis.evecs)
+    np.testing.assert_allclose(loaded.transfer(dense.vertices), m.transfer(dense.vertices), atol=1e-8)
+    # An old file: no size recorded.
+    info = dict(loaded.info, proxy={k: v for k, v in loaded.info["proxy"].items() if k != "proxy_vertices"})
+    old = fc.Match(loaded.C, loaded.target_to_source, info=json.loads(json.dumps(info)))
+    seen = []
+    module = importlib.import_module("fmaps_core.match")
+    real = module.match_bases
+    monkeypatch.setattr(module, "match_bases", lambda *a, **kw: seen.append(kw) or real(*a, **kw))
+    old.rebuild_bases(dense, target)
+    assert seen[0]["proxy_vertices"] == 12000 and seen[0]["proxy_above"] == 1000  # the outer call
+    monkeypatch.undo()
+    # A match that used no proxy (proxy_above=None) on the same meshes rebuilds the whole-mesh bases.
+    whole = fc.match(dense, target, k=30, k_init=15, proxy_above=None)
+    assert whole.info["proxy_above"] is None
+    again = fc.Match(whole.C, whole.target_to_source, info=whole.info).rebuild_bases(dense, target)[0]
+    assert np.allclose(np.abs(again.evecs), np.abs(whole.source_basis.evecs), atol=1e-6)
