@@ -58,11 +58,15 @@ def _keep(cache, key, value):
     return cache[key]
 
 
+def _pair_key(src, tgt, k, proxy_vertices):
+    return (_geometry_key(src), _geometry_key(tgt), int(k), int(proxy_vertices))
+
+
 def _match_bases(src, tgt, k, proxy_vertices):
     """The bases C lives in: the meshes' own, or their main parts' or proxies' (meshes in several parts or
     above 50k vertices), rebuilt deterministically when the map was stored in an earlier session; with the
     proxy size the map was made with, or C would be read in other bases."""
-    key = (_geometry_key(src), _geometry_key(tgt), int(k), int(proxy_vertices))
+    key = _pair_key(src, tgt, k, proxy_vertices)
     if key in _MATCH_BASES:
         return _MATCH_BASES[key]
     return _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, k, proxy_vertices=int(proxy_vertices),
@@ -76,8 +80,7 @@ def _cached_bases(src, tgt, k):
 
 def _remember(src, tgt, result, k, proxy_vertices):
     """Keep the bases of a fresh match: per pair, and per mesh where they are the whole mesh's own."""
-    _keep(_MATCH_BASES, (_geometry_key(src), _geometry_key(tgt), int(k), int(proxy_vertices)),
-          (result.source_basis, result.target_basis))
+    _keep(_MATCH_BASES, _pair_key(src, tgt, k, proxy_vertices), (result.source_basis, result.target_basis))
     if "parts" not in result.info and "proxy" not in result.info:
         _keep(_BASES, (_geometry_key(src), int(k)), result.source_basis)
         _keep(_BASES, (_geometry_key(tgt), int(k)), result.target_basis)

@@ -100,6 +100,7 @@ def run_match(args) -> int:
     from ._blas import set_blas_threads
     from .match import match
     from .mesh import Mesh
+    from .proxy import DEFAULT_VERTICES
 
     t0 = time.perf_counter()
     set_blas_threads(1)  # small matrices: threads cost more than they give; bases run in 2 processes
@@ -113,7 +114,7 @@ def run_match(args) -> int:
         source, target, k=args.k, k_init=args.k_init, descriptors=args.descriptors, refine=args.refine,
         orientation=args.orientation, landmarks=landmarks, cache_dir=args.cache_dir, n_jobs=args.jobs,
         method=args.method, proxy_above=args.proxy_above or None,
-        **({} if args.proxy_vertices is None else {"proxy_vertices": args.proxy_vertices}),
+        proxy_vertices=DEFAULT_VERTICES if args.proxy_vertices is None else args.proxy_vertices,
     )
     stages = ", ".join(f"{k} {v:.2f}s" for k, v in result.timings.items() if k != "total")
     print(f"stages: {stages}")

@@ -281,12 +281,14 @@ def _score_candidates(ctx, starts):
 
 def _check_proxy(proxy_vertices, proxy_above):
     """One clear error for a proxy size or threshold that cannot work (a proxy needs some vertices)."""
-    for name, value, low in (("proxy_vertices", proxy_vertices, 100), ("proxy_above", proxy_above, 0)):
-        if name == "proxy_above" and value is None:
-            continue
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-            raise OptionError(f"{name} must be a whole number of at least {low}"
-                              + (" (or None: never use a proxy)" if name == "proxy_above" else "") + f", got {value!r}.")
+    def whole(value, low):
+        return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and value >= low
+
+    if not whole(proxy_vertices, 100):
+        raise OptionError(f"proxy_vertices must be a whole number of at least 100, got {proxy_vertices!r}.")
+    if proxy_above is not None and not whole(proxy_above, 0):
+        raise OptionError("proxy_above must be a whole number of at least 0 (or None: never use a proxy), "
+                          f"got {proxy_above!r}.")
 
 
 def _select(candidates, margin: float, radius: float):
