@@ -94,6 +94,9 @@ def _rotation(axis, degrees):
 # Poses are skinned with broader weights than the stored skin weights (POSE_FALLOFF): sharp blending
 # creases the surface at the joints, which is no longer near-isometric. At these angles (arms up to 37
 # degrees) the generated pairs stay near-isometric enough for functional maps; at twice them not.
+# The posing weights keep every bone: cutting them to the strongest four (as the stored weights are)
+# makes them jump where the fourth and fifth bone swap, and the posed surface tore along those lines
+# (edges stretched 4.5x, folds of 176 degrees across the chest of the "wave" pose).
 POSE_FALLOFF = 0.2
 POSES = {  # bone: (axis, degrees), rotations about each bone's head, children follow their parent
     "rest": {},
@@ -136,7 +139,8 @@ def make_character(n_vertices, proportions="stocky", pose="rest", seed=1):
     rest = surface(params, props)
     segs = bones(props)
     w = skin_weights(rest, segs)
-    posed = pose_vertices(rest, skin_weights(rest, segs, falloff=POSE_FALLOFF), segs, POSES[pose])
+    posing = skin_weights(rest, segs, falloff=POSE_FALLOFF, max_influences=len(BONES))
+    posed = pose_vertices(rest, posing, segs, POSES[pose])
     return posed, faces, params, segs, w
 
 
