@@ -41,6 +41,24 @@ def test_sample_scene_is_rigged_and_reproducible():
     np.testing.assert_array_equal(mesh_io.object_geometry(again["Body_B"])[0], mesh_io.object_geometry(objects["Body_B"])[0])
 
 
+def test_posed_characters_are_smooth_deformations():
+    """Posing bends the characters without tearing or folding them (the posing weights once dropped all but the
+    strongest four bones and jumped where those changed: edges stretched 4.5x, folds of 176 degrees)."""
+    import trimesh
+
+    from characters import PROPORTIONS, make_character, surface
+
+    for name, (n, props, pose, seed, _) in CHARACTERS.items():
+        posed, faces, params, _, _ = make_character(n, props, pose, seed)
+        rest = surface(params, PROPORTIONS[props])
+        e = np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+        ratio = np.linalg.norm(np.subtract(*posed[e.T]), axis=1) / np.linalg.norm(np.subtract(*rest[e.T]), axis=1)
+        folds = np.degrees(trimesh.Trimesh(posed, faces, process=False).face_adjacency_angles)
+        rest_folds = np.degrees(trimesh.Trimesh(rest, faces, process=False).face_adjacency_angles)
+        assert 0.75 < ratio.min() and ratio.max() < 1.3, (name, ratio.min(), ratio.max())  # measured 0.80-1.14
+        assert folds.max() < rest_folds.max() + 15, (name, folds.max(), rest_folds.max())
+
+
 def test_batch_on_the_sample_scene(tmp_path):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     build_scene()
@@ -71,7 +89,7 @@ print(json.dumps({{"groups": [g.name for g in tgt.vertex_groups], "overlap": flo
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert sorted(got["groups"]) == sorted(BONES)
     assert np.allclose(got["sums"], 1.0, atol=1e-5)
-    assert got["overlap"] > 0.9 and got["segments"] > 0.85, got
+    assert got["overlap"] > 0.95 and got["segments"] > 0.93, got  # measured 0.969 and 0.951 at k=60
     # The source went through its Armature modifier (rest pose: the same geometry), and the record says so.
     r = subprocess.run([sys.executable, "-c", f"import bpy, json; bpy.ops.wm.open_mainfile(filepath={str(out)!r}); "
                         f"print(json.loads(bpy.data.objects['Body_B']['fmaps_map'])['evaluated'])"],
