@@ -6,7 +6,10 @@ i < 6890 still corresponds to source vertex i. A matched source vertex is scored
 vertex: geodesic distance on the original source to the true vertex, / sqrt(area), x100, mean over the 6890
 original target vertices. Every case runs in a fresh process, so the peak memory (ru_maxrss) is its own.
 
-    python benchmarks/large_mesh.py --data ../shared/data [--pairs 12:25,0:5,L12:25] [--levels 2,3]
+    python benchmarks/large_mesh.py --data ../shared/data [--pairs 12:25,0:5,L12:25] [--levels 2,3] [--direct-levels 2]
+
+Two references: the match on the original meshes (x0), and at the --direct-levels the direct match on the
+same large meshes without a proxy (proxy_above=None: minutes per pair, so not at every level).
 
 A pair "L12:25" takes the source from faust_lps8k (remeshed, 8000 vertices): its full-resolution map is not the
 exact vertex-to-vertex one that two FAUST meshes of identical connectivity allow, so it is the fairer reference
@@ -50,14 +53,17 @@ def child(args):
     tgt0, tgt = load(args.data, b, args.levels)
     t_load = time.perf_counter() - t
     t = time.perf_counter()
-    m = fc.match(src, tgt) if args.proxy_vertices is None else fc.match(src, tgt, proxy_vertices=args.proxy_vertices)
+    options = {} if args.proxy_vertices is None else {"proxy_vertices": args.proxy_vertices}
+    if args.direct:
+        options = {"proxy_above": None}
+    m = fc.match(src, tgt, **options)
     t_match = time.perf_counter() - t
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # MiB (Linux reports KiB)
     pred = m.target_to_source[: tgt0.n_vertices]
     pred0 = cKDTree(src0.vertices).query(src.vertices[pred])[1]
     err = fc.geodesic_errors(src0, pred0, np.arange(tgt0.n_vertices)) * 100
     print(json.dumps({
-        "pair": args.pair, "levels": args.levels, "vertices": [src.n_vertices, tgt.n_vertices],
+        "pair": args.pair, "levels": args.levels, "direct": args.direct, "vertices": [src.n_vertices, tgt.n_vertices],
         "load_s": t_load, "match_s": t_match, "peak_mib": peak, "mean_error": float(err.mean()),
         "median_error": float(np.median(err)), "proxy": m.info.get("proxy"), "timings": m.timings,
     }))
@@ -70,6 +76,8 @@ def main():
     ap.add_argument("--pairs", default="12:25,0:5,21:28,L12:25,L0:5,L21:28")
     ap.add_argument("--levels", default="2,3", help="subdivision levels: 2 gives 110k vertices, 3 gives 441k")
     ap.add_argument("--proxy-vertices", type=int, default=None)
+    ap.add_argument("--direct-levels", default="2", help="levels also matched directly, without a proxy ('' for none)")
+    ap.add_argument("--direct", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--pair", help=argparse.SUPPRESS)
     ap.add_argument("--level", dest="levels_one", type=int, help=argparse.SUPPRESS)
@@ -81,11 +89,15 @@ def main():
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     rows = []
+    direct_levels = {int(x) for x in args.direct_levels.split(",") if x}
     for pair in args.pairs.split(","):
-        for levels in [0] + [int(x) for x in args.levels.split(",")]:
+        cases = [(0, False)] + [(int(x), False) for x in args.levels.split(",")] + [(x, True) for x in sorted(direct_levels)]
+        for levels, direct in cases:
             cmd = [sys.executable, __file__, "--child", "--data", args.data, "--pair", pair, "--level", str(levels)]
             if args.proxy_vertices is not None:
                 cmd += ["--proxy-vertices", str(args.proxy_vertices)]
+            if direct:
+                cmd += ["--direct"]
             out = subprocess.run(cmd, env=env, capture_output=True, text=True)
             if out.returncode != 0:
                 print(f"{pair} x{levels}: FAILED\n{out.stderr[-2000:]}")
@@ -98,12 +110,15 @@ def main():
                   flush=True)
     with open(os.path.join(args.out, "large_mesh.json"), "w") as fh:
         json.dump(rows, fh, indent=1)
-    print("\n| pair | vertices | match time | peak memory | mean error | vs full resolution |")
-    print("|---|---|---|---|---|---|")
+    print("\n| pair | vertices | match | match time | peak memory | mean error | vs original meshes | vs direct, same meshes |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         base = next(x for x in rows if x["pair"] == r["pair"] and x["levels"] == 0)
-        print(f"| FAUST {r['pair']} x{r['levels']} | {r['vertices'][0]:,} / {r['vertices'][1]:,} | {r['match_s']:.1f} s | "
-              f"{r['peak_mib']:.0f} MiB | {r['mean_error']:.2f} | {r['mean_error'] / base['mean_error']:.2f}x |")
+        direct = next((x for x in rows if x["pair"] == r["pair"] and x["levels"] == r["levels"] and x["direct"]), None)
+        how = "proxy" if r["proxy"] else "direct"
+        vs_direct = f"{r['mean_error'] / direct['mean_error']:.2f}x" if direct and r["proxy"] else "–"
+        print(f"| FAUST {r['pair']} x{r['levels']} | {r['vertices'][0]:,} / {r['vertices'][1]:,} | {how} | {r['match_s']:.1f} s | "
+              f"{r['peak_mib']:.0f} MiB | {r['mean_error']:.2f} | {r['mean_error'] / base['mean_error']:.2f}x | {vs_direct} |")
 
 
 if __name__ == "__main__":
