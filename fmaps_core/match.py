@@ -15,7 +15,7 @@ from .fmap import FunctionalMap
 from .mesh import Mesh
 from .parts import match_parts, parts_summary, several_parts
 from .operators import multiplication_operators, normalize_operators, orientation_operators
-from .proxy import DEFAULT_VERTICES, LEGACY_VERTICES, match_proxy
+from .proxy import DEFAULT_ABOVE, DEFAULT_VERTICES, LEGACY_VERTICES, match_proxy
 from .pointwise import nearest_neighbors, pointwise_from_fmap
 from .refine import icp, zoomout
 from .align import rigid_alignments, unit_rms
@@ -132,7 +132,7 @@ class Match:
         they were recorded used 12000 and 50000). ``options``: laplacian_weights, cache_dir, n_jobs."""
         proxy = self.info.get("proxy") or {}
         size = proxy.get("proxy_vertices", LEGACY_VERTICES if proxy else DEFAULT_VERTICES)
-        above = proxy.get("proxy_above", self.info.get("proxy_above", 50000))
+        above = proxy.get("proxy_above", self.info.get("proxy_above", DEFAULT_ABOVE))
         self.source_basis, self.target_basis = match_bases(source, target, max(self.C.shape), proxy_vertices=size,
                                                            proxy_above=above, **options)
         return self.source_basis, self.target_basis
@@ -159,7 +159,7 @@ def unit_bases(src, tgt, k, source_basis=None, target_basis=None, n_jobs=1, lapl
 
 
 def match_bases(source, target, k: int = 100, *, laplacian_weights: str = "auto", proxy_vertices: int = DEFAULT_VERTICES,
-                proxy_above: int | None = 50000, source_basis: Basis | None = None, target_basis: Basis | None = None,
+                proxy_above: int | None = DEFAULT_ABOVE, source_basis: Basis | None = None, target_basis: Basis | None = None,
                 cache_dir=None, n_jobs: int = 1):
     """The two bases that :func:`match` with these options expresses C in, on every input vertex.
 
@@ -404,7 +404,7 @@ def match(
     source_basis: Basis | None = None,
     target_basis: Basis | None = None,
     proxy_vertices: int = DEFAULT_VERTICES,
-    proxy_above: int | None = 50000,
+    proxy_above: int | None = DEFAULT_ABOVE,
     method: str = "default",
 ) -> Match:
     """Functional map from ``source`` to ``target`` (Meshes, paths, or (vertices, faces) pairs).

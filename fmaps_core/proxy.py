@@ -20,12 +20,14 @@ from .basis import Basis
 from .mesh import Mesh
 from .pointwise import nearest_neighbors
 
-__all__ = ["DEFAULT_VERTICES", "LEGACY_VERTICES", "Proxy", "cluster_proxy", "match_proxy"]
+__all__ = ["DEFAULT_ABOVE", "DEFAULT_VERTICES", "LEGACY_VERTICES", "Proxy", "cluster_proxy", "match_proxy"]
 
 # Proxy size of match() and match_bases(). A proxy match records the size it used in info["proxy"]["proxy_vertices"];
 # earlier builds used LEGACY_VERTICES and did not record it.
 DEFAULT_VERTICES = 24000
 LEGACY_VERTICES = 12000
+# Meshes above this many vertices go through a proxy (match()'s proxy_above; the same in every build so far).
+DEFAULT_ABOVE = 50000
 
 _BLOCK = 16384  # full-resolution vertices located on the proxy at once
 
