@@ -328,6 +328,52 @@ def _select(candidates, margin: float, radius: float):
     return tied[i], [tied[j]["start"] for j in np.flatnonzero(group == group[i]) if j != i]
 
 
+# Ball radii (fractions of sqrt(area)) of the heights that judge the refined contenders: finer than the
+# descriptors' (0.04, 0.08, 0.16), to see noses and toes.
+_VERIFY_RADII = (0.02, 0.04, 0.08)
+
+
+# A contender replaces the score's choice only when its judge (height misfit + orientation penalty) is this
+# much lower, relatively: the turns seen were 15-50% lower (FAUST 017 -> 023: 1.13 against 1.33).
+_VERIFY_MARGIN = 0.1
+
+
+def _orientation_penalty(candidate, wanted, weight):
+    """weight x the orientation residual (x (2 - residual) when the mirror is wanted; 0 for any orientation)."""
+    ori = candidate["orientation_residual"]
+    return 0.0 if wanted == 0 else weight * (ori if wanted > 0 else 2.0 - ori)
+
+
+def _contenders(chosen, candidates, n, radius, wanted):
+    """The chosen candidate and the next best-scoring ones whose maps differ from all taken (mean sample
+    image distance at least ``radius``), at most n in all; with an orientation wanted, only candidates on
+    its side of the orientation residual's midpoint 1 (0: commutes, 2: anticommutes with the orientation
+    operators), since heights cannot tell a map from its mirror. The chosen one alone if it is not."""
+    def right_way(c):
+        return wanted == 0 or (c["orientation_residual"] - 1.0) * wanted < 0
+
+    if not right_way(chosen):
+        return [chosen]
+    taken = [chosen]
+    for c in sorted(candidates, key=lambda c: c["score"]):
+        if len(taken) >= n:
+            break
+        if right_way(c) and all(np.linalg.norm(c["images"] - t["images"], axis=1).mean() >= radius for t in taken):
+            taken.append(c)
+    return taken
+
+
+def _height_misfit(heights_source, heights_target, target_to_source, target_mass) -> float:
+    """How badly a point map preserves functions: mass-weighted squared misfit of each pulled-back
+    function relative to its variance on the target (0 exact, about 1 or more for an unrelated map),
+    averaged over the functions."""
+    w = np.asarray(target_mass, float) / max(float(np.sum(target_mass)), 1e-300)
+    Ht = np.asarray(heights_target, float)
+    diff = Ht - np.asarray(heights_source, float)[target_to_source]
+    var = (w[:, None] * (Ht - w @ Ht) ** 2).sum(axis=0)
+    return float(np.mean((w[:, None] * diff**2).sum(axis=0) / np.maximum(var, 1e-300)))
+
+
 def _landmark_pairs(landmarks, n_source, n_target):
     if landmarks is None or len(landmarks) == 0:
         return None
@@ -394,6 +440,7 @@ def match(
     rigid_radius: float = 0.2,
     consensus_margin: float = 0.2,
     consensus_radius: float = 0.03,
+    n_verify: int = 3,
     refine: str = "zoomout",
     zoomout_step: int = 4,
     icp_iterations: int = 20,
@@ -429,7 +476,10 @@ def match(
     fraction of sqrt(area)] rigidly (see rigidity.py; 0 to skip); candidates scoring within consensus_margin
     [0.2, relative] of the best are a near tie, and among three or more of them the lowest score of the
     largest group that reach one map (mean distance below consensus_radius [0.03, fraction of sqrt(area)]) is
-    chosen (0: the lowest score alone; see _select); refine ["zoomout"], "icp" or "none";
+    chosen (0: the lowest score alone; see _select); n_verify [3]: with refine "zoomout" and extrinsic
+    heights, that many of the best-scoring distinct maps (on the wanted orientation's side) are refined to
+    k, and one whose point map preserves fine surface heights clearly better than the chosen one's replaces
+    it (1: the chosen one only); refine ["zoomout"], "icp" or "none";
     zoomout_step [4]; icp_iterations [20]; n_samples [2000] vertices per shape in the refinement's
     inner loop (None: all; on 25 FAUST pairs 2000 samples and steps of 4 give a median error of 1.45
     against 1.63 with 1000 and 2, for 40% more refinement time); laplacian_weights
@@ -447,8 +497,9 @@ def match(
     orientations and the coarse sign-flip maps are added; every candidate is refined cheaply to
     k_select and scored by how well its point map preserves the descriptors, how well it commutes
     with the orientation operators (Ren et al. 2018) and how rigidly it moves small surface patches
-    (which tells a body's front from its back where the first two cannot). The best is refined to k. ``info`` lists the
-    candidates with their scores and says which was chosen.
+    (which tells a body's front from its back where the first two cannot). The best few distinct maps
+    are refined to k, and the one that best preserves fine surface heights is returned. ``info`` lists the
+    candidates with their scores and says which was chosen and why.
     """
     if method != "default":
         if method != "paper2012":
@@ -470,6 +521,8 @@ def match(
         raise OptionError(f"orientation must be 'preserving', 'reversing' or 'any', got {orientation!r}.")
     if refine not in ("zoomout", "icp", "none"):
         raise OptionError(f"refine must be 'zoomout', 'icp' or 'none', got {refine!r}.")
+    if isinstance(n_verify, bool) or not isinstance(n_verify, (int, np.integer)) or n_verify < 1:
+        raise OptionError(f"n_verify must be a whole number of at least 1, got {n_verify!r}.")
     k_inits = sorted({int(x) for x in np.atleast_1d(k_init)})
     if k_inits[0] < 2 or int(k) < k_inits[-1]:
         raise OptionError(f"need 2 <= k_init <= k, got k_init={k_init}, k={k}.")
@@ -589,19 +642,43 @@ def match(
     candidates = [c for chunk in fork_map(lambda chunk: _score_candidates(context, chunk), chunks, n_jobs) for c in chunk]
     best_fit = min(c["descriptor_fit"] for c in candidates)
     for c in candidates:
-        ori = c["orientation_residual"]
-        penalty = 0.0 if wanted == 0 else w_orient_select * (ori if wanted > 0 else 2.0 - ori)
+        penalty = _orientation_penalty(c, wanted, w_orient_select)
         c["score"] = c["descriptor_fit"] / max(best_fit, 1e-300) - 1.0 + penalty + w_rigid * c.get("patch_rigidity", 0.0)
     chosen, agreeing = _select(candidates, consensus_margin, consensus_radius)
     best_score = min(c["score"] for c in candidates)
     timings["select"] = time.perf_counter() - t
 
     t = time.perf_counter()
+    verified = []
     if refine == "zoomout":
-        # The chosen start grown to k_orient one band at a time, then to k with more samples than the
-        # comparison's: finer than going on from its k_select map (at k=50 that skips refining: 2.8 -> 2.2).
-        C = zoomout(chosen["C0"], bs, bt, k_final=k_orient, n_samples=500, point_map=False)
-        C, T = zoomout(C, bs, bt, k_final=k, step=zoomout_step, n_samples=n_samples, n_threads=n_jobs)
+        def grow(cand):
+            # The start grown to k_orient one band at a time, then to k with more samples than the
+            # comparison's: finer than going on from its k_select map (at k=50 that skips refining: 2.8 -> 2.2).
+            C_ = zoomout(cand["C0"], bs, bt, k_final=k_orient, n_samples=500, point_map=False)
+            return zoomout(C_, bs, bt, k_final=k, step=zoomout_step, n_samples=n_samples, n_threads=n_jobs)
+
+        contenders = _contenders(chosen, candidates, n_verify if extrinsic else 1, consensus_radius, wanted)
+        if len(contenders) == 1:
+            C, T = grow(chosen)
+        else:
+            # A front/back turn of a body can score as well as the truth at k_select (FAUST 016 -> 002,
+            # 003 -> 012, 014 -> 003: error 55-59 against 2.4-2.8 for a start scored 2-40% worse); refined,
+            # the turned map sends a face to the back of a head and toes to heels, which fine extrinsic
+            # heights see. So the best few distinct maps are refined and the one whose point map best
+            # preserves them wins.
+            # Heights cannot tell a map from its mirror: each is judged by its height misfit plus the score's
+            # orientation penalty (FAUST 021 -> 009 at k=150: a mirror 0.696 against the truth 0.699, residuals
+            # 0.58 and 0.26), and the chosen one gives way only to a judge _VERIFY_MARGIN lower.
+            Hs = height_functions(src.vertices, src.faces, bs, radii=_VERIFY_RADII, k=k)
+            Ht = height_functions(tgt.vertices, tgt.faces, bt, radii=_VERIFY_RADII, k=k)
+            for cand in contenders:
+                C_, T_ = grow(cand)
+                misfit = _height_misfit(Hs, Ht, T_, bt.mass)
+                verified.append((misfit, misfit + _orientation_penalty(cand, wanted, w_orient_select), cand, C_, T_))
+            best = min(verified, key=lambda v: v[1])
+            if best[1] >= (1.0 - _VERIFY_MARGIN) * verified[0][1]:
+                best = verified[0]
+            _, _, chosen, C, T = best
     elif refine == "icp":
         C, T = icp(chosen["C"], bs, bt, n_iter=icp_iterations)
     else:
@@ -618,7 +695,13 @@ def match(
                    + (f" + {w_rigid:g} x patch rigidity {chosen['patch_rigidity']:.3f}" if w_rigid else "")
                    + f" among {len(candidates)} candidates"
                    + (f"; chosen over the lowest score {best_score:.3f} in a near tie: its map is also reached "
-                      f"from {', '.join(agreeing)}" if agreeing else "")),
+                      f"from {', '.join(agreeing)}" if agreeing else "")
+                   + (("; refined with the next best distinct maps, " + (
+                       "its point map preserves the fine extrinsic heights clearly best" if chosen is not verified[0][2]
+                       else "it stays: no other preserves the fine extrinsic heights clearly better")
+                       + " (height misfit + orientation penalty: " + ", ".join(f"{v[2]['start']} {v[1]:.3f}" for v in verified)
+                       + ")") if verified else "")),
+        "verified": [{"start": v[2]["start"], "height_misfit": v[0], "judge": v[1]} for v in verified],
         "candidates": [{kk: v for kk, v in c.items() if kk not in ("C0", "C", "images")} for c in candidates],
     }
     timings["total"] = time.perf_counter() - t_start

@@ -115,13 +115,20 @@ def test_transfer_segmentation_from_vertex_groups(scene):
     assert np.mean(labels[tgt.name] == want) > 0.9
 
 
-def test_hint_groups_steer_the_map():
-    """Vertex groups fmaps:* painted on both meshes fix a map the spectrum alone gets wrong (k=30 here)."""
+def test_hint_groups_steer_the_map(monkeypatch):
+    """Vertex groups fmaps:* painted on both meshes fix a map the candidate score alone gets wrong (k=30 here;
+    the verification by fine heights also finds it, checked first)."""
+    import importlib
+
     import fmaps_core as fc
 
     source, target, truth = make_pair(1500, 1700, bend=0.2)
     src, tgt = _object("HintSource", source), _object("HintTarget", target)
     mesh = fc.Mesh(*api.mesh_io.object_geometry(src))
+    verified = fc.geodesic_errors(mesh, api.compute_map(src, tgt, k=30).target_to_source, truth).mean()
+    assert verified < 0.05, verified
+    match_module = importlib.import_module("fmaps_core.match")
+    monkeypatch.setattr(match_module, "_contenders", lambda chosen, *args: [chosen])  # the score's pick alone
     before = fc.geodesic_errors(mesh, api.compute_map(src, tgt, k=30).target_to_source, truth).mean()
     v = source.vertices
     for name, d in (("fmaps:head", (0, 0, 1)), ("fmaps:arm.R", (1, 0.2, 0.3)), ("fmaps:arm.L", (-1, 0.1, 0.2))):

@@ -187,11 +187,15 @@ def test_preview_creates_a_heat_map_image_of_C(pair):
     assert px[0, 0, :3].sum() > 2.5 > px[0, 40, :3].sum()  # |C(0, 0)| = 1 for the constant functions
 
 
-def test_single_vertex_hint_groups_are_landmarks(pair):
-    """fmaps:* groups painted on one vertex per mesh become landmark constraints and fix a k=30 map."""
+def test_single_vertex_hint_groups_are_landmarks(pair, monkeypatch):
+    """fmaps:* groups painted on one vertex per mesh become landmark constraints and fix a k=30 map that the
+    candidate score alone gets wrong (the verification by fine heights is turned off for this)."""
+    import importlib
+
     source, target, truth = make_pair(N_SOURCE, N_TARGET, bend=0.2)
     src, tgt = new_object("LmSource", source), new_object("LmTarget", target)
     mesh = fc.Mesh(*mesh_io.object_geometry(src))
+    monkeypatch.setattr(importlib.import_module("fmaps_core.match"), "_contenders", lambda chosen, *args: [chosen])
     before = fc.geodesic_errors(mesh, api.compute_map(src, tgt, k=30).target_to_source, truth).mean()
     v = source.vertices
     pairs = []

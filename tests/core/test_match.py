@@ -266,7 +266,7 @@ def test_an_overriding_near_tie_is_reported_and_saved(bilateral_pair, bilateral_
         return ranked[1], [ranked[2]["start"]]
 
     monkeypatch.setattr(module, "_select", second_best)
-    m = run(bilateral_pair, bilateral_bases)
+    m = run(bilateral_pair, bilateral_bases, n_verify=1)  # the tie rule's pick, not overturned by the heights
     ranked = sorted(m.info["candidates"], key=lambda c: c["score"])
     assert m.info["chosen"] == ranked[1]["start"]
     assert m.info["reason"].startswith("score ") and f"chosen over the lowest score {ranked[0]['score']:.3f}" in m.info["reason"]
@@ -275,3 +275,63 @@ def test_an_overriding_near_tie_is_reported_and_saved(bilateral_pair, bilateral_
     m.save(tmp_path / "m.npz")
     assert fc.Match.load(tmp_path / "m.npz").info["chosen"] == ranked[1]["start"]
     monkeypatch.setattr(module, "_select", real)
+
+
+def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, monkeypatch):
+    """A wrong pick that keeps left and right (a turn: the score alone cannot always tell it, FAUST 016 -> 002)
+    is overturned when the best distinct maps are refined and judged by fine surface heights."""
+    module = importlib.import_module("fmaps_core.match")
+
+    def worst_right_way(candidates, margin, radius):
+        return max((c for c in candidates if c["orientation_residual"] < 1.0), key=lambda c: c["score"]), []
+
+    monkeypatch.setattr(module, "_select", worst_right_way)
+    wrong = run(bilateral_pair, bilateral_bases, n_verify=1)
+    assert bilateral_pair.error(wrong.target_to_source) > MIRROR and wrong.info["verified"] == []
+    fixed = run(bilateral_pair, bilateral_bases)
+    assert bilateral_pair.error(fixed.target_to_source) < GOOD
+    verified = fixed.info["verified"]
+    assert len(verified) == 3 and verified[0]["start"] == wrong.info["chosen"]
+    best = min(verified, key=lambda v: v["judge"])
+    assert fixed.info["chosen"] == best["start"] != wrong.info["chosen"]
+    assert best["height_misfit"] < 0.9 * verified[0]["height_misfit"]  # 0.16 against 0.21
+    assert best["judge"] < (1 - module._VERIFY_MARGIN) * verified[0]["judge"]
+    assert "preserves the fine extrinsic heights clearly best" in fixed.info["reason"]
+
+
+def test_verification_keeps_the_pick_without_clear_evidence(bilateral_pair, bilateral_bases):
+    """On the plain match the score's pick is right, and the refined contenders do not displace it."""
+    m = run(bilateral_pair, bilateral_bases)
+    verified = m.info["verified"]
+    assert len(verified) >= 2 and m.info["chosen"] == verified[0]["start"]
+    assert "it stays" in m.info["reason"]
+    assert bilateral_pair.error(m.target_to_source) < GOOD
+
+
+def test_contenders_are_distinct_and_keep_the_orientation():
+    module = importlib.import_module("fmaps_core.match")
+    rng = np.random.default_rng(0)
+    cands = _candidates(rng, [(0.1, 0.0), (0.2, 0.001), (0.3, 0.5), (0.4, 1.0), (0.5, 2.0)])
+    for c, ori in zip(cands, [0.3, 0.3, 1.6, 0.4, 0.2]):
+        c["orientation_residual"] = ori
+    names = lambda taken: [c["start"] for c in taken]  # noqa: E731
+    # c1 reaches c0's map; c2 is a mirror (anticommutes with the orientation operators).
+    assert names(module._contenders(cands[0], cands, 3, 0.03, 1.0)) == ["c0", "c3", "c4"]
+    assert names(module._contenders(cands[0], cands, 3, 0.03, 0.0)) == ["c0", "c2", "c3"]
+    assert names(module._contenders(cands[2], cands, 3, 0.03, -1.0)) == ["c2"]
+    assert names(module._contenders(cands[3], cands, 2, 0.03, 1.0)) == ["c3", "c0"]
+    assert names(module._contenders(cands[2], cands, 3, 0.03, 1.0)) == ["c2"]  # a mirror pick is left to the score
+
+
+def test_height_misfit_is_zero_for_the_truth_and_about_one_for_an_unrelated_map(bilateral_pair, bilateral_bases):
+    module = importlib.import_module("fmaps_core.match")
+    from fmaps_core.descriptors import height_functions
+
+    src, tgt = bilateral_pair.source, bilateral_pair.target
+    bs, bt = bilateral_bases
+    Hs = height_functions(src.vertices, src.faces, bs, radii=module._VERIFY_RADII, k=K)
+    Ht = height_functions(tgt.vertices, tgt.faces, bt, radii=module._VERIFY_RADII, k=K)
+    truth = module._height_misfit(Hs, Ht, bilateral_pair.truth, bt.mass)
+    shuffled = module._height_misfit(Hs, Ht, np.random.default_rng(0).permutation(bilateral_pair.truth), bt.mass)
+    assert truth < 0.2  # the bend changes heights a little
+    assert 0.8 < shuffled < 3.0
