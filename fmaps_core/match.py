@@ -333,9 +333,10 @@ def _select(candidates, margin: float, radius: float):
 _VERIFY_RADII = (0.02, 0.04, 0.08)
 
 
-# A contender replaces the score's choice only when its judge (height misfit + orientation penalty) is this
-# much lower, relatively: the turns seen were 15-50% lower (FAUST 017 -> 023: 1.13 against 1.33).
-_VERIFY_MARGIN = 0.1
+# A contender can replace the score's choice only when its height misfit is this much lower, relatively: the
+# truth against a turn 20-50% (FAUST 017 -> 023: 0.88 against 1.09), a wrong map against the truth 5% at
+# most (FAUST 015 -> 024: 0.478 against 0.505).
+_VERIFY_MARGIN = 0.15
 
 
 def _orientation_penalty(candidate, wanted, weight):
@@ -666,19 +667,17 @@ def match(
             # the turned map sends a face to the back of a head and toes to heels, which fine extrinsic
             # heights see. So the best few distinct maps are refined and the one whose point map best
             # preserves them wins.
-            # Heights cannot tell a map from its mirror: each is judged by its height misfit plus the score's
-            # orientation penalty (FAUST 021 -> 009 at k=150: a mirror 0.696 against the truth 0.699, residuals
-            # 0.58 and 0.26), and the chosen one gives way only to a judge _VERIFY_MARGIN lower.
+            # The chosen one gives way only to maps whose height misfit is _VERIFY_MARGIN lower than its own;
+            # heights cannot tell a map from its mirror (FAUST 021 -> 009 at k=150: a mirror 0.696, the truth
+            # 0.699), so among those the misfit plus the score's orientation penalty decides.
             Hs = height_functions(src.vertices, src.faces, bs, radii=_VERIFY_RADII, k=k)
             Ht = height_functions(tgt.vertices, tgt.faces, bt, radii=_VERIFY_RADII, k=k)
             for cand in contenders:
                 C_, T_ = grow(cand)
                 misfit = _height_misfit(Hs, Ht, T_, bt.mass)
                 verified.append((misfit, misfit + _orientation_penalty(cand, wanted, w_orient_select), cand, C_, T_))
-            best = min(verified, key=lambda v: v[1])
-            if best[1] >= (1.0 - _VERIFY_MARGIN) * verified[0][1]:
-                best = verified[0]
-            _, _, chosen, C, T = best
+            better = [v for v in verified[1:] if v[0] < (1.0 - _VERIFY_MARGIN) * verified[0][0]]
+            _, _, chosen, C, T = min(better, key=lambda v: v[1]) if better else verified[0]
     elif refine == "icp":
         C, T = icp(chosen["C"], bs, bt, n_iter=icp_iterations)
     else:
@@ -699,7 +698,7 @@ def match(
                    + (("; refined with the next best distinct maps, " + (
                        "its point map preserves the fine extrinsic heights clearly best" if chosen is not verified[0][2]
                        else "it stays: no other preserves the fine extrinsic heights clearly better")
-                       + " (height misfit + orientation penalty: " + ", ".join(f"{v[2]['start']} {v[1]:.3f}" for v in verified)
+                       + " (height misfit, + orientation penalty: " + ", ".join(f"{v[2]['start']} {v[0]:.3f}, {v[1]:.3f}" for v in verified)
                        + ")") if verified else "")),
         "verified": [{"start": v[2]["start"], "height_misfit": v[0], "judge": v[1]} for v in verified],
         "candidates": [{kk: v for kk, v in c.items() if kk not in ("C0", "C", "images")} for c in candidates],

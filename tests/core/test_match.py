@@ -292,10 +292,9 @@ def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, m
     assert bilateral_pair.error(fixed.target_to_source) < GOOD
     verified = fixed.info["verified"]
     assert len(verified) == 3 and verified[0]["start"] == wrong.info["chosen"]
-    best = min(verified, key=lambda v: v["judge"])
+    clearly = [v for v in verified[1:] if v["height_misfit"] < (1 - module._VERIFY_MARGIN) * verified[0]["height_misfit"]]
+    best = min(clearly, key=lambda v: v["judge"])  # 0.16 against 0.21
     assert fixed.info["chosen"] == best["start"] != wrong.info["chosen"]
-    assert best["height_misfit"] < 0.9 * verified[0]["height_misfit"]  # 0.16 against 0.21
-    assert best["judge"] < (1 - module._VERIFY_MARGIN) * verified[0]["judge"]
     assert "preserves the fine extrinsic heights clearly best" in fixed.info["reason"]
 
 
