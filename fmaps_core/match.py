@@ -375,6 +375,16 @@ def _height_misfit(heights_source, heights_target, target_to_source, target_mass
     return float(np.mean((w[:, None] * diff**2).sum(axis=0) / np.maximum(var, 1e-300)))
 
 
+def _verify_reason(chosen, verified) -> str:
+    """The clause of info["reason"] on the verification: which map won and the misfits compared."""
+    if not verified:
+        return ""
+    verdict = ("its point map preserves the fine extrinsic heights clearly best" if chosen is not verified[0][2]
+               else "it stays: no other preserves the fine extrinsic heights clearly better")
+    figures = ", ".join(f"{v[2]['start']} {v[0]:.3f}, {v[1]:.3f}" for v in verified)
+    return f"; refined with the next best distinct maps, {verdict} (height misfit, + orientation penalty: {figures})"
+
+
 def _landmark_pairs(landmarks, n_source, n_target):
     if landmarks is None or len(landmarks) == 0:
         return None
@@ -665,9 +675,7 @@ def match(
             # A front/back turn of a body can score as well as the truth at k_select (FAUST 016 -> 002,
             # 003 -> 012, 014 -> 003: error 55-59 against 2.4-2.8 for a start scored 2-40% worse); refined,
             # the turned map sends a face to the back of a head and toes to heels, which fine extrinsic
-            # heights see. So the best few distinct maps are refined and the one whose point map best
-            # preserves them wins.
-            # The chosen one gives way only to maps whose height misfit is _VERIFY_MARGIN lower than its own;
+            # heights see. The chosen map gives way only to maps whose height misfit is _VERIFY_MARGIN lower;
             # heights cannot tell a map from its mirror (FAUST 021 -> 009 at k=150: a mirror 0.696, the truth
             # 0.699), so among those the misfit plus the score's orientation penalty decides.
             Hs = height_functions(src.vertices, src.faces, bs, radii=_VERIFY_RADII, k=k)
@@ -695,11 +703,7 @@ def match(
                    + f" among {len(candidates)} candidates"
                    + (f"; chosen over the lowest score {best_score:.3f} in a near tie: its map is also reached "
                       f"from {', '.join(agreeing)}" if agreeing else "")
-                   + (("; refined with the next best distinct maps, " + (
-                       "its point map preserves the fine extrinsic heights clearly best" if chosen is not verified[0][2]
-                       else "it stays: no other preserves the fine extrinsic heights clearly better")
-                       + " (height misfit, + orientation penalty: " + ", ".join(f"{v[2]['start']} {v[0]:.3f}, {v[1]:.3f}" for v in verified)
-                       + ")") if verified else "")),
+                   + _verify_reason(chosen, verified)),
         "verified": [{"start": v[2]["start"], "height_misfit": v[0], "judge": v[1]} for v in verified],
         "candidates": [{kk: v for kk, v in c.items() if kk not in ("C0", "C", "images")} for c in candidates],
     }
