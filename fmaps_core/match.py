@@ -333,9 +333,15 @@ def _select(candidates, margin: float, radius: float):
 _VERIFY_RADII = (0.02, 0.04, 0.08)
 
 
-# A contender can replace the score's choice only when its height misfit is this much lower, relatively: the
-# truth against a turn 20-50% (FAUST 017 -> 023: 0.88 against 1.09), a wrong map against the truth 5% at
-# most (FAUST 015 -> 024: 0.478 against 0.505).
+# Heights that judge the refined contenders are sampled densely: with the descriptors' 1000 probes a ball of
+# radius 0.02 holds about one, and the noise alone gave the truth a misfit of 0.5-0.9 (with 20000 on a 24k
+# proxy: 0.17), enough for a wrong map to look 18% better (FAUST-LPS 021 -> 028 at 128k vertices).
+_VERIFY_QUERIES = 4000
+_VERIFY_PROBES = 20000
+# The heights veto, the score decides: the chosen map stays unless its height misfit is more than this much
+# above the lowest (relatively); then the best-scoring contender within the margin of the lowest is taken.
+# The truth against a turn: 21-50% lower (FAUST 006 -> 017: 0.61 against 0.77); a wrong map against the
+# truth: up to 9% lower (FAUST 015 -> 024: 0.34 against 0.36; a leg swap on 017 -> 023: 0.59 against 0.64).
 _VERIFY_MARGIN = 0.15
 
 
@@ -375,14 +381,23 @@ def _height_misfit(heights_source, heights_target, target_to_source, target_mass
     return float(np.mean((w[:, None] * diff**2).sum(axis=0) / np.maximum(var, 1e-300)))
 
 
+def _verdict(misfits, scores) -> int:
+    """Index of the refined map to return; 0 (the score's pick) unless its height misfit is more than
+    _VERIFY_MARGIN above the lowest, then the best-scoring one of those that are not."""
+    lowest = min(misfits)
+    plausible = [i for i, m in enumerate(misfits) if (1.0 - _VERIFY_MARGIN) * m <= lowest]
+    return plausible[0] if plausible[0] == 0 else min(plausible, key=lambda i: scores[i])
+
+
 def _verify_reason(chosen, verified) -> str:
     """The clause of info["reason"] on the verification: which map won and the misfits compared."""
     if not verified:
         return ""
-    verdict = ("its point map preserves the fine extrinsic heights clearly best" if chosen is not verified[0][2]
+    verdict = ("the score's pick preserves the fine extrinsic heights clearly worse than another: the best-scoring "
+               "of those that do not is taken" if chosen is not verified[0][1]
                else "it stays: no other preserves the fine extrinsic heights clearly better")
-    figures = ", ".join(f"{v[2]['start']} {v[0]:.3f}, {v[1]:.3f}" for v in verified)
-    return f"; refined with the next best distinct maps, {verdict} (height misfit, + orientation penalty: {figures})"
+    figures = ", ".join(f"{v[1]['start']} {v[0]:.3f}" for v in verified)
+    return f"; refined with the next best distinct maps, {verdict} (height misfit: {figures})"
 
 
 def _landmark_pairs(landmarks, n_source, n_target):
@@ -489,8 +504,9 @@ def match(
     largest group that reach one map (mean distance below consensus_radius [0.03, fraction of sqrt(area)]) is
     chosen (0: the lowest score alone; see _select); n_verify [3]: with refine "zoomout" and extrinsic
     heights, that many of the best-scoring distinct maps (on the wanted orientation's side) are refined to
-    k, and one whose point map preserves fine surface heights clearly better than the chosen one's replaces
-    it (1: the chosen one only); refine ["zoomout"], "icp" or "none";
+    k; if the chosen one's point map preserves fine surface heights clearly worse than another's (misfit
+    over 15% above the lowest), the best-scoring of the maps that do not is returned (1: the chosen one
+    only); refine ["zoomout"], "icp" or "none";
     zoomout_step [4]; icp_iterations [20]; n_samples [2000] vertices per shape in the refinement's
     inner loop (None: all; on 25 FAUST pairs 2000 samples and steps of 4 give a median error of 1.45
     against 1.63 with 1000 and 2, for 40% more refinement time); laplacian_weights
@@ -509,7 +525,8 @@ def match(
     k_select and scored by how well its point map preserves the descriptors, how well it commutes
     with the orientation operators (Ren et al. 2018) and how rigidly it moves small surface patches
     (which tells a body's front from its back where the first two cannot). The best few distinct maps
-    are refined to k, and the one that best preserves fine surface heights is returned. ``info`` lists the
+    are refined to k; fine surface heights rule out the ones that turn a body front to back, and the score
+    picks among the rest. ``info`` lists the
     candidates with their scores and says which was chosen and why.
     """
     if method != "default":
@@ -675,17 +692,17 @@ def match(
             # A front/back turn of a body can score as well as the truth at k_select (FAUST 016 -> 002,
             # 003 -> 012, 014 -> 003: error 55-59 against 2.4-2.8 for a start scored 2-40% worse); refined,
             # the turned map sends a face to the back of a head and toes to heels, which fine extrinsic
-            # heights see. The chosen map gives way only to maps whose height misfit is _VERIFY_MARGIN lower;
-            # heights cannot tell a map from its mirror (FAUST 021 -> 009 at k=150: a mirror 0.696, the truth
-            # 0.699), so among those the misfit plus the score's orientation penalty decides.
-            Hs = height_functions(src.vertices, src.faces, bs, radii=_VERIFY_RADII, k=k)
-            Ht = height_functions(tgt.vertices, tgt.faces, bt, radii=_VERIFY_RADII, k=k)
+            # heights see. Heights cannot tell a map from its mirror or a leg from the other leg, so they
+            # only rule maps out; the score (with its orientation penalty) chooses among the rest.
+            heights = dict(radii=_VERIFY_RADII, k=k, n_queries=_VERIFY_QUERIES, n_probes=_VERIFY_PROBES)
+            Hs = height_functions(src.vertices, src.faces, bs, **heights)
+            Ht = height_functions(tgt.vertices, tgt.faces, bt, **heights)
             for cand in contenders:
                 C_, T_ = grow(cand)
-                misfit = _height_misfit(Hs, Ht, T_, bt.mass)
-                verified.append((misfit, misfit + _orientation_penalty(cand, wanted, w_orient_select), cand, C_, T_))
-            better = [v for v in verified[1:] if v[0] < (1.0 - _VERIFY_MARGIN) * verified[0][0]]
-            _, _, chosen, C, T = min(better, key=lambda v: v[1]) if better else verified[0]
+                verified.append((_height_misfit(Hs, Ht, T_, bt.mass), cand, C_, T_))
+            _, chosen, C, T = verified[_verdict([v[0] for v in verified], [v[1]["score"] for v in verified])]
+            if chosen is not verified[0][1]:
+                agreeing = []  # a near tie's consensus, if any, went to the map the heights ruled out
     elif refine == "icp":
         C, T = icp(chosen["C"], bs, bt, n_iter=icp_iterations)
     else:
@@ -696,7 +713,7 @@ def match(
         "source_vertices": src.n_vertices, "target_vertices": tgt.n_vertices,
         "k": k, "proxy_above": proxy_above, "k_init": k_inits, "k_select": k_select, "descriptors": descriptors, "refine": refine,
         "orientation": orientation, "chosen": chosen["start"],
-        "reason": (("lowest " if not agreeing else "") + f"score {chosen['score']:.3f} = relative descriptor misfit "
+        "reason": (("lowest " if chosen["score"] <= best_score else "") + f"score {chosen['score']:.3f} = relative descriptor misfit "
                    f"{chosen['descriptor_fit'] / max(best_fit, 1e-300) - 1.0:.3f} + {w_orient_select:g} x orientation penalty "
                    f"(residual {chosen['orientation_residual']:.2f})"
                    + (f" + {w_rigid:g} x patch rigidity {chosen['patch_rigidity']:.3f}" if w_rigid else "")
@@ -704,7 +721,7 @@ def match(
                    + (f"; chosen over the lowest score {best_score:.3f} in a near tie: its map is also reached "
                       f"from {', '.join(agreeing)}" if agreeing else "")
                    + _verify_reason(chosen, verified)),
-        "verified": [{"start": v[2]["start"], "height_misfit": v[0], "judge": v[1]} for v in verified],
+        "verified": [{"start": v[1]["start"], "height_misfit": v[0], "score": v[1]["score"]} for v in verified],
         "candidates": [{kk: v for kk, v in c.items() if kk not in ("C0", "C", "images")} for c in candidates],
     }
     timings["total"] = time.perf_counter() - t_start

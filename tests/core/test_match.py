@@ -292,10 +292,24 @@ def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, m
     assert bilateral_pair.error(fixed.target_to_source) < GOOD
     verified = fixed.info["verified"]
     assert len(verified) == 3 and verified[0]["start"] == wrong.info["chosen"]
-    clearly = [v for v in verified[1:] if v["height_misfit"] < (1 - module._VERIFY_MARGIN) * verified[0]["height_misfit"]]
-    best = min(clearly, key=lambda v: v["judge"])  # 0.16 against 0.21
+    misfits = [v["height_misfit"] for v in verified]
+    assert (1 - module._VERIFY_MARGIN) * misfits[0] > min(misfits)  # the wrong pick is ruled out
+    best = verified[module._verdict(misfits, [v["score"] for v in verified])]
     assert fixed.info["chosen"] == best["start"] != wrong.info["chosen"]
-    assert "preserves the fine extrinsic heights clearly best" in fixed.info["reason"]
+    assert "preserves the fine extrinsic heights clearly worse" in fixed.info["reason"]
+
+
+def test_verification_rules_maps_out_and_the_score_decides():
+    """Heights cannot tell a leg from the other leg: a map within the margin of the lowest misfit is not
+    ruled out, and among those left the score decides (figures measured on FAUST pairs)."""
+    verdict = importlib.import_module("fmaps_core.match")._verdict
+    # FAUST-LPS 021 -> 028 on proxies: the pick (truth) 0.173, a partial swap 0.158 (9% lower): the pick stays.
+    assert verdict([0.173, 0.158, 0.185], [0.35, 0.32, 0.40]) == 0
+    # FAUST 017 -> 023: a turned pick 0.937; the truth 0.635 and a leg swap 0.594 are both left, the truth scores better.
+    assert verdict([0.937, 0.635, 0.594], [1.248, 1.397, 1.525]) == 1
+    # FAUST 014 -> 003: only the truth (0.476) is left; it wins although it scored worse than the turned pick.
+    assert verdict([0.742, 0.476, 0.872], [2.624, 2.669, 2.752]) == 1
+    assert verdict([0.5], [1.0]) == 0
 
 
 def test_verification_keeps_the_pick_without_clear_evidence(bilateral_pair, bilateral_bases):
