@@ -338,10 +338,11 @@ _VERIFY_RADII = (0.02, 0.04, 0.08)
 # proxy: 0.17), enough for a wrong map to look 18% better (FAUST-LPS 021 -> 028 at 128k vertices).
 _VERIFY_QUERIES = 4000
 _VERIFY_PROBES = 20000
-# The heights veto, the score decides: the chosen map stays unless its height misfit is more than this much
-# above the lowest (relatively); then the best-scoring contender within the margin of the lowest is taken.
-# The truth against a turn: 21-50% lower (FAUST 006 -> 017: 0.61 against 0.77); a wrong map against the
-# truth: up to 9% lower (FAUST 015 -> 024: 0.34 against 0.36; a leg swap on 017 -> 023: 0.59 against 0.64).
+# The heights veto, the score decides, and only between maps that differ on most of the surface: the chosen
+# map stays unless such a map has a height misfit this much lower (relatively); then the best-scoring map
+# that no such map rules out is taken. The truth against a turn: 21-50% lower (FAUST 006 -> 017: 0.61
+# against 0.77). A swapped leg changes the heights as a pose does, either way: 23% below the truth on FAUST
+# 000 -> 005 at 441k vertices, 44% above it on 018 -> 020, so heights do not judge partial differences.
 _VERIFY_MARGIN = 0.15
 
 
@@ -381,12 +382,21 @@ def _height_misfit(heights_source, heights_target, target_to_source, target_mass
     return float(np.mean((w[:, None] * diff**2).sum(axis=0) / np.maximum(var, 1e-300)))
 
 
-def _verdict(misfits, scores) -> int:
-    """Index of the refined map to return; 0 (the score's pick) unless its height misfit is more than
-    _VERIFY_MARGIN above the lowest, then the best-scoring one of those that are not."""
-    lowest = min(misfits)
-    plausible = [i for i, m in enumerate(misfits) if (1.0 - _VERIFY_MARGIN) * m <= lowest]
-    return plausible[0] if plausible[0] == 0 else min(plausible, key=lambda i: scores[i])
+def _verdict(misfits, scores, apart) -> int:
+    """Index of the refined map to return: 0 (the score's pick) unless a map that differs from it on most of
+    the surface (``apart[i][j]``) has a height misfit more than _VERIFY_MARGIN lower; then the best-scoring
+    of the maps that no such map rules out."""
+    n = len(misfits)
+    ruled_out = [any(apart[i][j] and misfits[j] < (1.0 - _VERIFY_MARGIN) * misfits[i] for j in range(n)) for i in range(n)]
+    return 0 if not ruled_out[0] else min((i for i in range(n) if not ruled_out[i]), key=lambda i: scores[i])
+
+
+def _apart(point_maps, source_points, target_mass, radius) -> list:
+    """apart[i][j]: refined point maps i and j send more than half the target's area more than ``radius``
+    apart (a turn of the whole body, not a swapped limb)."""
+    w = np.asarray(target_mass, float) / max(float(np.sum(target_mass)), 1e-300)
+    images = [source_points[T] for T in point_maps]
+    return [[bool(w @ (np.linalg.norm(a - b, axis=1) > radius) > 0.5) for b in images] for a in images]
 
 
 def _verify_reason(chosen, verified) -> str:
@@ -504,9 +514,9 @@ def match(
     largest group that reach one map (mean distance below consensus_radius [0.03, fraction of sqrt(area)]) is
     chosen (0: the lowest score alone; see _select); n_verify [3]: with refine "zoomout" and extrinsic
     heights, that many of the best-scoring distinct maps (on the wanted orientation's side) are refined to
-    k; if the chosen one's point map preserves fine surface heights clearly worse than another's (misfit
-    over 15% above the lowest), the best-scoring of the maps that do not is returned (1: the chosen one
-    only); refine ["zoomout"], "icp" or "none";
+    k; if the chosen one's point map preserves fine surface heights clearly worse (misfit over 15% higher)
+    than one that differs from it on most of the surface, the best-scoring of the maps not so ruled out is
+    returned (1: the chosen one only); refine ["zoomout"], "icp" or "none";
     zoomout_step [4]; icp_iterations [20]; n_samples [2000] vertices per shape in the refinement's
     inner loop (None: all; on 25 FAUST pairs 2000 samples and steps of 4 give a median error of 1.45
     against 1.63 with 1000 and 2, for 40% more refinement time); laplacian_weights
@@ -677,7 +687,7 @@ def match(
     timings["select"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    verified = []
+    verified, apart = [], []
     if refine == "zoomout":
         def grow(cand):
             # The start grown to k_orient one band at a time, then to k with more samples than the
@@ -693,14 +703,16 @@ def match(
             # 003 -> 012, 014 -> 003: error 55-59 against 2.4-2.8 for a start scored 2-40% worse); refined,
             # the turned map sends a face to the back of a head and toes to heels, which fine extrinsic
             # heights see. Heights cannot tell a map from its mirror or a leg from the other leg, so they
-            # only rule maps out; the score (with its orientation penalty) chooses among the rest.
+            # only rule out maps that differ from a better one almost everywhere; the score (with its
+            # orientation penalty) chooses among the rest.
             heights = dict(radii=_VERIFY_RADII, k=k, n_queries=_VERIFY_QUERIES, n_probes=_VERIFY_PROBES)
             Hs = height_functions(src.vertices, src.faces, bs, **heights)
             Ht = height_functions(tgt.vertices, tgt.faces, bt, **heights)
             for cand in contenders:
                 C_, T_ = grow(cand)
                 verified.append((_height_misfit(Hs, Ht, T_, bt.mass), cand, C_, T_))
-            _, chosen, C, T = verified[_verdict([v[0] for v in verified], [v[1]["score"] for v in verified])]
+            apart = _apart([v[3] for v in verified], src.vertices / np.sqrt(max(src.area, 1e-300)), bt.mass, consensus_radius)
+            _, chosen, C, T = verified[_verdict([v[0] for v in verified], [v[1]["score"] for v in verified], apart)]
             if chosen is not verified[0][1]:
                 agreeing = []  # a near tie's consensus, if any, went to the map the heights ruled out
     elif refine == "icp":
@@ -721,7 +733,8 @@ def match(
                    + (f"; chosen over the lowest score {best_score:.3f} in a near tie: its map is also reached "
                       f"from {', '.join(agreeing)}" if agreeing else "")
                    + _verify_reason(chosen, verified)),
-        "verified": [{"start": v[1]["start"], "height_misfit": v[0], "score": v[1]["score"]} for v in verified],
+        "verified": [{"start": v[1]["start"], "height_misfit": v[0], "score": v[1]["score"],
+                      "differs_from_pick": apart[0][i]} for i, v in enumerate(verified)],
         "candidates": [{kk: v for kk, v in c.items() if kk not in ("C0", "C", "images")} for c in candidates],
     }
     timings["total"] = time.perf_counter() - t_start

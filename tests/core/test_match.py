@@ -294,22 +294,39 @@ def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, m
     assert len(verified) == 3 and verified[0]["start"] == wrong.info["chosen"]
     misfits = [v["height_misfit"] for v in verified]
     assert (1 - module._VERIFY_MARGIN) * misfits[0] > min(misfits)  # the wrong pick is ruled out
-    best = verified[module._verdict(misfits, [v["score"] for v in verified])]
-    assert fixed.info["chosen"] == best["start"] != wrong.info["chosen"]
+    picked = next(v for v in verified if v["start"] == fixed.info["chosen"])
+    assert picked["differs_from_pick"] and picked["start"] != wrong.info["chosen"]
     assert "preserves the fine extrinsic heights clearly worse" in fixed.info["reason"]
 
 
 def test_verification_rules_maps_out_and_the_score_decides():
-    """Heights cannot tell a leg from the other leg: a map within the margin of the lowest misfit is not
-    ruled out, and among those left the score decides (figures measured on FAUST pairs)."""
+    """Heights rule out a map only against one that differs from it on most of the surface (a turn, not a
+    swapped leg), and among those left the score decides (figures measured on FAUST pairs)."""
     verdict = importlib.import_module("fmaps_core.match")._verdict
-    # FAUST-LPS 021 -> 028 on proxies: the pick (truth) 0.173, a partial swap 0.158 (9% lower): the pick stays.
-    assert verdict([0.173, 0.158, 0.185], [0.35, 0.32, 0.40]) == 0
-    # FAUST 017 -> 023: a turned pick 0.937; the truth 0.635 and a leg swap 0.594 are both left, the truth scores better.
-    assert verdict([0.937, 0.635, 0.594], [1.248, 1.397, 1.525]) == 1
+    turn = [[False, False, True], [False, False, True], [True, True, False]]
+    # FAUST 000 -> 005 on proxies at 441k vertices: the pick (truth) 0.138, a swapped leg 0.106 (23% lower) and
+    # a turn 0.371: the swap differs on a leg only, so the pick stays; were it a turn, it would win.
+    assert verdict([0.138, 0.106, 0.371], [0.815, 0.817, 0.870], turn) == 0
+    assert verdict([0.138, 0.106, 0.371], [0.815, 0.817, 0.870], [[True] * 3] * 3) == 1
+    # FAUST 017 -> 023: a turned pick 0.937; the truth 0.635 and a leg swap 0.594 are both left, the truth
+    # scores better.
+    assert verdict([0.937, 0.635, 0.594], [1.248, 1.397, 1.525], [[False, True, True], [True, False, False], [True, False, False]]) == 1
     # FAUST 014 -> 003: only the truth (0.476) is left; it wins although it scored worse than the turned pick.
-    assert verdict([0.742, 0.476, 0.872], [2.624, 2.669, 2.752]) == 1
-    assert verdict([0.5], [1.0]) == 0
+    assert verdict([0.742, 0.476, 0.872], [2.624, 2.669, 2.752], [[True] * 3] * 3) == 1
+    assert verdict([0.5], [1.0], [[False]]) == 0
+
+
+def test_apart_tells_a_turn_from_a_swapped_part():
+    module = importlib.import_module("fmaps_core.match")
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-1, 1, (400, 3))
+    T = rng.permutation(400)
+    near = np.argsort(np.linalg.norm(points[:, None] - points[None], axis=2), axis=1)
+    part = np.arange(400) < 120  # 30% of the (equal-mass) target vertices
+    swapped = np.where(part, near[T, 5], T)  # a few neighbours away on the part only
+    turned = near[T, 5]
+    apart = module._apart([T, swapped, turned], points, np.ones(400), 0.03)
+    assert apart == [[False, False, True], [False, False, True], [True, True, False]]
 
 
 def test_verification_keeps_the_pick_without_clear_evidence(bilateral_pair, bilateral_bases):
