@@ -77,6 +77,8 @@ def main():
     ap.add_argument("--levels", default="2,3", help="subdivision levels: 2 gives 110k vertices, 3 gives 441k")
     ap.add_argument("--proxy-vertices", type=int, default=None)
     ap.add_argument("--direct-levels", default="2", help="levels also matched directly, without a proxy ('' for none)")
+    ap.add_argument("--reuse", default=None, help="large_mesh.json of an earlier run: its cases of the pairs run are taken from it, "
+                    "not rerun (direct matches take minutes each and are deterministic)")
     ap.add_argument("--direct", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--pair", help=argparse.SUPPRESS)
@@ -89,10 +91,19 @@ def main():
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     rows = []
+    earlier = []
+    if args.reuse:
+        with open(args.reuse) as fh:
+            earlier = json.load(fh)
     direct_levels = {int(x) for x in args.direct_levels.split(",") if x}
     for pair in args.pairs.split(","):
         cases = [(0, False)] + [(int(x), False) for x in args.levels.split(",")] + [(x, True) for x in sorted(direct_levels)]
+        cases += [(r["levels"], r["direct"]) for r in earlier if r["pair"] == pair and (r["levels"], r["direct"]) not in cases]
         for levels, direct in cases:
+            again = next((r for r in earlier if r["pair"] == pair and r["levels"] == levels and r["direct"] == direct), None)
+            if again is not None:
+                rows.append(dict(again, reused=True))
+                continue
             cmd = [sys.executable, __file__, "--child", "--data", args.data, "--pair", pair, "--level", str(levels)]
             if args.proxy_vertices is not None:
                 cmd += ["--proxy-vertices", str(args.proxy_vertices)]
@@ -115,10 +126,24 @@ def main():
     for r in rows:
         base = next(x for x in rows if x["pair"] == r["pair"] and x["levels"] == 0)
         direct = next((x for x in rows if x["pair"] == r["pair"] and x["levels"] == r["levels"] and x["direct"]), None)
-        how = "proxy" if r["proxy"] else "direct"
+        how = "original" if r["levels"] == 0 else ("proxy" if r["proxy"] else "direct")
         vs_direct = f"{r['mean_error'] / direct['mean_error']:.2f}x" if direct and r["proxy"] else "–"
-        print(f"| FAUST {r['pair']} x{r['levels']} | {r['vertices'][0]:,} / {r['vertices'][1]:,} | {how} | {r['match_s']:.1f} s | "
-              f"{r['peak_mib']:.0f} MiB | {r['mean_error']:.2f} | {r['mean_error'] / base['mean_error']:.2f}x | {vs_direct} |")
+        peak = "–" if r["peak_mib"] is None else f"{r['peak_mib']:.0f} MiB"
+        when = " (earlier run)" if r.get("reused") else ""
+        print(f"| FAUST {r['pair']} x{r['levels']} | {r['vertices'][0]:,} / {r['vertices'][1]:,} | {how} | {r['match_s']:.1f} s{when} | "
+              f"{peak} | {r['mean_error']:.2f} | {r['mean_error'] / base['mean_error']:.2f}x | {vs_direct} |")
+    # Per pair, a match's error varies by tens of percent with any change of sampling (the direct matches on
+    # subdivided meshes are 0.70-1.73x the originals'), so the summary also pools the pairs.
+    for label, ref in (("direct, same meshes", lambda r: next((x for x in rows if x["pair"] == r["pair"] and x["levels"] == r["levels"]
+                                                                and x["direct"]), None)),
+                       ("original meshes", lambda r: next(x for x in rows if x["pair"] == r["pair"] and x["levels"] == 0))):
+        both = [(r, ref(r)) for r in rows if r["proxy"] and ref(r) is not None]
+        if not both:
+            continue
+        ratios = np.array([r["mean_error"] / b["mean_error"] for r, b in both])
+        pooled = sum(r["mean_error"] for r, _ in both) / sum(b["mean_error"] for _, b in both)
+        print(f"proxy against {label}: {len(both)} cases, {int((ratios <= 1.1).sum())} within 10%, median ratio "
+              f"{np.median(ratios):.2f}, mean errors pooled {pooled:.2f}x (ratios {ratios.min():.2f}-{ratios.max():.2f})")
 
 
 if __name__ == "__main__":
