@@ -121,22 +121,24 @@ def main():
                   flush=True)
     with open(os.path.join(args.out, "large_mesh.json"), "w") as fh:
         json.dump(rows, fh, indent=1)
+    def original(r):
+        return next(x for x in rows if x["pair"] == r["pair"] and x["levels"] == 0)
+
+    def direct(r):
+        return next((x for x in rows if x["pair"] == r["pair"] and x["levels"] == r["levels"] and x["direct"]), None)
+
     print("\n| pair | vertices | match | match time | peak memory | mean error | vs original meshes | vs direct, same meshes |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        base = next(x for x in rows if x["pair"] == r["pair"] and x["levels"] == 0)
-        direct = next((x for x in rows if x["pair"] == r["pair"] and x["levels"] == r["levels"] and x["direct"]), None)
         how = "original" if r["levels"] == 0 else ("proxy" if r["proxy"] else "direct")
-        vs_direct = f"{r['mean_error'] / direct['mean_error']:.2f}x" if direct and r["proxy"] else "–"
+        vs_direct = f"{r['mean_error'] / direct(r)['mean_error']:.2f}x" if direct(r) and r["proxy"] else "–"
         peak = "–" if r["peak_mib"] is None else f"{r['peak_mib']:.0f} MiB"
         when = " (earlier run)" if r.get("reused") else ""
         print(f"| FAUST {r['pair']} x{r['levels']} | {r['vertices'][0]:,} / {r['vertices'][1]:,} | {how} | {r['match_s']:.1f} s{when} | "
-              f"{peak} | {r['mean_error']:.2f} | {r['mean_error'] / base['mean_error']:.2f}x | {vs_direct} |")
+              f"{peak} | {r['mean_error']:.2f} | {r['mean_error'] / original(r)['mean_error']:.2f}x | {vs_direct} |")
     # Per pair, a match's error varies by tens of percent with any change of sampling (the direct matches on
     # subdivided meshes are 0.70-1.73x the originals'), so the summary also pools the pairs.
-    for label, ref in (("direct, same meshes", lambda r: next((x for x in rows if x["pair"] == r["pair"] and x["levels"] == r["levels"]
-                                                                and x["direct"]), None)),
-                       ("original meshes", lambda r: next(x for x in rows if x["pair"] == r["pair"] and x["levels"] == 0))):
+    for label, ref in (("direct, same meshes", direct), ("original meshes", original)):
         both = [(r, ref(r)) for r in rows if r["proxy"] and ref(r) is not None]
         if not both:
             continue

@@ -328,14 +328,11 @@ def _select(candidates, margin: float, radius: float):
     return tied[i], [tied[j]["start"] for j in np.flatnonzero(group == group[i]) if j != i]
 
 
-# Ball radii (fractions of sqrt(area)) of the heights that judge the refined contenders: finer than the
-# descriptors' (0.04, 0.08, 0.16), to see noses and toes.
+# The heights that judge the refined contenders: ball radii (fractions of sqrt(area)) finer than the
+# descriptors' (0.04, 0.08, 0.16), to see noses and toes, and dense sampling: with the descriptors' 1000
+# probes a ball of radius 0.02 holds about one, and the noise alone gave the truth a misfit of 0.5-0.9 (with
+# 20000 on a 24k proxy: 0.17), enough for a wrong map to look 18% better (FAUST-LPS 021 -> 028 at 128k vertices).
 _VERIFY_RADII = (0.02, 0.04, 0.08)
-
-
-# Heights that judge the refined contenders are sampled densely: with the descriptors' 1000 probes a ball of
-# radius 0.02 holds about one, and the noise alone gave the truth a misfit of 0.5-0.9 (with 20000 on a 24k
-# proxy: 0.17), enough for a wrong map to look 18% better (FAUST-LPS 021 -> 028 at 128k vertices).
 _VERIFY_QUERIES = 4000
 _VERIFY_PROBES = 20000
 # The heights veto, the score decides, and only between maps that differ on most of the surface: the chosen
@@ -371,11 +368,16 @@ def _contenders(chosen, candidates, n, radius, wanted):
     return taken
 
 
+def _area_weights(mass) -> np.ndarray:
+    """Lumped masses as weights summing to 1."""
+    return np.asarray(mass, float) / max(float(np.sum(mass)), 1e-300)
+
+
 def _height_misfit(heights_source, heights_target, target_to_source, target_mass) -> float:
     """How badly a point map preserves functions: mass-weighted squared misfit of each pulled-back
     function relative to its variance on the target (0 exact, about 1 or more for an unrelated map),
     averaged over the functions."""
-    w = np.asarray(target_mass, float) / max(float(np.sum(target_mass)), 1e-300)
+    w = _area_weights(target_mass)
     Ht = np.asarray(heights_target, float)
     diff = Ht - np.asarray(heights_source, float)[target_to_source]
     var = (w[:, None] * (Ht - w @ Ht) ** 2).sum(axis=0)
@@ -394,7 +396,7 @@ def _verdict(misfits, scores, apart) -> int:
 def _apart(point_maps, source_points, target_mass, radius) -> list:
     """apart[i][j]: refined point maps i and j send more than half the target's area more than ``radius``
     apart (a turn of the whole body, not a swapped limb)."""
-    w = np.asarray(target_mass, float) / max(float(np.sum(target_mass)), 1e-300)
+    w = _area_weights(target_mass)
     images = [source_points[T] for T in point_maps]
     return [[bool(w @ (np.linalg.norm(a - b, axis=1) > radius) > 0.5) for b in images] for a in images]
 
