@@ -46,7 +46,7 @@ def _geometry_key(mesh):
 
 
 _BASES = {}  # (geometry key, k) -> unit-area Basis of a whole mesh, for this session: the eigenproblem is the slow part
-_MATCH_BASES = {}  # (source key, target key, k, proxy size) -> the bases a map's C is expressed in (fmaps_core.match_bases)
+_MATCH_BASES = {}  # (source key, target key, k, proxy size, proxy shared) -> the bases a map's C is expressed in (fmaps_core.match_bases)
 _BASES_KEPT = 8
 
 
@@ -58,19 +58,19 @@ def _keep(cache, key, value):
     return cache[key]
 
 
-def _pair_key(src, tgt, k, proxy_vertices):
-    return (_geometry_key(src), _geometry_key(tgt), int(k), int(proxy_vertices))
+def _pair_key(src, tgt, k, proxy_vertices, proxy_shared):
+    return (_geometry_key(src), _geometry_key(tgt), int(k), int(proxy_vertices), bool(proxy_shared))
 
 
-def _match_bases(src, tgt, k, proxy_vertices):
+def _match_bases(src, tgt, k, proxy_vertices, proxy_shared):
     """The bases C lives in: the meshes' own, or their main parts' or proxies' (meshes in several parts or
     above 50k vertices), rebuilt deterministically when the map was stored in an earlier session; with the
-    proxy size the map was made with, or C would be read in other bases."""
-    key = _pair_key(src, tgt, k, proxy_vertices)
+    proxy size and sharing the map was made with, or C would be read in other bases."""
+    key = _pair_key(src, tgt, k, proxy_vertices, proxy_shared)
     if key in _MATCH_BASES:
         return _MATCH_BASES[key]
     return _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, k, proxy_vertices=int(proxy_vertices),
-                                                   **_cached_bases(src, tgt, k)))
+                                                   proxy_shared=bool(proxy_shared), **_cached_bases(src, tgt, k)))
 
 
 def _cached_bases(src, tgt, k):
@@ -80,7 +80,7 @@ def _cached_bases(src, tgt, k):
 
 def _remember(src, tgt, result, k, proxy_vertices):
     """Keep the bases of a fresh match: per pair, and per mesh where they are the whole mesh's own."""
-    _keep(_MATCH_BASES, _pair_key(src, tgt, k, proxy_vertices), (result.source_basis, result.target_basis))
+    _keep(_MATCH_BASES, _pair_key(src, tgt, k, proxy_vertices, True), (result.source_basis, result.target_basis))
     if "parts" not in result.info and "proxy" not in result.info:
         _keep(_BASES, (_geometry_key(src), int(k)), result.source_basis)
         _keep(_BASES, (_geometry_key(tgt), int(k)), result.target_basis)
@@ -162,6 +162,7 @@ def compute_map(source, target, *, k: int = 100, orientation: str = "preserving"
         "orientation": orientation,
         "evaluated": bool(evaluated),
         "proxy_vertices": int(proxy_vertices),
+        "proxy_shared": True,
         "source_geometry": _geometry_key(src),
         "target_geometry": _geometry_key(tgt),
         "version": fc.__version__,
@@ -206,21 +207,23 @@ def stored_point_map(source, target, evaluated: bool = False):
 class _Map:
     """What a transfer needs: C, the point map, the meshes and (on demand) their bases."""
 
-    def __init__(self, C, T, src, tgt, bases=None, *, proxy_vertices):
+    def __init__(self, C, T, src, tgt, bases=None, *, proxy_vertices, proxy_shared=True):
         self.C, self.T, self.src, self.tgt = C, T, src, tgt
         self._bases = bases
-        self.proxy_vertices = proxy_vertices
+        self.proxy_vertices, self.proxy_shared = proxy_vertices, proxy_shared
 
     @classmethod
     def stored(cls, record, T, src, tgt):
-        """The map of a stored record, its bases rebuilt on demand with the record's proxy size."""
-        # Maps stored before the record held the proxy size were made with fc.proxy.LEGACY_VERTICES.
-        return cls(record["C"], T, src, tgt, proxy_vertices=record.get("proxy_vertices", fc.proxy.LEGACY_VERTICES))
+        """The map of a stored record, its bases rebuilt on demand with the record's proxy size and sharing."""
+        # Maps stored before the record held the proxy size were made with fc.proxy.LEGACY_VERTICES, and those
+        # stored before it held the sharing with a proxy of each mesh.
+        return cls(record["C"], T, src, tgt, proxy_vertices=record.get("proxy_vertices", fc.proxy.LEGACY_VERTICES),
+                   proxy_shared=bool(record.get("proxy_shared", False)))
 
     @property
     def bases(self):
         if self._bases is None:
-            self._bases = _match_bases(self.src, self.tgt, max(self.C.shape), self.proxy_vertices)
+            self._bases = _match_bases(self.src, self.tgt, max(self.C.shape), self.proxy_vertices, self.proxy_shared)
         return self._bases
 
     def transfer(self, functions):

@@ -31,6 +31,8 @@ def _parser():
                    help="proxy size for meshes above --proxy-above vertices (default 24000): fewer is faster")
     m.add_argument("--proxy-above", type=int, default=50000,
                    help="meshes above this many vertices are matched on a proxy (default 50000; 0: never)")
+    m.add_argument("--separate-proxies", action="store_true",
+                   help="a proxy of each mesh even when both have the same faces (by default such meshes share one)")
     m.add_argument("--jobs", type=int, default=2, help="processes for the two meshes' bases and descriptors (default 2)")
     m.add_argument("--truth", help="text file of true target_to_source indices: print the geodesic error")
     i = sub.add_parser("improve", help="improve a given target-to-source point map (paper §8.1: map -> C -> ICP -> map)")
@@ -115,6 +117,7 @@ def run_match(args) -> int:
         orientation=args.orientation, landmarks=landmarks, cache_dir=args.cache_dir, n_jobs=args.jobs,
         method=args.method, proxy_above=args.proxy_above or None,
         proxy_vertices=DEFAULT_VERTICES if args.proxy_vertices is None else args.proxy_vertices,
+        proxy_shared=not args.separate_proxies,
     )
     stages = ", ".join(f"{k} {v:.2f}s" for k, v in result.timings.items() if k != "total")
     print(f"stages: {stages}")

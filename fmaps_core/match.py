@@ -84,6 +84,11 @@ class Match:
         ]
         if "chosen" in self.info:
             lines.append(f"candidate chosen: {self.info['chosen']} ({self.info.get('reason', '')})")
+        proxy = self.info.get("proxy")
+        if proxy:
+            sizes = " / ".join("none" if n is None else f"{n:,}" for n in (proxy["source_vertices"], proxy["target_vertices"]))
+            lines.append(f"matched on proxies of {sizes} vertices (source / target)"
+                         + (", one proxy for both: the meshes have the same faces" if proxy.get("shared") else ""))
         if "parts" in self.info:
             lines.append(parts_summary(self.info))
         return "\n".join(lines)
@@ -128,13 +133,15 @@ class Match:
 
     def rebuild_bases(self, source, target, **options):
         """Set and return the bases C is expressed in, e.g. after :meth:`load`: :func:`match_bases` with
-        k = max(C.shape) and the proxy size and threshold this match recorded (a proxy match saved before
-        they were recorded used 12000 and 50000). ``options``: laplacian_weights, cache_dir, n_jobs."""
+        k = max(C.shape) and the proxy size, threshold and sharing this match recorded (a proxy match saved
+        before they were recorded used 12000 and 50000, and no shared proxy). ``options``: laplacian_weights,
+        cache_dir, n_jobs."""
         proxy = self.info.get("proxy") or {}
         size = proxy.get("proxy_vertices", LEGACY_VERTICES if proxy else DEFAULT_VERTICES)
         above = proxy.get("proxy_above", self.info.get("proxy_above", DEFAULT_ABOVE))
         self.source_basis, self.target_basis = match_bases(source, target, max(self.C.shape), proxy_vertices=size,
-                                                           proxy_above=above, **options)
+                                                           proxy_above=above, proxy_shared=proxy.get("shared", False),
+                                                           **options)
         return self.source_basis, self.target_basis
 
     def __repr__(self) -> str:
@@ -159,8 +166,8 @@ def unit_bases(src, tgt, k, source_basis=None, target_basis=None, n_jobs=1, lapl
 
 
 def match_bases(source, target, k: int = 100, *, laplacian_weights: str = "auto", proxy_vertices: int = DEFAULT_VERTICES,
-                proxy_above: int | None = DEFAULT_ABOVE, source_basis: Basis | None = None, target_basis: Basis | None = None,
-                cache_dir=None, n_jobs: int = 1):
+                proxy_above: int | None = DEFAULT_ABOVE, proxy_shared: bool = True, source_basis: Basis | None = None,
+                target_basis: Basis | None = None, cache_dir=None, n_jobs: int = 1):
     """The two bases that :func:`match` with these options expresses C in, on every input vertex.
 
     Usually the unit-area bases of the meshes; for meshes in several parts those of the main parts
@@ -172,20 +179,20 @@ def match_bases(source, target, k: int = 100, *, laplacian_weights: str = "auto"
     neither the parts nor the proxy path applies.
     """
     from .parts import _extended
-    from .proxy import _lift_basis, cluster_proxy
+    from .proxy import _lift_basis, proxies
 
-    _check_proxy(proxy_vertices, proxy_above)
+    _check_proxy(proxy_vertices, proxy_above, proxy_shared)
 
     src, tgt = as_mesh(source, "source"), as_mesh(target, "target")
-    common = dict(laplacian_weights=laplacian_weights, proxy_vertices=proxy_vertices, cache_dir=cache_dir, n_jobs=n_jobs)
+    common = dict(laplacian_weights=laplacian_weights, proxy_vertices=proxy_vertices, proxy_shared=proxy_shared,
+                  cache_dir=cache_dir, n_jobs=n_jobs)
     several = several_parts(src, tgt)
     if several is not None:  # as match_parts: the main parts' bases, zero elsewhere
         ms, mt = several[0][0], several[1][0]
         bs, bt = match_bases(ms.submesh(src, "part0"), mt.submesh(tgt, "part0"), k, proxy_above=proxy_above, **common)
         return _extended(bs, ms.vertices, src.n_vertices), _extended(bt, mt.vertices, tgt.n_vertices)
     if proxy_above is not None and max(src.n_vertices, tgt.n_vertices) > proxy_above:  # as match_proxy
-        ps = cluster_proxy(src, proxy_vertices) if src.n_vertices > proxy_above else None
-        pt = cluster_proxy(tgt, proxy_vertices) if tgt.n_vertices > proxy_above else None
+        ps, pt, _ = proxies(src, tgt, proxy_vertices, proxy_above, proxy_shared)
         bs, bt = match_bases(ps.mesh if ps else src, pt.mesh if pt else tgt, k, proxy_above=None, **common)
         return _lift_basis(bs, ps, src), _lift_basis(bt, pt, tgt)
     return unit_bases(src, tgt, k, source_basis, target_basis, n_jobs, laplacian_weights, cache_dir)
@@ -279,8 +286,8 @@ def _score_candidates(ctx, starts):
     return out
 
 
-def _check_proxy(proxy_vertices, proxy_above):
-    """One clear error for a proxy size or threshold that cannot work (a proxy needs some vertices)."""
+def _check_proxy(proxy_vertices, proxy_above, proxy_shared):
+    """One clear error for a proxy size, threshold or sharing that cannot work (a proxy needs some vertices)."""
     def whole(value, low):
         return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and value >= low
 
@@ -289,6 +296,8 @@ def _check_proxy(proxy_vertices, proxy_above):
     if proxy_above is not None and not whole(proxy_above, 0):
         raise OptionError("proxy_above must be a whole number of at least 0 (or None: never use a proxy), "
                           f"got {proxy_above!r}.")
+    if not isinstance(proxy_shared, (bool, np.bool_)):
+        raise OptionError(f"proxy_shared must be True or False, got {proxy_shared!r}.")
 
 
 def _select(candidates, margin: float, radius: float):
@@ -490,6 +499,7 @@ def match(
     target_basis: Basis | None = None,
     proxy_vertices: int = DEFAULT_VERTICES,
     proxy_above: int | None = DEFAULT_ABOVE,
+    proxy_shared: bool = True,
     method: str = "default",
 ) -> Match:
     """Functional map from ``source`` to ``target`` (Meshes, paths, or (vertices, faces) pairs).
@@ -528,7 +538,9 @@ def match(
     and threads for the refinement's nearest-neighbour searches; precomputed source_basis /
     target_basis may be passed (they are scaled to unit area internally). A mesh with more than
     proxy_above [50000] vertices (None: never) is matched on a geodesic-Voronoi proxy of about
-    proxy_vertices [24000] vertices and the map lifted back to every vertex (see proxy.py). method ["default"] or
+    proxy_vertices [24000] vertices and the map lifted back to every vertex (see proxy.py); with proxy_shared
+    [True], two meshes of the same connectivity (same faces, same vertex order) get one proxy, moved to
+    each (the same sampling, as their full meshes have). method ["default"] or
     "paper2012", the paper's segment-based pipeline (:func:`fmaps_core.paper2012.match`; it uses k,
     n_descriptors, descriptor_step, icp_iterations, laplacian_weights, cache_dir, n_jobs and the bases).
 
@@ -556,7 +568,7 @@ def match(
     timings = {}
     src = as_mesh(source, "source")
     tgt = as_mesh(target, "target")
-    _check_proxy(proxy_vertices, proxy_above)
+    _check_proxy(proxy_vertices, proxy_above, proxy_shared)
     if orientation not in ("preserving", "reversing", "any"):
         raise OptionError(f"orientation must be 'preserving', 'reversing' or 'any', got {orientation!r}.")
     if refine not in ("zoomout", "icp", "none"):

@@ -2,7 +2,7 @@
 
 The proxy is a discrete geodesic Voronoi diagram of evenly spread seed vertices and its dual triangulation
 (see :func:`cluster_proxy`); where it makes non-manifold edges the robust Laplacian ("auto" weights) takes
-over. Each
+over. Two meshes with the same faces (poses of one base mesh) share one proxy (:func:`proxies`). Each
 full-resolution target vertex is located on the target proxy (nearest point of a face around its own
 cluster, barycentric coordinates); the proxy map carries those corners to the source proxy, the
 barycentric combination of their images is a point near the source surface, and its nearest source vertex
@@ -20,7 +20,8 @@ from .basis import Basis
 from .mesh import Mesh
 from .pointwise import nearest_neighbors
 
-__all__ = ["DEFAULT_ABOVE", "DEFAULT_VERTICES", "LEGACY_VERTICES", "Proxy", "cluster_proxy", "match_proxy"]
+__all__ = ["DEFAULT_ABOVE", "DEFAULT_VERTICES", "LEGACY_VERTICES", "Proxy", "cluster_proxy", "match_proxy", "proxies",
+           "same_connectivity", "shared_proxy"]
 
 # Proxy size of match() and match_bases(). A proxy match records the size it used in info["proxy"]["proxy_vertices"];
 # earlier builds used LEGACY_VERTICES and did not record it.
@@ -41,6 +42,7 @@ class Proxy:
     corners: np.ndarray  # (n, 3) proxy vertices of the face each input vertex lies on
     weights: np.ndarray  # (n, 3) barycentric weights on that face
     cell: float  # grid cell size
+    seeds: np.ndarray  # (n_proxy,) input vertex of each proxy vertex
 
     def interpolation(self) -> sp.csr_matrix:
         """(n, n_proxy) sparse matrix: proxy vertex functions to input vertex functions."""
@@ -116,7 +118,33 @@ def cluster_proxy(mesh: Mesh, n_vertices: int = DEFAULT_VERTICES) -> Proxy:
     pv = v[seeds]
     proxy = Mesh(pv, pf, name=f"{mesh.name}:proxy")
     corners, weights = _locate(v, label, pv, pf)
-    return Proxy(proxy, label, corners, weights, cell)
+    return Proxy(proxy, label, corners, weights, cell, seeds)
+
+
+def same_connectivity(a: Mesh, b: Mesh) -> bool:
+    """Whether two meshes have the same faces on the same vertex indices (poses or sculpts of one base mesh)."""
+    return a.n_vertices == b.n_vertices and a.faces.shape == b.faces.shape and bool(np.array_equal(a.faces, b.faces))
+
+
+def shared_proxy(proxy: Proxy, mesh: Mesh) -> Proxy:
+    """``proxy`` of a mesh with ``mesh``'s faces, moved to ``mesh``'s positions: the same seeds, cells and
+    triangles (see :func:`proxies` for why)."""
+    pv = mesh.vertices[proxy.seeds]
+    corners, weights = _locate(mesh.vertices, proxy.cluster, pv, proxy.mesh.faces)
+    return Proxy(Mesh(pv, proxy.mesh.faces, name=f"{mesh.name}:proxy"), proxy.cluster, corners, weights, proxy.cell,
+                 proxy.seeds)
+
+
+def proxies(src: Mesh, tgt: Mesh, size: int, above: int, shared: bool = True):
+    """(source proxy or None, target proxy or None, whether they are one proxy): a proxy for each mesh above
+    ``above`` vertices; with ``shared``, two meshes of the same connectivity get one, moved to each."""
+    # Two proxies built apart are two samplings of the surfaces, and their discrete bases differ by more than
+    # the pose does; one proxy leaves the pose as the only difference, as between the full meshes. FAUST pairs
+    # subdivided to 110k vertices: 003->017 mean error 2.69 with a proxy each, 2.18 with one (direct 2.11).
+    ps = cluster_proxy(src, size) if src.n_vertices > above else None
+    if shared and ps is not None and same_connectivity(src, tgt):
+        return ps, shared_proxy(ps, tgt), True
+    return ps, cluster_proxy(tgt, size) if tgt.n_vertices > above else None, False
 
 
 def _locate(points, cluster, pv, pf):
@@ -183,8 +211,7 @@ def match_proxy(src: Mesh, tgt: Mesh, match_fn, options: dict):
 
     t0 = time.perf_counter()
     above, size = options["proxy_above"], options["proxy_vertices"]
-    ps = cluster_proxy(src, size) if src.n_vertices > above else None
-    pt = cluster_proxy(tgt, size) if tgt.n_vertices > above else None
+    ps, pt, shared = proxies(src, tgt, size, above, options["proxy_shared"])
     t_proxy = time.perf_counter() - t0
     opts = dict(options, proxy_above=None)
     opts.pop("source_basis", None)
@@ -205,8 +232,9 @@ def match_proxy(src: Mesh, tgt: Mesh, match_fn, options: dict):
     info.update(
         source=src.name, target=tgt.name, source_vertices=src.n_vertices, target_vertices=tgt.n_vertices, proxy_above=above,
         proxy={"source_vertices": ps.mesh.n_vertices if ps else None, "target_vertices": pt.mesh.n_vertices if pt else None,
-               "proxy_vertices": size, "proxy_above": above,
-               "note": f"matched on vertex-clustering proxies (meshes above {above} vertices), lifted barycentrically"},
+               "proxy_vertices": size, "proxy_above": above, "shared": shared,
+               "note": f"matched on vertex-clustering proxies (meshes above {above} vertices"
+                       + ("; one for both, as they share their connectivity" if shared else "") + "), lifted barycentrically"},
     )
     timings = dict(inner.timings, proxy=t_proxy, lift=time.perf_counter() - t1)
     timings["total"] = time.perf_counter() - t0

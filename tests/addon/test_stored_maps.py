@@ -95,3 +95,42 @@ def test_proxy_map_reused_with_the_proxy_size_it_was_made_with(tmp_path):
         np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), legacy, atol=1e-5)
     finally:
         fmaps_addon.unregister()
+
+
+def test_shared_proxy_map_reused_and_an_older_one_read_in_its_own_proxies(tmp_path):
+    """Two poses of one 163k-vertex base mesh share one proxy; the stored record says so and a new session
+    rebuilds those bases. A record from before it said so was made with a proxy of each mesh."""
+    import json
+
+    from shapes import bend_z, creature
+
+    import fmaps_core as fc
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    fmaps_addon.register()
+    try:
+        source = creature(symmetric=False, subdivisions=7)
+        target = fc.Mesh(bend_z(source.vertices, 3.0), source.faces, name="bent")  # same faces, same vertex order
+        src, tgt = new_object("Source", source), new_object("Target", target)
+        select(src, tgt)
+        m = api.compute_map(src, tgt, k=20, proxy_vertices=2000)
+        assert m.info["proxy"]["shared"] is True
+        want = fc.transfer_coordinates(m.C, m.source_basis, m.target_basis, source.vertices)[1]
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "shared.blend"))
+        api._BASES.clear()
+        api._MATCH_BASES.clear()
+        bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "shared.blend"))
+        src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
+        assert api.stored_record(src, tgt)["proxy_shared"] is True
+        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
+        raw = json.loads(tgt[api.MAP_KEY])
+        del raw["proxy_shared"]
+        tgt[api.MAP_KEY] = json.dumps(raw)
+        api._MATCH_BASES.clear()
+        read = api._as_core_mesh(src), api._as_core_mesh(tgt)
+        own = fc.transfer_coordinates(m.C, *fc.match_bases(*read, 20, proxy_vertices=2000, proxy_shared=False),
+                                      read[0].vertices)[1]
+        assert np.abs(own - want).max() > 1e-3  # the bases differ, so the check below can fail
+        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), own, atol=1e-5)
+    finally:
+        fmaps_addon.unregister()

@@ -149,6 +149,20 @@ def test_options_reach_the_match(pair, tmp_path):
     assert _files(tmp_path) == ["m.npz"]  # no --point-map, no text file
 
 
+def test_meshes_with_the_same_faces_share_a_proxy_unless_told(pair, tmp_path):
+    """A pose of the source with its faces: one proxy for both by default, one each with --separate-proxies."""
+    src = pair["source_mesh"]
+    pose = tmp_path / "pose.off"
+    fc.Mesh(src.vertices * [1.0, 1.2, 0.9], src.faces).save(pose)
+    for extra, shared in (([], True), (["--separate-proxies"], False)):
+        out = tmp_path / f"m{shared}.npz"
+        rc, _, stderr = _run(["match", pair["source"], pose, "--out", out, "--k", K, "--k-init", 10, "--refine", "none",
+                              "--proxy-above", 400, "--proxy-vertices", 300, *extra])
+        assert rc == 0, stderr
+        m = fc.Match.load(out)
+        assert m.info["proxy"]["shared"] is shared and len(m.target_to_source) == src.n_vertices
+
+
 def test_truth_prints_a_small_geodesic_error(pair, tmp_path):
     out = tmp_path / "m.npz"
     rc, stdout, stderr = _run(["match", pair["source"], pair["target"], "--out", out, "--truth", pair["truth"],

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 import fmaps_core as fc
-from fmaps_core.proxy import cluster_proxy, lift_point_map
+from fmaps_core.proxy import cluster_proxy, lift_point_map, proxies, same_connectivity
 from messy_shapes import posed
-from shapes import creature, grid
+from shapes import bend_z, creature, grid, rotation
 
 
 @pytest.fixture(scope="module")
@@ -114,3 +114,45 @@ def test_a_loaded_proxy_match_rebuilds_its_bases(dense, tmp_path, monkeypatch):
     assert whole.info["proxy_above"] is None
     again = fc.Match(whole.C, whole.target_to_source, info=whole.info).rebuild_bases(dense, target)[0]
     assert np.allclose(np.abs(again.evecs), np.abs(whole.source_basis.evecs), atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def bent(dense):
+    """The dense shape bent and turned, with its faces and vertex order: a pose of the same base mesh."""
+    return fc.Mesh(bend_z(dense.vertices, 3.0) @ rotation([0.3, 0.6, 0.9]).T, dense.faces, name="bent")
+
+
+def test_one_proxy_for_two_poses_of_one_base_mesh(dense, bent):
+    """Same connectivity: the target's proxy is the source's moved to the target's positions, so the
+    proxies' identity lifts to the exact identity; a shuffled vertex order is another connectivity."""
+    ps, pt, shared = proxies(dense, bent, 600, 1000)
+    assert shared and np.array_equal(pt.mesh.faces, ps.mesh.faces) and np.array_equal(pt.cluster, ps.cluster)
+    assert np.array_equal(pt.mesh.vertices, bent.vertices[ps.seeds])
+    assert np.array_equal(lift_point_map(np.arange(ps.mesh.n_vertices), dense, ps, bent, pt), np.arange(dense.n_vertices))
+    assert not same_connectivity(dense, posed(dense, seed=5)[0])
+    assert not proxies(dense, bent, 600, 1000, shared=False)[2]
+    geo = fc.HeatGeodesics(dense)
+    errors = {}
+    for share in (True, False):
+        m = fc.match(dense, bent, k=30, k_init=15, proxy_vertices=600, proxy_above=1000, proxy_shared=share)
+        assert m.info["proxy"]["shared"] is share
+        assert ("one proxy for both" in m.summary()) is share
+        errors[share] = fc.geodesic_errors(dense, m.target_to_source, np.arange(dense.n_vertices), geodesics=geo).mean()
+    assert errors[True] < 0.035  # measured 0.031; a proxy of each mesh gives 0.038
+    with pytest.raises(fc.FmapsError, match="proxy_shared"):
+        fc.match(dense, bent, proxy_above=1000, proxy_shared="yes")
+
+
+def test_a_shared_proxy_match_rebuilds_its_bases_and_an_older_one_its_own(dense, bent):
+    """match_bases and Match.rebuild_bases follow the sharing a match recorded; a match saved before it was
+    recorded had a proxy of each mesh."""
+    opts = dict(proxy_vertices=600, proxy_above=1000)
+    m = fc.match(dense, bent, k=30, k_init=15, **opts)
+    bs, bt = fc.match_bases(dense, bent, 30, **opts)
+    assert np.allclose(bt.evecs, m.target_basis.evecs, atol=1e-8)
+    again = fc.Match(m.C, m.target_to_source, info=m.info)
+    assert np.allclose(again.rebuild_bases(dense, bent)[1].evecs, m.target_basis.evecs, atol=1e-8)
+    own = fc.match_bases(dense, bent, 30, proxy_shared=False, **opts)[1]
+    assert not np.allclose(own.evecs, bt.evecs, atol=1e-3)  # so the check below can fail
+    old = fc.Match(m.C, m.target_to_source, info=dict(m.info, proxy={k: v for k, v in m.info["proxy"].items() if k != "shared"}))
+    assert np.allclose(old.rebuild_bases(dense, bent)[1].evecs, own.evecs, atol=1e-8)
