@@ -350,6 +350,18 @@ _VERIFY_PROBES = 20000
 # against 0.77). A swapped leg changes the heights as a pose does, either way: 23% below the truth on FAUST
 # 000 -> 005 at 441k vertices, 44% above it on 018 -> 020, so heights do not judge partial differences.
 _VERIFY_MARGIN = 0.15
+_TURN_SHARE = 0.5  # "most of the surface": the share of the target's area two maps send apart
+# Partial differences are judged by continuity: a swapped limb is torn off at its root, where neighbouring
+# target points jump to far-apart source points. A map that differs from the pick on part of the surface
+# (more than _PART_SHARE of it) replaces the pick when the pick's seam (total length of target edges whose
+# ends land more than _SEAM_RADIUS apart, both in units of sqrt(area)) is over _SEAM_RATIO times its seam
+# plus _SEAM_MARGIN. FAUST 021 -> 028 on one proxy at 441k vertices: the pick, both arms swapped (8% of the
+# area), seam 0.83; the truth 0.00. On 195 other verified cases (FAUST, FAUST-LPS, 6890 vertices to 441k)
+# the largest seam excess over a partly different map was -0.05: right maps tear at fingers too, by as much.
+_PART_SHARE = 0.02
+_SEAM_RADIUS = 0.1
+_SEAM_RATIO = 2.0
+_SEAM_MARGIN = 0.2
 
 
 def _orientation_penalty(candidate, wanted, weight):
@@ -393,32 +405,54 @@ def _height_misfit(heights_source, heights_target, target_to_source, target_mass
     return float(np.mean((w[:, None] * diff**2).sum(axis=0) / np.maximum(var, 1e-300)))
 
 
-def _verdict(misfits, scores, apart) -> int:
-    """Index of the refined map to return: 0 (the score's pick) unless a map that differs from it on most of
-    the surface (``apart[i][j]``) has a height misfit more than _VERIFY_MARGIN lower; then the best-scoring
-    of the maps that no such map rules out."""
+def _verdict(misfits, scores, shares, seams) -> tuple:
+    """(index of the refined map to return, why: "kept", "heights" or "seam"). 0 is the score's pick; a map
+    is ruled out when one that differs from it on most of the surface (``shares[i][j]``, the share of the
+    area sent apart) has a height misfit more than _VERIFY_MARGIN lower, and the best-scoring map left is
+    taken; then a map left that differs from it on part of the surface and has a clearly shorter seam wins."""
     n = len(misfits)
-    ruled_out = [any(apart[i][j] and misfits[j] < (1.0 - _VERIFY_MARGIN) * misfits[i] for j in range(n)) for i in range(n)]
-    return 0 if not ruled_out[0] else min((i for i in range(n) if not ruled_out[i]), key=lambda i: scores[i])
+    ruled_out = [any(shares[i][j] > _TURN_SHARE and misfits[j] < (1.0 - _VERIFY_MARGIN) * misfits[i] for j in range(n))
+                 for i in range(n)]
+    pick, why = 0, "kept"
+    if ruled_out[0]:
+        pick, why = min((i for i in range(n) if not ruled_out[i]), key=lambda i: scores[i]), "heights"
+    intact = [j for j in range(n) if not ruled_out[j] and _PART_SHARE < shares[pick][j] <= _TURN_SHARE
+              and seams[pick] > _SEAM_RATIO * seams[j] + _SEAM_MARGIN]
+    if intact:
+        pick, why = min(intact, key=lambda j: seams[j]), "seam"
+    return pick, why
 
 
 def _apart(point_maps, source_points, target_mass, radius) -> list:
-    """apart[i][j]: refined point maps i and j send more than half the target's area more than ``radius``
-    apart (a turn of the whole body, not a swapped limb)."""
+    """shares[i][j]: the share of the target's area that refined point maps i and j send more than
+    ``radius`` apart (over _TURN_SHARE: a turn of the whole body; less: a swapped limb, say)."""
     w = _area_weights(target_mass)
     images = [source_points[T] for T in point_maps]
-    return [[bool(w @ (np.linalg.norm(a - b, axis=1) > radius) > 0.5) for b in images] for a in images]
+    return [[float(w @ (np.linalg.norm(a - b, axis=1) > radius)) for b in images] for a in images]
 
 
-def _verify_reason(chosen, verified) -> str:
-    """The clause of info["reason"] on the verification: which map won and the misfits compared."""
+def _seam(point_map, source_points, target_points, target_edges) -> float:
+    """Total length of the target edges whose ends the point map sends more than _SEAM_RADIUS apart: where
+    the map tears (points in units of sqrt(area), so the length is too)."""
+    a, b = target_edges[:, 0], target_edges[:, 1]
+    torn = np.linalg.norm(source_points[point_map[a]] - source_points[point_map[b]], axis=1) > _SEAM_RADIUS
+    return float(np.linalg.norm(target_points[a[torn]] - target_points[b[torn]], axis=1).sum())
+
+
+def _verify_reason(why, verified, seams) -> str:
+    """The clause of info["reason"] on the verification: which map won and the misfits (and seams) compared."""
     if not verified:
         return ""
-    verdict = ("the score's pick preserves the fine extrinsic heights clearly worse than another: the best-scoring "
-               "of those that do not is taken" if chosen is not verified[0][1]
-               else "it stays: no other preserves the fine extrinsic heights clearly better")
+    verdict = {
+        "kept": "it stays: no other preserves the fine extrinsic heights clearly better or tears clearly less",
+        "heights": "the score's pick preserves the fine extrinsic heights clearly worse than another: the "
+                   "best-scoring of those that do not is taken",
+        "seam": "a map that differs from the heights' choice on part of the surface tears clearly less (a "
+                "swapped limb is torn off): it is taken",
+    }[why]
     figures = ", ".join(f"{v[1]['start']} {v[0]:.3f}" for v in verified)
-    return f"; refined with the next best distinct maps, {verdict} (height misfit: {figures})"
+    torn = ", ".join(f"{v[1]['start']} {seam:.2f}" for v, seam in zip(verified, seams))
+    return f"; refined with the next best distinct maps, {verdict} (height misfit: {figures}; seam: {torn})"
 
 
 def _landmark_pairs(landmarks, n_source, n_target):
@@ -528,7 +562,8 @@ def match(
     heights, that many of the best-scoring distinct maps (on the wanted orientation's side) are refined to
     k; if the chosen one's point map preserves fine surface heights clearly worse (misfit over 15% higher)
     than one that differs from it on most of the surface, the best-scoring of the maps not so ruled out is
-    returned (1: the chosen one only); refine ["zoomout"], "icp" or "none";
+    returned, and a map that differs from that one on part of the surface and tears clearly less (a swapped
+    limb is torn off at its root) replaces it (1: the chosen one only); refine ["zoomout"], "icp" or "none";
     zoomout_step [4]; icp_iterations [20]; n_samples [2000] vertices per shape in the refinement's
     inner loop (None: all; on 25 FAUST pairs 2000 samples and steps of 4 give a median error of 1.45
     against 1.63 with 1000 and 2, for 40% more refinement time); laplacian_weights
@@ -549,9 +584,9 @@ def match(
     k_select and scored by how well its point map preserves the descriptors, how well it commutes
     with the orientation operators (Ren et al. 2018) and how rigidly it moves small surface patches
     (which tells a body's front from its back where the first two cannot). The best few distinct maps
-    are refined to k; fine surface heights rule out the ones that turn a body front to back, and the score
-    picks among the rest. ``info`` lists the
-    candidates with their scores and says which was chosen and why.
+    are refined to k; fine surface heights rule out the ones that turn a body front to back, the score
+    picks among the rest, and a clearly shorter seam beats a map with a limb torn off and swapped.
+    ``info`` lists the candidates with their scores and says which was chosen and why.
     """
     if method != "default":
         if method != "paper2012":
@@ -701,7 +736,7 @@ def match(
     timings["select"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    verified, apart = [], []
+    verified, apart, seams, why = [], [], [], "kept"
     if refine == "zoomout":
         def grow(cand):
             # The start grown to k_orient one band at a time, then to k with more samples than the
@@ -725,10 +760,15 @@ def match(
             for cand in contenders:
                 C_, T_ = grow(cand)
                 verified.append((_height_misfit(Hs, Ht, T_, bt.mass), cand, C_, T_))
-            apart = _apart([v[3] for v in verified], src.vertices / np.sqrt(max(src.area, 1e-300)), bt.mass, consensus_radius)
-            _, chosen, C, T = verified[_verdict([v[0] for v in verified], [v[1]["score"] for v in verified], apart)]
+            unit_src = src.vertices / np.sqrt(max(src.area, 1e-300))
+            apart = _apart([v[3] for v in verified], unit_src, bt.mass, consensus_radius)
+            edges = np.unique(np.sort(tgt.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+            unit_tgt = tgt.vertices / np.sqrt(max(tgt.area, 1e-300))
+            seams = [_seam(v[3], unit_src, unit_tgt, edges) for v in verified]
+            index, why = _verdict([v[0] for v in verified], [v[1]["score"] for v in verified], apart, seams)
+            _, chosen, C, T = verified[index]
             if chosen is not verified[0][1]:
-                agreeing = []  # a near tie's consensus, if any, went to the map the heights ruled out
+                agreeing = []  # a near tie's consensus, if any, went to the map the verification replaced
     elif refine == "icp":
         C, T = icp(chosen["C"], bs, bt, n_iter=icp_iterations)
     else:
@@ -746,9 +786,10 @@ def match(
                    + f" among {len(candidates)} candidates"
                    + (f"; chosen over the lowest score {best_score:.3f} in a near tie: its map is also reached "
                       f"from {', '.join(agreeing)}" if agreeing else "")
-                   + _verify_reason(chosen, verified)),
-        "verified": [{"start": v[1]["start"], "height_misfit": v[0], "score": v[1]["score"],
-                      "differs_from_pick": apart[0][i]} for i, v in enumerate(verified)],
+                   + _verify_reason(why, verified, seams)),
+        "verified": [{"start": v[1]["start"], "height_misfit": v[0], "score": v[1]["score"], "seam": seams[i],
+                      "share_apart_from_pick": apart[0][i], "differs_from_pick": apart[0][i] > _TURN_SHARE}
+                     for i, v in enumerate(verified)],
         "candidates": [{kk: v for kk, v in c.items() if kk not in ("C0", "C", "images")} for c in candidates],
     }
     timings["total"] = time.perf_counter() - t_start

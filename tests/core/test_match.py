@@ -4,10 +4,11 @@ import importlib
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 import fmaps_core as fc
 from fmaps_core import Match, MapError, OptionError, compute_basis, match
-from shapes import K, rotation
+from shapes import K, grid, rotation
 
 OPTS = dict(k=K, k_init=20)
 GOOD = 0.06  # mean geodesic error / sqrt(area) of a correct map (measured about 0.03)
@@ -303,17 +304,54 @@ def test_verification_rules_maps_out_and_the_score_decides():
     """Heights rule out a map only against one that differs from it on most of the surface (a turn, not a
     swapped leg), and among those left the score decides (figures measured on FAUST pairs)."""
     verdict = importlib.import_module("fmaps_core.match")._verdict
-    turn = [[False, False, True], [False, False, True], [True, True, False]]
-    # FAUST 000 -> 005 on proxies at 441k vertices: the pick (truth) 0.138, a swapped leg 0.106 (23% lower) and
-    # a turn 0.371: the swap differs on a leg only, so the pick stays; were it a turn, it would win.
-    assert verdict([0.138, 0.106, 0.371], [0.815, 0.817, 0.870], turn) == 0
-    assert verdict([0.138, 0.106, 0.371], [0.815, 0.817, 0.870], [[True] * 3] * 3) == 1
+    no_seams = [0.0, 0.0, 0.0]
+    # FAUST 000 -> 005 on proxies at 441k vertices: the pick (truth) 0.138, a swapped leg 0.106 (23% lower,
+    # 18% of the area) and a turn 0.371: the swap differs on a leg only, so the pick stays; were it a turn, it
+    # would win. The swap's seam (0.9) is the longer one, so continuity keeps the pick too.
+    leg = [[0.0, 0.18, 1.0], [0.18, 0.0, 1.0], [1.0, 1.0, 0.0]]
+    assert verdict([0.138, 0.106, 0.371], [0.815, 0.817, 0.870], leg, [0.0, 0.9, 0.0]) == (0, "kept")
+    assert verdict([0.138, 0.106, 0.371], [0.815, 0.817, 0.870], [[1.0] * 3] * 3, no_seams) == (1, "heights")
     # FAUST 017 -> 023: a turned pick 0.937; the truth 0.635 and a leg swap 0.594 are both left, the truth
     # scores better.
-    assert verdict([0.937, 0.635, 0.594], [1.248, 1.397, 1.525], [[False, True, True], [True, False, False], [True, False, False]]) == 1
+    shares = [[0.0, 0.9, 0.9], [0.9, 0.0, 0.2], [0.9, 0.2, 0.0]]
+    assert verdict([0.937, 0.635, 0.594], [1.248, 1.397, 1.525], shares, no_seams) == (1, "heights")
     # FAUST 014 -> 003: only the truth (0.476) is left; it wins although it scored worse than the turned pick.
-    assert verdict([0.742, 0.476, 0.872], [2.624, 2.669, 2.752], [[True] * 3] * 3) == 1
-    assert verdict([0.5], [1.0], [[False]]) == 0
+    assert verdict([0.742, 0.476, 0.872], [2.624, 2.669, 2.752], [[1.0] * 3] * 3, no_seams) == (1, "heights")
+    assert verdict([0.5], [1.0], [[0.0]], [0.0]) == (0, "kept")
+
+
+def test_verification_takes_the_map_without_a_torn_off_limb():
+    """A map that differs from the pick on part of the surface and tears clearly less replaces it."""
+    verdict = importlib.import_module("fmaps_core.match")._verdict
+    # FAUST 021 -> 028, one proxy at 441k vertices: the pick has both arms swapped (8.5% of the area; seam
+    # 1.02), the truth none (0.00), another map one more part (26%; 1.25). Heights alone keep the pick.
+    shares = [[0.0, 0.085, 0.261], [0.085, 0.0, 0.25], [0.261, 0.25, 0.0]]
+    args = [0.123, 0.092, 0.114], [0.216, 0.247, 0.584], shares
+    assert verdict(*args, [1.02, 0.0, 1.25]) == (1, "seam")
+    assert verdict(*args, [0.0, 0.0, 0.0]) == (0, "kept")
+    # Right maps tear at the fingers too: FAUST 003 -> 022 (6890 vertices), the pick 1.43 against 0.98 for a
+    # map 16% apart, with mean errors 3.13 and 3.02: not clearly shorter, the pick stays.
+    assert verdict([0.5, 0.5], [1.0, 1.1], [[0.0, 0.16], [0.16, 0.0]], [1.43, 0.98]) == (0, "kept")
+    # A turn is for the heights to judge, however continuous (differs on most of the surface).
+    assert verdict([0.5, 0.5], [1.0, 1.1], [[0.0, 0.9], [0.9, 0.0]], [1.0, 0.0]) == (0, "kept")
+    # Nor a map that is the pick up to a sliver.
+    assert verdict([0.5, 0.5], [1.0, 1.1], [[0.0, 0.01], [0.01, 0.0]], [1.0, 0.0]) == (0, "kept")
+
+
+def test_seam_is_the_length_where_a_map_tears():
+    """On a unit square: the identity has no seam; swapping the left and right halves tears the map along
+    the middle (length 1); moving only the bottom-left quarter tears it along a cut of about the same length."""
+    module = importlib.import_module("fmaps_core.match")
+    v, f = grid(21, 21, 1.0, 1.0)
+    edges = np.unique(np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+    assert module._seam(np.arange(len(v)), v, v, edges) == 0.0
+    left = v[:, 0] < 0.5 - 1e-9
+    swap = cKDTree(v).query(v + np.where(left, 0.5, -0.5)[:, None] * [1.0, 0.0, 0.0])[1]
+    seam = module._seam(swap, v, v, edges)
+    assert 1.0 <= seam <= 3.0
+    bottom = left & (v[:, 1] < 0.5 - 1e-9)
+    quarter = cKDTree(v).query(v + np.where(bottom, 0.5, 0.0)[:, None] * [1.0, 0.0, 0.0])[1]
+    assert 0.3 * seam < module._seam(quarter, v, v, edges) < 1.5 * seam
 
 
 def test_apart_tells_a_turn_from_a_swapped_part():
@@ -325,8 +363,9 @@ def test_apart_tells_a_turn_from_a_swapped_part():
     part = np.arange(400) < 120  # 30% of the (equal-mass) target vertices
     swapped = np.where(part, near[T, 5], T)  # a few neighbours away on the part only
     turned = near[T, 5]
-    apart = module._apart([T, swapped, turned], points, np.ones(400), 0.03)
-    assert apart == [[False, False, True], [False, False, True], [True, True, False]]
+    shares = np.array(module._apart([T, swapped, turned], points, np.ones(400), 0.03))
+    assert np.allclose(np.diag(shares), 0.0) and np.allclose(shares, shares.T)
+    assert abs(shares[0, 1] - 0.3) < 0.05 and shares[0, 2] > module._TURN_SHARE >= shares[0, 1] > module._PART_SHARE
 
 
 def test_verification_keeps_the_pick_without_clear_evidence(bilateral_pair, bilateral_bases):
