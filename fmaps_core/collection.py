@@ -21,7 +21,7 @@ from .basis import compute_basis
 from .consistency import confidences, cycle_scores, diffuse_maps, icsm
 from .errors import FmapsError, MeshError, OptionError
 from .match import Match, as_mesh, match
-from .pointwise import pointwise_from_fmap
+from .pointwise import fmap_from_pointwise, pointwise_from_fmap
 from .refine import icp
 
 __all__ = ["CollectionResult", "map_collection", "collection_paths"]
@@ -77,7 +77,12 @@ def _task(task, mesh_i, mesh_j, basis_i, basis_j):
                 raise FmapsError("no basis (its computation failed, see that shape's error)")
             if kind == "match":
                 m = match(mesh_i, mesh_j, source_basis=basis_i, target_basis=basis_j, **opts)
-                out = (m.C, m.target_to_source, m.info, m.timings)
+                C = m.C
+                if "proxy" in m.info or "parts" in m.info:
+                    # That C lives in the proxies' or main parts' bases (one pair's); maps compose and are made
+                    # consistent in each shape's own basis (§8.2): the point map, projected there (§6.1).
+                    C = fmap_from_pointwise(m.target_to_source, basis_i, basis_j)
+                out = (C, m.target_to_source, m.info, m.timings)
             elif kind == "icp":
                 out = icp(payload, basis_i, basis_j, n_iter=opts["icp_iterations"]) + ({}, {})
             else:  # "pointwise"

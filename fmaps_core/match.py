@@ -353,11 +353,13 @@ _VERIFY_MARGIN = 0.15
 _TURN_SHARE = 0.5  # "most of the surface": the share of the target's area two maps send apart
 # Partial differences are judged by continuity: a swapped limb is torn off at its root, where neighbouring
 # target points jump to far-apart source points. A map that differs from the pick on part of the surface
-# (more than _PART_SHARE of it) replaces the pick when the pick's seam (total length of target edges whose
-# ends land more than _SEAM_RADIUS apart, both in units of sqrt(area)) is over _SEAM_RATIO times its seam
-# plus _SEAM_MARGIN. FAUST 021 -> 028 on one proxy at 441k vertices: the pick, both arms swapped (8% of the
-# area), seam 0.83; the truth 0.00. On 195 other verified cases (FAUST, FAUST-LPS, 6890 vertices to 441k)
-# the largest seam excess over a partly different map was -0.05: right maps tear at fingers too, by as much.
+# (more than _PART_SHARE of it) replaces the pick when the pick's seam is over _SEAM_RATIO times its seam
+# plus _SEAM_MARGIN. The seam is the summed length of the target edges whose ends land more than
+# _SEAM_RADIUS apart, in units of sqrt(area): about 2.5x the length of the tear on a regular triangulation
+# (edges across it and diagonals), so it compares maps of one pair, not meshes. FAUST 021 -> 028 on one proxy
+# at 441k vertices: the pick, both arms swapped (8.5% of the area), seam 1.02; the truth 0.00. On 199 other
+# verified cases (FAUST, FAUST-LPS, 6890 vertices to 441k; seams estimated from torn-edge counts) no pick's
+# seam came within 0.05 of that bar against a partly different map: right maps tear at the fingers too.
 _PART_SHARE = 0.02
 _SEAM_RADIUS = 0.1
 _SEAM_RATIO = 2.0
@@ -432,8 +434,8 @@ def _apart(point_maps, source_points, target_mass, radius) -> list:
 
 
 def _seam(point_map, source_points, target_points, target_edges) -> float:
-    """Total length of the target edges whose ends the point map sends more than _SEAM_RADIUS apart: where
-    the map tears (points in units of sqrt(area), so the length is too)."""
+    """Summed length of the target edges whose ends the point map sends more than _SEAM_RADIUS apart: how
+    much the map tears (points in units of sqrt(area), so the length is too)."""
     a, b = target_edges[:, 0], target_edges[:, 1]
     torn = np.linalg.norm(source_points[point_map[a]] - source_points[point_map[b]], axis=1) > _SEAM_RADIUS
     return float(np.linalg.norm(target_points[a[torn]] - target_points[b[torn]], axis=1).sum())

@@ -17,6 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .basis import Basis
+from .errors import MeshError
 from .mesh import Mesh
 from .pointwise import nearest_neighbors
 
@@ -122,13 +123,18 @@ def cluster_proxy(mesh: Mesh, n_vertices: int = DEFAULT_VERTICES) -> Proxy:
 
 
 def same_connectivity(a: Mesh, b: Mesh) -> bool:
-    """Whether two meshes have the same faces on the same vertex indices (poses or sculpts of one base mesh)."""
-    return a.n_vertices == b.n_vertices and a.faces.shape == b.faces.shape and bool(np.array_equal(a.faces, b.faces))
+    """Whether two meshes have the same faces on the same vertex indices (poses or sculpts of one base mesh)
+    and the same coincident vertices (welded alike: lips closed in one pose only are not the same surface)."""
+    return (a.n_vertices == b.n_vertices and a.faces.shape == b.faces.shape and bool(np.array_equal(a.faces, b.faces))
+            and bool(np.array_equal(a.weld_map(), b.weld_map())))
 
 
 def shared_proxy(proxy: Proxy, mesh: Mesh) -> Proxy:
     """``proxy`` of a mesh with ``mesh``'s faces, moved to ``mesh``'s positions: the same seeds, cells and
     triangles (see :func:`proxies` for why)."""
+    if mesh.n_vertices != len(proxy.cluster):
+        raise MeshError(f"mesh {mesh.name!r} has {mesh.n_vertices} vertices, the mesh of this proxy {len(proxy.cluster)}: "
+                        "a proxy is shared only between meshes with the same faces (see same_connectivity).")
     pv = mesh.vertices[proxy.seeds]
     corners, weights = _locate(mesh.vertices, proxy.cluster, pv, proxy.mesh.faces)
     return Proxy(Mesh(pv, proxy.mesh.faces, name=f"{mesh.name}:proxy"), proxy.cluster, corners, weights, proxy.cell,

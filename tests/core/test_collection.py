@@ -150,6 +150,19 @@ def test_all_pairs_maps_with_progress(family, local, events):
     assert not local.failures and all(len(local.paths[p]) == 2 for p in local.maps["initial"])
 
 
+def test_maps_made_through_proxies_are_read_in_each_shapes_basis(family):
+    """A pair matched on proxies has its C in the proxies' bases; the collection holds and composes maps in
+    each shape's own basis, so it projects the point map there: C pulls the map back with the same error."""
+    shapes = family.shapes[:3]
+    result = map_collection(shapes, k=K, n_jobs=1, consistency="none", proxy_above=400, proxy_vertices=300, **FAST)
+    for p, m in result.maps["initial"].items():
+        assert m.info["proxy"]["source_vertices"] < 400
+        assert m.source_basis is result.bases[p[0]] and m.target_basis is result.bases[p[1]]
+        np.testing.assert_allclose(m.C, fc.fmap_from_pointwise(m.target_to_source, result.bases[p[0]], result.bases[p[1]]))
+        from_C = fc.pointwise_from_fmap(m.C, result.bases[p[0]], result.bases[p[1]])
+        assert family.error(p, from_C) < 1.5 * family.error(p, m.target_to_source) + 0.02
+
+
 def test_icsm_and_diffusion_repair_a_flipped_pair(family, local):
     """The map 0 -> 1 replaced by its mirror: the 3-cycles expose it, ICSM and diffusion repair it."""
     maps = local.functional_maps("initial")

@@ -336,11 +336,18 @@ def test_verification_takes_the_map_without_a_torn_off_limb():
     assert verdict([0.5, 0.5], [1.0, 1.1], [[0.0, 0.9], [0.9, 0.0]], [1.0, 0.0]) == (0, "kept")
     # Nor a map that is the pick up to a sliver.
     assert verdict([0.5, 0.5], [1.0, 1.1], [[0.0, 0.01], [0.01, 0.0]], [1.0, 0.0]) == (0, "kept")
+    # Nor a map the heights ruled out: map 1 is torn less than the pick but turned against map 2.
+    assert verdict([0.5, 0.6, 0.3], [1.0, 1.1, 1.2], [[0.0, 0.2, 0.3], [0.2, 0.0, 0.9], [0.3, 0.9, 0.0]],
+                   [1.0, 0.0, 0.8]) == (0, "kept")
+    # After the heights replaced a turned pick, the seam is compared with the map they chose.
+    assert verdict([0.5, 0.4, 0.3], [1.0, 2.0, 3.0], [[0.0, 0.9, 0.9], [0.9, 0.0, 0.1], [0.9, 0.1, 0.0]],
+                   [0.0, 5.0, 0.0]) == (2, "seam")
 
 
 def test_seam_is_the_length_where_a_map_tears():
     """On a unit square: the identity has no seam; swapping the left and right halves tears the map along
-    the middle (length 1); moving only the bottom-left quarter tears it along a cut of about the same length."""
+    the middle (a tear of length 1: the edges across it and their diagonals sum to about 2.5); moving only
+    the bottom-left quarter tears it along a cut of the same length."""
     module = importlib.import_module("fmaps_core.match")
     v, f = grid(21, 21, 1.0, 1.0)
     edges = np.unique(np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
@@ -348,7 +355,7 @@ def test_seam_is_the_length_where_a_map_tears():
     left = v[:, 0] < 0.5 - 1e-9
     swap = cKDTree(v).query(v + np.where(left, 0.5, -0.5)[:, None] * [1.0, 0.0, 0.0])[1]
     seam = module._seam(swap, v, v, edges)
-    assert 1.0 <= seam <= 3.0
+    assert 2.0 <= seam <= 3.0
     bottom = left & (v[:, 1] < 0.5 - 1e-9)
     quarter = cKDTree(v).query(v + np.where(bottom, 0.5, 0.0)[:, None] * [1.0, 0.0, 0.0])[1]
     assert 0.3 * seam < module._seam(quarter, v, v, edges) < 1.5 * seam

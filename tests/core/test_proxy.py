@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import fmaps_core as fc
-from fmaps_core.proxy import cluster_proxy, lift_point_map, proxies, same_connectivity
+from fmaps_core.proxy import cluster_proxy, lift_point_map, proxies, same_connectivity, shared_proxy
 from messy_shapes import posed
 from shapes import bend_z, creature, grid, rotation
 
@@ -131,6 +131,11 @@ def test_one_proxy_for_two_poses_of_one_base_mesh(dense, bent):
     assert np.array_equal(lift_point_map(np.arange(ps.mesh.n_vertices), dense, ps, bent, pt), np.arange(dense.n_vertices))
     assert not same_connectivity(dense, posed(dense, seed=5)[0])
     assert not proxies(dense, bent, 600, 1000, shared=False)[2]
+    lips = bent.vertices.copy()
+    lips[1] = lips[0]  # two vertices coincide in one pose only: welded differently, so not one surface
+    assert not same_connectivity(dense, fc.Mesh(lips, bent.faces))
+    with pytest.raises(fc.FmapsError, match="same faces"):
+        shared_proxy(ps, creature(symmetric=False, subdivisions=3))
     geo = fc.HeatGeodesics(dense)
     errors = {}
     for share in (True, False):
@@ -138,7 +143,7 @@ def test_one_proxy_for_two_poses_of_one_base_mesh(dense, bent):
         assert m.info["proxy"]["shared"] is share
         assert ("one proxy for both" in m.summary()) is share
         errors[share] = fc.geodesic_errors(dense, m.target_to_source, np.arange(dense.n_vertices), geodesics=geo).mean()
-    assert errors[True] < 0.035  # measured 0.031; a proxy of each mesh gives 0.038
+    assert errors[True] < 0.035 and errors[False] < 0.05  # measured 0.031 and 0.038
     with pytest.raises(fc.FmapsError, match="proxy_shared"):
         fc.match(dense, bent, proxy_above=1000, proxy_shared="yes")
 
