@@ -12,7 +12,7 @@ Two references: the match on the original meshes (x0), and at the --direct-level
 same large meshes without a proxy (proxy_above=None: minutes per pair, so not at every level).
 
 Two FAUST meshes have the same connectivity, and so do their subdivisions: match() then gives both one proxy
-("proxy, shared"), and at the --separate-levels the pair is also matched with a proxy of each mesh
+("proxy, one for both"), and at the --separate-levels the pair is also matched with a proxy of each mesh
 (proxy_shared=False, "proxy, one each"), the path of two meshes that do not share their faces. A pair
 "L12:25" takes the source from faust_lps8k (remeshed, 8000 vertices): other connectivity, so one proxy each.
 """
@@ -48,7 +48,7 @@ def how(r):
         return "original"
     if not r["proxy"]:
         return "direct"
-    return "proxy, shared" if r["proxy"].get("shared") else "proxy, one each"
+    return "proxy, one for both" if r["proxy"].get("shared") else "proxy, one each"
 
 
 def child(args):

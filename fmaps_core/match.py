@@ -764,7 +764,7 @@ def match(
                 verified.append((_height_misfit(Hs, Ht, T_, bt.mass), cand, C_, T_))
             unit_src = src.vertices / np.sqrt(max(src.area, 1e-300))
             apart = _apart([v[3] for v in verified], unit_src, bt.mass, consensus_radius)
-            edges = np.unique(np.sort(tgt.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+            edges = tgt.edges()[0]
             unit_tgt = tgt.vertices / np.sqrt(max(tgt.area, 1e-300))
             seams = [_seam(v[3], unit_src, unit_tgt, edges) for v in verified]
             index, why = _verdict([v[0] for v in verified], [v[1]["score"] for v in verified], apart, seams)
