@@ -17,8 +17,7 @@ import time
 import numpy as np
 
 import fmaps_core as fc
-from fmaps_core.clean import choose_weights
-
+from fmaps_core.geometry.clean import choose_weights
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 

@@ -71,8 +71,7 @@ def main():
 def flip_rounds_vs_loop(data, repeat=5):
     """Intrinsic Delaunay flips in numpy rounds vs the reference one-edge loop: time (median), flips and
     the largest difference of the robust Laplacians they give."""
-    from fmaps_core import robust
-
+    from fmaps_core.spectral import robust
     rounds = robust.intrinsic_delaunay
     print("\n| mesh | flips (rounds / loop) | intrinsic_delaunay rounds / loop | robust_laplacian rounds / loop "
           "| max abs L difference |")

@@ -10,7 +10,7 @@ class FMAPS_PG_settings(bpy.types.PropertyGroup):
     k: bpy.props.IntProperty(name="Eigenfunctions", default=100, min=20, max=300,
                              description="Laplace-Beltrami eigenfunctions per mesh (the paper uses 100)")
     proxy_vertices: bpy.props.IntProperty(
-        name="Proxy Size", default=fc.proxy.DEFAULT_VERTICES, min=2000, max=200000,
+        name="Proxy Size", default=fc.matching.proxy.DEFAULT_VERTICES, min=2000, max=200000,
         description="Meshes above 50,000 vertices are matched on proxies of about this many vertices and the "
                     "map lifted to every vertex: fewer is faster, more is finer. Used when a map is computed; a "
                     "stored map keeps the size it was made with until it is computed again")

@@ -139,7 +139,7 @@ def _write_map(source, target, C, T, record):
 
 
 def compute_map(source, target, *, k: int = 100, orientation: str = "preserving", evaluated: bool = False, meshes=None,
-                proxy_vertices: int = fc.proxy.DEFAULT_VERTICES):
+                proxy_vertices: int = fc.matching.proxy.DEFAULT_VERTICES):
     """Functional map source -> target, stored on the target (custom data + INT point attribute).
 
     Vertex groups named ``fmaps:...`` on both meshes are constraints the map must keep: regions (e.g.
@@ -215,9 +215,9 @@ class _Map:
     @classmethod
     def stored(cls, record, T, src, tgt):
         """The map of a stored record, its bases rebuilt on demand with the record's proxy size and sharing."""
-        # Maps stored before the record held the proxy size were made with fc.proxy.LEGACY_VERTICES, and those
+        # Maps stored before the record held the proxy size were made with fc.matching.proxy.LEGACY_VERTICES, and those
         # stored before it held the sharing with a proxy of each mesh.
-        return cls(record["C"], T, src, tgt, proxy_vertices=record.get("proxy_vertices", fc.proxy.LEGACY_VERTICES),
+        return cls(record["C"], T, src, tgt, proxy_vertices=record.get("proxy_vertices", fc.matching.proxy.LEGACY_VERTICES),
                    proxy_shared=bool(record.get("proxy_shared", False)))
 
     @property
@@ -270,7 +270,7 @@ def moved_weights(m, source_weights, method: str = "barycentric"):
 def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int = 100, orientation: str = "preserving",
                            max_influences: int = 4, normalize: bool = True, method: str = "barycentric",
                            mode: str = "replace", factor: float = 1.0, evaluated: bool = False,
-                           proxy_vertices: int = fc.proxy.DEFAULT_VERTICES):
+                           proxy_vertices: int = fc.matching.proxy.DEFAULT_VERTICES):
     """Move the source's vertex groups onto the target; returns the names written.
 
     Groups: ``names``, or those matching the glob ``pattern`` (e.g. "*.L"), or all; matched by name, so
@@ -352,7 +352,7 @@ COORDINATES_ATTRIBUTE = "fmaps_coordinates"
 
 
 def transfer_coordinates(source, target, *, k: int = 100, orientation: str = "preserving", evaluated: bool = False,
-                         proxy_vertices: int = fc.proxy.DEFAULT_VERTICES):
+                         proxy_vertices: int = fc.matching.proxy.DEFAULT_VERTICES):
     """The paper's Figure 7: source XYZ as colours, and their image on the target through C alone.
 
     Writes the FLOAT_COLOR point attribute ``fmaps_coordinates`` on both objects (source: its own
@@ -397,7 +397,7 @@ def _palette(labels):
 
 def transfer_segmentation(source, target, *, attribute=None, groups_pattern=None, k: int = 100,
                           orientation: str = "preserving", evaluated: bool = False,
-                          proxy_vertices: int = fc.proxy.DEFAULT_VERTICES):
+                          proxy_vertices: int = fc.matching.proxy.DEFAULT_VERTICES):
     """The paper's Figure 12: source segments as indicator functions through C, argmax on the target.
 
     Segments come from an INT point attribute of the source or, by default, from its vertex groups (the

@@ -57,7 +57,7 @@ def main(argv=None) -> int:
             t = time.perf_counter()
             tgt = objects[name]
             api.compute_map(src, tgt, k=args.k, evaluated=args.evaluated,
-                            proxy_vertices=fc.proxy.DEFAULT_VERTICES if args.proxy_vertices is None else args.proxy_vertices)
+                            proxy_vertices=fc.matching.proxy.DEFAULT_VERTICES if args.proxy_vertices is None else args.proxy_vertices)
             done = ["map"]
             if args.vertex_groups:
                 names = api.transfer_vertex_groups(src, tgt, k=args.k, method=args.method, mode=args.mode,

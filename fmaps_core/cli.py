@@ -99,10 +99,10 @@ def _stage(path):
 def run_match(args) -> int:
     import numpy as np
 
-    from ._blas import set_blas_threads
-    from .match import match
-    from .mesh import Mesh
-    from .proxy import DEFAULT_VERTICES
+    from .blas import set_blas_threads
+    from .matching.api import match
+    from .geometry.mesh import Mesh
+    from .matching.proxy import DEFAULT_VERTICES
 
     t0 = time.perf_counter()
     set_blas_threads(1)  # small matrices: threads cost more than they give; bases run in 2 processes
@@ -123,7 +123,7 @@ def run_match(args) -> int:
     print(f"stages: {stages}")
     print(result.summary())
     if truth is not None:
-        from .evaluate import geodesic_errors
+        from .maps.evaluate import geodesic_errors
 
         err = geodesic_errors(source, result.target_to_source, truth)
         print(f"geodesic error (x100, normalised by sqrt(area)): mean {100 * err.mean():.2f}, median {100 * np.median(err):.2f}")
@@ -168,10 +168,10 @@ def _write_all(outputs):
 def run_improve(args) -> int:
     import numpy as np
 
-    from ._blas import set_blas_threads
-    from .basis import compute_bases
-    from .improve import improve_point_map
-    from .mesh import Mesh
+    from .blas import set_blas_threads
+    from .spectral.basis import compute_bases
+    from .maps.improve import improve_point_map
+    from .geometry.mesh import Mesh
 
     t0 = time.perf_counter()
     set_blas_threads(1)
@@ -188,7 +188,7 @@ def run_improve(args) -> int:
     print(f"stages: basis {t_basis:.2f}s, improve {time.perf_counter() - t:.2f}s")
     print(f"changed {np.mean(improved != given) * 100:.0f}% of the matches")
     if truth is not None:
-        from .evaluate import geodesic_errors
+        from .maps.evaluate import geodesic_errors
 
         # One call: the heat solves are per distinct true vertex, shared by both maps.
         both = geodesic_errors(source, np.concatenate([given, improved]), np.concatenate([truth, truth]))
@@ -202,10 +202,10 @@ def run_improve(args) -> int:
 
 
 def run_collection(args) -> int:
-    from ._blas import set_blas_threads
-    from .collection import collection_paths, map_collection
+    from .blas import set_blas_threads
+    from .collection.collection import collection_paths, map_collection
     from .errors import FmapsError, OptionError
-    from .mesh import Mesh
+    from .geometry.mesh import Mesh
 
     t0 = time.perf_counter()
     if args.jobs is not None and args.jobs < 1:

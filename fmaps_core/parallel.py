@@ -58,7 +58,7 @@ def fork_map(fn, items, n_jobs: int = 1) -> list:
     n_groups = n_processes(n_jobs, len(items))
     if n_groups == 1:
         return [fn(x) for x in items]
-    from ._blas import blas_threads
+    from .blas import blas_threads
 
     groups = [list(range(g, len(items), n_groups)) for g in range(n_groups)]
     children = []  # (pid, read end, indices)

@@ -93,8 +93,8 @@ def render_match(source, target, result, out_dir):
 def main(argv=None):
     import sys
 
-    from .match import Match
-    from .mesh import Mesh
+    from .matching.result import Match
+    from .geometry.mesh import Mesh
 
     ap = argparse.ArgumentParser(prog="python -m fmaps_core.render", description=__doc__.splitlines()[0])
     ap.add_argument("source")

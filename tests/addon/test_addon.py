@@ -127,7 +127,7 @@ def test_hint_groups_steer_the_map(monkeypatch):
     mesh = fc.Mesh(*api.mesh_io.object_geometry(src))
     verified = fc.geodesic_errors(mesh, api.compute_map(src, tgt, k=30).target_to_source, truth).mean()
     assert verified < 0.05, verified
-    match_module = importlib.import_module("fmaps_core.match")
+    match_module = importlib.import_module("fmaps_core.matching.pipeline")
     monkeypatch.setattr(match_module, "_contenders", lambda chosen, *args: [chosen])  # the score's pick alone
     before = fc.geodesic_errors(mesh, api.compute_map(src, tgt, k=30).target_to_source, truth).mean()
     v = source.vertices

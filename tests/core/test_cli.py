@@ -20,7 +20,6 @@ import pytest
 
 import fmaps_core as fc
 from fmaps_core import cli
-
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "sample_scenes"))
 from make_pair import make_pair  # noqa: E402
@@ -401,7 +400,7 @@ def _interrupted_run(monkeypatch, tmp_path, module, name, extra):
 
 
 def test_interrupt_writes_nothing(pair, tmp_path, monkeypatch):
-    rc, stderr, outdir = _interrupted_run(monkeypatch, tmp_path, "fmaps_core.match", "match",
+    rc, stderr, outdir = _interrupted_run(monkeypatch, tmp_path, "fmaps_core.matching.api", "match",
                                           [pair["source"], pair["target"], "--point-map", tmp_path / "out" / "t2s.txt"])
     assert rc == 130
     assert stderr.strip() == "fmaps: interrupted; nothing written"
@@ -412,7 +411,7 @@ def test_interrupt_writes_nothing(pair, tmp_path, monkeypatch):
 @pytest.fixture()
 def canned_match(base_run, monkeypatch):
     """Replace the pipeline by the base run's result, for failures that happen after matching."""
-    match_module = importlib.import_module("fmaps_core.match")  # the package's 'match' is the function
+    match_module = importlib.import_module("fmaps_core.matching.api")  # the package's 'match' is the function
 
     m = fc.Match.load(base_run["out"])
     monkeypatch.setattr(match_module, "match", lambda *a, **kw: m)
@@ -486,7 +485,7 @@ def test_cache_dir_naming_a_file_fails_cleanly(pair, tmp_path):
 
 
 def test_interrupt_after_writing_does_not_claim_nothing_written(pair, tmp_path, canned_match, monkeypatch):
-    rc, stderr, outdir = _interrupted_run(monkeypatch, tmp_path, "fmaps_core.evaluate", "geodesic_errors",
+    rc, stderr, outdir = _interrupted_run(monkeypatch, tmp_path, "fmaps_core.maps.evaluate", "geodesic_errors",
                                           [pair["source"], pair["target"], "--truth", pair["truth"]])
     assert rc == 130
     # Either nothing is written, or the message does not say so.

@@ -41,7 +41,6 @@ FORK_BESIDE_THREADS = pytest.mark.filterwarnings("ignore:This process .* is mult
 def forkable(monkeypatch):
     """Forking allowed even if an earlier test left a thread running in this process (dask does)."""
     from fmaps_core import parallel
-
     monkeypatch.setattr(parallel, "_can_fork", lambda: True)
 
 
@@ -68,7 +67,6 @@ def test_an_error_in_any_process_is_raised_here(forkable, n_jobs):
 
 def test_serial_where_forking_is_unsafe(monkeypatch):
     from fmaps_core import parallel
-
     monkeypatch.setattr(parallel, "_can_fork", lambda: False)  # macOS, Windows
     out = fork_map(square_and_pid, range(5), 2)
     assert [v for v, _ in out] == [x * x for x in range(5)]
@@ -79,7 +77,6 @@ def test_serial_beside_other_threads():
     import threading
 
     from fmaps_core import parallel
-
     stop = threading.Event()
     helper = threading.Thread(target=stop.wait)
     helper.start()

@@ -1,0 +1,1 @@
+"""Maps within a collection of shapes and their consistency (§8.2)."""

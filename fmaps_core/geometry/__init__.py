@@ -1,0 +1,1 @@
+"""Meshes and what is measured on them directly: loading, cleaning, parts, neighbours, triangles, rigid fits."""

@@ -1,0 +1,47 @@
+"""The surface the Laplacian sees: coincident vertices welded, unusable faces dropped, operator chosen.
+
+Nothing here changes the user's mesh: the operator is built on representatives and the basis code copies
+values back to every input vertex (duplicates and loose vertices get their representative's values and
+zero mass).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import OptionError
+from .mesh import Mesh
+
+__all__ = ["operator_surface", "choose_weights"]
+
+
+def choose_weights(mesh: Mesh, weights: str) -> str:
+    """Resolve ``weights="auto"``: the robust Laplacian when the welded mesh has non-manifold edges or
+    zero-area faces (where cotangent weights go negative or infinite), the cotangent one otherwise."""
+    if weights != "auto":
+        return weights
+    f = mesh.faces
+    distinct = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+    if (mesh.degenerate_faces() & distinct).any():
+        return "robust"
+    _, counts = mesh.edges(include_degenerate=False)
+    return "robust" if (counts > 2).any() else "cotangent"
+
+
+def operator_surface(mesh: Mesh, weights: str):
+    """(welded mesh, faces to build the operator from, resolved weights) for :func:`compute_basis`.
+
+    Faces of the returned ``welded`` mesh index representatives only; the robust Laplacian keeps zero-area
+    faces (it mollifies them, Sharp & Crane 2020 §4.5) and drops only faces with a repeated vertex.
+    """
+    if weights not in ("auto", "cotangent", "uniform", "robust"):
+        raise OptionError(f"weights must be 'auto', 'cotangent', 'uniform' or 'robust', got {weights!r}.")
+    rep = mesh.weld_map()
+    welded = mesh if np.array_equal(rep, np.arange(mesh.n_vertices)) else Mesh(mesh.vertices, rep[mesh.faces], name=mesh.name)
+    weights = choose_weights(welded, weights)
+    f = welded.faces
+    if weights == "robust":
+        faces = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    else:
+        faces = f[~welded.degenerate_faces()]
+    return welded, faces, weights

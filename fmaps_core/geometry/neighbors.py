@@ -1,0 +1,56 @@
+"""Nearest neighbours between point sets in any dimension, in blocks (never an n x m matrix at once)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import MapError
+
+__all__ = ["nearest_neighbors"]
+
+_BLOCK_ELEMENTS = 1 << 23  # distances held at once in the brute-force search (64 MiB of float64)
+
+
+def nearest_neighbors(queries, points, method: str = "auto", n_threads: int = 1) -> np.ndarray:
+    """Index of the nearest row of ``points`` for every row of ``queries`` (Euclidean).
+
+    "brute" works in blocks with one matrix product each (BLAS), "kdtree" uses scipy's cKDTree;
+    "auto" takes the tree in low dimension, where it wins, and blocks otherwise. ``n_threads`` > 1
+    spreads the blocks over threads (the products release the GIL); the result is the same.
+    """
+    X = np.asarray(queries)
+    Y = np.asarray(points)
+    if X.shape[1] != Y.shape[1]:
+        raise MapError(f"queries have dimension {X.shape[1]}, points {Y.shape[1]}.")
+    if method == "auto":
+        method = "kdtree" if X.shape[1] <= 8 else "brute"
+    if method == "kdtree":
+        from scipy.spatial import cKDTree  # imported here: it adds 50 ms to every start-up
+
+        return cKDTree(Y).query(X, workers=-1)[1].astype(np.int64)
+    if method != "brute":
+        raise MapError(f"nearest-neighbour method must be 'auto', 'brute' or 'kdtree', got {method!r}.")
+    Yf = Y.astype(np.float32)
+    y2 = np.einsum("ij,ij->i", Yf, Yf)
+    Yf *= -2.0  # exact (a power of two), and one pass over the distances fewer
+    out = np.empty(len(X), dtype=np.int64)
+    block = max(1, _BLOCK_ELEMENTS // max(len(Y), 1))
+    if n_threads > 1 and len(X) > 256:
+        block = min(block, -(-len(X) // n_threads))
+
+    def run(s):
+        # |x - y|^2 = |x|^2 - 2 x.y + |y|^2; |x|^2 is constant per row and drops out of the argmin.
+        d = X[s : s + block].astype(np.float32) @ Yf.T
+        d += y2
+        out[s : s + block] = np.argmin(d, axis=1)
+
+    starts = range(0, len(X), block)
+    if n_threads > 1 and len(starts) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(n_threads) as pool:
+            list(pool.map(run, starts))
+    else:
+        for s in starts:
+            run(s)
+    return out

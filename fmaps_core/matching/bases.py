@@ -1,0 +1,40 @@
+"""The bases a match expresses C in: whole meshes, main parts or proxies, on every input vertex."""
+
+from __future__ import annotations
+
+from ..geometry.components import several_parts
+from ..geometry.mesh import as_mesh
+from ..spectral.basis import Basis, extend_basis, unit_bases
+from .proxy import DEFAULT_ABOVE, DEFAULT_VERTICES, check_proxy, lift_basis, proxies
+
+__all__ = ["match_bases"]
+
+
+def match_bases(source, target, k: int = 100, *, laplacian_weights: str = "auto", proxy_vertices: int = DEFAULT_VERTICES,
+                proxy_above: int | None = DEFAULT_ABOVE, proxy_shared: bool = True, source_basis: Basis | None = None,
+                target_basis: Basis | None = None, cache_dir=None, n_jobs: int = 1):
+    """The two bases that :func:`match` with these options expresses C in, on every input vertex.
+
+    Usually the unit-area bases of the meshes; for meshes in several parts those of the main parts
+    (zero off them), for meshes above ``proxy_above`` vertices those of their proxies, interpolated to
+    every vertex. Deterministic, so a loaded Match's C can be used again:
+    ``fmaps_core.transfer_function(m.C, *match_bases(source, target, max(m.C.shape)), f)``, with the options
+    the match had (:meth:`Match.rebuild_bases` reads the proxy's from ``m.info``).
+    ``source_basis`` / ``target_basis``: precomputed bases of the meshes, used (as by match) only when
+    neither the parts nor the proxy path applies.
+    """
+    check_proxy(proxy_vertices, proxy_above, proxy_shared)
+
+    src, tgt = as_mesh(source, "source"), as_mesh(target, "target")
+    common = dict(laplacian_weights=laplacian_weights, proxy_vertices=proxy_vertices, proxy_shared=proxy_shared,
+                  cache_dir=cache_dir, n_jobs=n_jobs)
+    several = several_parts(src, tgt)
+    if several is not None:  # as match_parts: the main parts' bases, zero elsewhere
+        ms, mt = several[0][0], several[1][0]
+        bs, bt = match_bases(ms.submesh(src, "part0"), mt.submesh(tgt, "part0"), k, proxy_above=proxy_above, **common)
+        return extend_basis(bs, ms.vertices, src.n_vertices), extend_basis(bt, mt.vertices, tgt.n_vertices)
+    if proxy_above is not None and max(src.n_vertices, tgt.n_vertices) > proxy_above:  # as match_proxy
+        ps, pt, _ = proxies(src, tgt, proxy_vertices, proxy_above, proxy_shared)
+        bs, bt = match_bases(ps.mesh if ps else src, pt.mesh if pt else tgt, k, proxy_above=None, **common)
+        return lift_basis(bs, ps, src), lift_basis(bt, pt, tgt)
+    return unit_bases(src, tgt, k, source_basis, target_basis, n_jobs, laplacian_weights, cache_dir)

@@ -1,0 +1,67 @@
+"""Large meshes: matched on geodesic-Voronoi proxies (see proxy.py) and the map lifted to every vertex."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..geometry.mesh import Mesh
+from .pipeline import match_direct
+from .proxy import lift_basis, lift_point_map, proxies
+from .result import Match
+
+__all__ = ["match_single", "match_proxy"]
+
+
+def match_single(src: Mesh, tgt: Mesh, options: dict) -> Match:
+    """Two single-part meshes: through proxies when either has more than ``options["proxy_above"]`` vertices,
+    else directly."""
+    above = options["proxy_above"]
+    if above is not None and max(src.n_vertices, tgt.n_vertices) > above:
+        return match_proxy(src, tgt, options)
+    return match_direct(src, tgt, **options)
+
+
+def match_proxy(src: Mesh, tgt: Mesh, options: dict) -> Match:
+    """:func:`fmaps_core.match` through proxies for the meshes above ``options["proxy_above"]`` vertices."""
+    t0 = time.perf_counter()
+    above, size = options["proxy_above"], options["proxy_vertices"]
+    ps, pt, shared = proxies(src, tgt, size, above, options["proxy_shared"])
+    t_proxy = time.perf_counter() - t0
+    opts = dict(options, proxy_above=None)
+    opts.pop("source_basis", None)
+    opts.pop("target_basis", None)
+    lm = opts.get("landmarks")
+    if lm is not None and len(lm):
+        lm = np.asarray(lm, dtype=np.int64)
+        opts["landmarks"] = np.column_stack([
+            ps.cluster[lm[:, 0]] if ps else lm[:, 0], pt.cluster[lm[:, 1]] if pt else lm[:, 1]])
+    if opts.get("regions") is not None and len(opts["regions"]):
+        opts["regions"] = [(_region(rs, ps, src.n_vertices), _region(rt, pt, tgt.n_vertices)) for rs, rt in opts["regions"]]
+    inner = match_direct(ps.mesh if ps else src, pt.mesh if pt else tgt, **opts)
+    t1 = time.perf_counter()
+    T = lift_point_map(inner.target_to_source, src, ps, tgt, pt)
+    bs = lift_basis(inner.source_basis, ps, src)
+    bt = lift_basis(inner.target_basis, pt, tgt)
+    info = dict(inner.info)
+    info.update(
+        source=src.name, target=tgt.name, source_vertices=src.n_vertices, target_vertices=tgt.n_vertices, proxy_above=above,
+        proxy={"source_vertices": ps.mesh.n_vertices if ps else None, "target_vertices": pt.mesh.n_vertices if pt else None,
+               "proxy_vertices": size, "proxy_above": above, "shared": shared,
+               "note": f"matched on vertex-clustering proxies (meshes above {above} vertices"
+                       + ("; one for both, as they share their connectivity" if shared else "") + "), lifted barycentrically"},
+    )
+    timings = dict(inner.timings, proxy=t_proxy, lift=time.perf_counter() - t1)
+    timings["total"] = time.perf_counter() - t0
+    return Match(inner.C, T, bs, bt, timings=timings, info=info)
+
+
+def _region(r, proxy, n):
+    mask = np.zeros(n, dtype=bool)
+    mask[np.asarray(r)] = True
+    if proxy is None:
+        return mask
+    share = np.bincount(proxy.cluster, mask, minlength=proxy.mesh.n_vertices) / np.maximum(
+        np.bincount(proxy.cluster, minlength=proxy.mesh.n_vertices), 1)
+    return share >= 0.5

@@ -1,0 +1,1 @@
+"""Laplace-Beltrami operators, their eigenbases, spectral descriptors and functional operators (§5)."""

@@ -1,0 +1,253 @@
+"""Laplace-Beltrami eigenbasis: the first k eigenpairs, mass-orthonormal, deterministic, cacheable."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+from ..errors import BasisError, MapError, OptionError
+from ..geometry.clean import operator_surface
+from .laplacian import laplacian
+from ..geometry.mesh import Mesh
+from ..geometry.neighbors import nearest_neighbors
+from ..parallel import fork_map
+
+__all__ = ["Basis", "compute_basis", "compute_bases"]
+
+_CACHE_VERSION = 2
+
+
+class Basis:
+    """First k eigenpairs of L phi = lambda M phi on one mesh.
+
+    ``evecs`` (n, k) are orthonormal under the lumped mass ``mass`` (n,): ``evecs.T @ (mass[:, None] * evecs)
+    = I``. ``evals`` (k,) ascending. Vertices outside every usable face carry zero mass and copy the basis
+    values of their nearest usable vertex, so every input vertex has a value.
+    """
+
+    def __init__(self, evals, evecs, mass):
+        self.evals = np.asarray(evals, float)
+        self.evecs = np.asarray(evecs, float)
+        self.mass = np.asarray(mass, float)
+        self._cache = {}  # derived data of refinement steps (vertex samples, factorisations)
+        if self.evecs.shape != (len(self.mass), len(self.evals)):
+            raise MapError(
+                f"basis arrays do not agree: evecs {self.evecs.shape}, mass {self.mass.shape}, evals {self.evals.shape}."
+            )
+
+    @property
+    def k(self) -> int:
+        return len(self.evals)
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.mass)
+
+    @property
+    def area(self) -> float:
+        return float(self.mass.sum())
+
+    def truncate(self, k: int) -> "Basis":
+        """The first k eigenpairs."""
+        if k > self.k:
+            raise MapError(f"basis has {self.k} eigenfunctions, {k} were asked for.")
+        return Basis(self.evals[:k], self.evecs[:, :k], self.mass)
+
+    def project(self, functions, k: int | None = None) -> np.ndarray:
+        """Spectral coefficients Phi^T M f of vertex functions (n,) or (n, d)."""
+        k = self.k if k is None else k
+        f = np.asarray(functions, float)
+        mf = self.mass * f if f.ndim == 1 else self.mass[:, None] * f
+        return self.evecs[:, :k].T @ mf
+
+    def reconstruct(self, coefficients) -> np.ndarray:
+        """Vertex values Phi a of spectral coefficients (k,) or (k, d)."""
+        a = np.asarray(coefficients, float)
+        return self.evecs[:, : a.shape[0]] @ a
+
+    def scaled_to_unit_area(self) -> "Basis":
+        """The same basis for the mesh scaled to unit area: scale-free eigenvalues and descriptors."""
+        a = self.area
+        return Basis(self.evals * a, self.evecs * np.sqrt(a), self.mass / a)
+
+    def save(self, path) -> None:
+        np.savez(path, evals=self.evals, evecs=self.evecs, mass=self.mass, version=_CACHE_VERSION)
+
+    @classmethod
+    def load(cls, path) -> "Basis":
+        with np.load(path) as d:
+            return cls(d["evals"], d["evecs"], d["mass"])
+
+    def __repr__(self) -> str:
+        return f"Basis(k={self.k}, n_vertices={self.n_vertices})"
+
+
+def _fix_signs(evecs, mass):
+    """Deterministic signs: positive mass-weighted third moment (so the constant mode is positive)."""
+    skew = mass @ (evecs * evecs * evecs)  # (not evecs**3: a float power is 20x slower)
+    first = evecs[np.argmax(np.abs(evecs), axis=0), np.arange(evecs.shape[1])]
+    sign = np.where(np.abs(skew) > 1e-10, np.sign(skew), np.sign(first))
+    sign[sign == 0] = 1.0
+    return evecs * sign
+
+
+def _eigs(L, mass, k, name):
+    n = L.shape[0]
+    if n <= max(3 * k, 400):
+        # Small meshes: dense generalized symmetric solve, all pairs at once.
+        try:
+            w, v = scipy.linalg.eigh(L.toarray(), np.diag(mass))
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise BasisError(f"{name}: the Laplace-Beltrami eigenproblem failed ({exc}); clean the mesh and retry.") from None
+        return w[:k], v[:, :k]
+    area = mass.sum()
+    # Shift-invert around a small negative shift: L + s M is positive definite even with several
+    # components (several zero eigenvalues), and the smallest eigenvalues converge first.
+    sigma = -1e-3 / area
+    v0 = np.random.default_rng(0).standard_normal(n)  # fixed start vector: deterministic result
+    # The mass is diagonal, so L x = lambda M x is the standard problem (D L D) y = lambda y with
+    # D = M^(-1/2), x = D y: ARPACK then needs no M products and M-inner products (10% faster).
+    d = 1.0 / np.sqrt(mass)
+    D = sp.diags(d)
+    S = (D @ L @ D).tocsc()
+    try:
+        # The shift-inverted operator from a symmetric-mode LU (minimum degree on S + S^T, diagonal
+        # pivots): the matrix is symmetric positive definite, and its factors are a third sparser
+        # than with scipy's default column ordering, so each of ARPACK's ~2.5k solves is faster.
+        lu = sla.splu((S - sigma * sp.identity(n, format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A",
+                      diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        OPinv = sla.LinearOperator((n, n), matvec=lu.solve, dtype=float)
+        w, y = sla.eigsh(S, k=k, sigma=sigma, which="LM", v0=v0, tol=1e-9, OPinv=OPinv)
+        v = d[:, None] * y
+    except (sla.ArpackNoConvergence, sla.ArpackError, RuntimeError) as exc:
+        raise BasisError(
+            f"{name}: the Laplace-Beltrami eigensolver did not converge for k={k} ({exc}); "
+            "try a smaller k or clean the mesh (degenerate or duplicate faces)."
+        ) from None
+    order = np.argsort(w)
+    return w[order], v[:, order]
+
+
+def compute_basis(
+    mesh: Mesh,
+    k: int = 100,
+    *,
+    weights: str = "auto",
+    mass: str = "voronoi",
+    cache_dir=None,
+) -> Basis:
+    """First ``k`` Laplace-Beltrami eigenpairs of ``mesh`` (default 100, as in the paper).
+
+    ``weights`` is "cotangent", "uniform" (the paper's unweighted variant), "robust" (intrinsic Delaunay
+    Laplacian of the tufted cover, Sharp & Crane 2020) or "auto" (default: robust when the mesh has
+    non-manifold edges or zero-area faces, cotangent otherwise); coincident vertices are welded for the
+    operator and get their representative's values with zero mass. ``mass`` is "voronoi"
+    (Meyer et al. 2002) or "barycentric". With ``cache_dir`` the result is stored on disk under a hash
+    of the geometry and options and reused.
+    """
+    if not isinstance(mesh, Mesh):
+        raise OptionError(f"compute_basis needs a fmaps_core.Mesh, got {type(mesh).__name__}.")
+    if int(k) != k or k < 1:
+        raise OptionError(f"k must be a positive whole number, got {k!r}.")
+    k = int(k)
+    cache_path = None
+    if cache_dir is not None:
+        try:
+            os.makedirs(cache_dir, exist_ok=True)
+        except OSError as exc:
+            raise OptionError(f"cache_dir {cache_dir}: cannot use it as a folder ({exc.strerror}).") from None
+        key = f"{mesh.geometry_hash()}_k{k}_{weights}_{mass}_v{_CACHE_VERSION}.npz"
+        cache_path = os.path.join(os.fspath(cache_dir), key)
+        if os.path.isfile(cache_path):
+            try:
+                return Basis.load(cache_path)
+            except Exception:
+                pass  # a broken cache entry is recomputed
+
+    # Coincident vertices welded, unusable faces dropped; duplicates then count as loose vertices below.
+    welded, faces, weights = operator_surface(mesh, weights)
+    active = np.zeros(mesh.n_vertices, dtype=bool)
+    active[faces.ravel()] = True
+    if active.sum() < 3 or len(faces) == 0 or welded.degenerate_faces().all():
+        raise BasisError(f"{mesh.name}: no usable (non-degenerate) faces; the mesh has no surface to analyse.")
+    index = np.full(mesh.n_vertices, -1, dtype=np.int64)
+    index[active] = np.arange(int(active.sum()))
+    sub_vertices = mesh.vertices[active]
+    sub_faces = index[faces]
+    # Work at unit size (centred, largest extent 1) so huge or tiny coordinates cannot overflow; the
+    # stiffness is scale-free, the mass scales by s^2, so eigenvalues scale by 1/s^2, eigenvectors by 1/s.
+    centre = sub_vertices.mean(axis=0)
+    s = float(np.abs(sub_vertices - centre).max())
+    if not np.isfinite(s) or s == 0.0:
+        raise BasisError(f"{mesh.name}: all usable vertices coincide (or overflow); the mesh has no extent.")
+    L, m = laplacian((sub_vertices - centre) / s, sub_faces, weights=weights, mass=mass)
+    if not (np.all(np.isfinite(L.data)) and np.all(np.isfinite(m)) and m.min() > 0):
+        raise BasisError(f"{mesh.name}: the Laplacian is not finite (degenerate geometry); clean the mesh and retry.")
+    n_active = len(sub_vertices)
+    k_eff = min(k, n_active)
+    w, v = _eigs(L, m, k_eff, mesh.name)
+    if not (np.all(np.isfinite(w)) and np.all(np.isfinite(v))):
+        raise BasisError(f"{mesh.name}: the eigensolver returned non-finite values; clean the mesh and retry.")
+    w = np.maximum(w, 0.0)
+    w[0] = 0.0 if w[0] < 1e-8 * max(w[-1], 1e-300) else w[0]
+    v = _fix_signs(v, m)
+    with np.errstate(over="ignore", under="ignore"):
+        w, v, m = w / s**2, v / s, m * s**2  # back to the mesh's own size
+    if not (np.all(np.isfinite(m)) and np.all(np.isfinite(v)) and m[m > 0].size):
+        raise BasisError(f"{mesh.name}: coordinates of size {s:.3g} overflow the area computation; scale the mesh down.")
+
+    evecs = np.empty((mesh.n_vertices, k_eff))
+    evecs[active] = v
+    full_mass = np.zeros(mesh.n_vertices)
+    full_mass[active] = m
+    if not active.all():
+        # Loose vertices: nearest usable vertex in space, with zero mass so integrals are unchanged.
+        nearest = nearest_neighbors(mesh.vertices[~active], sub_vertices, "kdtree")
+        evecs[~active] = v[nearest]
+    basis = Basis(w, evecs, full_mass)
+    if cache_path is not None:
+        tmp = f"{cache_path}.{os.getpid()}.tmp.npz"
+        try:
+            basis.save(tmp)
+            os.replace(tmp, cache_path)
+        except OSError:
+            pass  # a cache that cannot be written is only a slower next run
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+    return basis
+
+
+def compute_bases(meshes, k: int = 100, *, n_jobs: int = 1, **kwargs) -> list:
+    """:func:`compute_basis` for several meshes; with ``n_jobs`` > 1 in forked processes (:func:`fork_map`)."""
+    return fork_map(lambda mesh: compute_basis(mesh, k, **kwargs), meshes, n_jobs)
+
+
+def unit_basis(mesh, basis, k, weights, cache_dir, role):
+    """A mesh's basis scaled to unit area: the one given (checked against the mesh) or a new one."""
+    if basis is None:
+        basis = compute_basis(mesh, k, weights=weights, cache_dir=cache_dir)
+    elif basis.n_vertices != mesh.n_vertices:
+        raise OptionError(f"{role} basis has {basis.n_vertices} vertices, the {role} mesh {mesh.n_vertices}.")
+    return basis.scaled_to_unit_area()
+
+
+def unit_bases(src, tgt, k, source_basis=None, target_basis=None, n_jobs=1, laplacian_weights="cotangent", cache_dir=None):
+    """Bases of both meshes scaled to unit area, computing those not given (in n_jobs processes)."""
+    both = source_basis is None and target_basis is None  # a process only pays for two eigenproblems
+    return tuple(fork_map(lambda job: unit_basis(*job), [(src, source_basis, k, laplacian_weights, cache_dir, "source"),
+                                            (tgt, target_basis, k, laplacian_weights, cache_dir, "target")],
+                          n_jobs if both else 1))
+
+
+def extend_basis(basis: Basis, vertices, n) -> Basis:
+    """A basis of a part of a mesh on the whole mesh: zero values and zero mass off the part (``vertices``)."""
+    evecs = np.zeros((n, basis.k))
+    evecs[vertices] = basis.evecs
+    mass = np.zeros(n)
+    mass[vertices] = basis.mass
+    return Basis(basis.evals, evecs, mass)
