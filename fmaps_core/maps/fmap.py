@@ -11,6 +11,7 @@ from __future__ import annotations
 import numbers
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..spectral.basis import Basis
 from ..errors import MapError, OptionError
@@ -20,10 +21,22 @@ __all__ = ["FunctionalMap", "interpolate", "same_basis"]
 
 
 def same_basis(a: Basis, b: Basis, k: int) -> bool:
-    """True when the first ``k`` functions of two bases are the same functions on the same mesh.
+    """Tell whether the first ``k`` functions of two bases are the same functions on the same mesh.
 
     The same object, a truncation of it, or an equal copy (equal mass, eigenvalues and eigenvectors) all
     count; a basis of another mesh or a differently scaled one does not.
+
+    Parameters
+    ----------
+    a, b : Basis
+        The two bases.
+    k : int
+        Number of leading functions compared.
+
+    Returns
+    -------
+    bool
+        True when both have at least ``k`` functions and these agree exactly.
     """
     if a is b:
         return True
@@ -43,16 +56,36 @@ def _orthonormality_error(C) -> float:
 
 
 class FunctionalMap:
-    """A functional map ``C`` (k_target x k_source) from ``source_basis`` to ``target_basis``.
+    """A functional map ``C`` from ``source_basis`` to ``target_basis``, with the algebra of §5.6.
 
-    The target coefficients of a source function with coefficients ``a`` are ``C @ a`` (the project's
-    convention). ``C`` may use fewer functions than a basis holds (its leading functions). Bases are kept
-    by reference; use the same Basis objects (or equal copies) for maps that are combined.
+    The target coefficients of a source function with coefficients ``a`` are ``b = C @ a`` (the
+    project's convention). ``C`` may use fewer functions than a basis holds (its leading functions).
+    Bases are kept by reference; use the same Basis objects (or equal copies) for maps that are combined.
+    Maps support ``+``, ``-``, multiplication and division by a real number, and ``@`` for composition.
+
+    Parameters
+    ----------
+    C : array_like, shape (k_target, k_source)
+        The matrix; finite, non-empty, at most as large as the bases.
+    source_basis, target_basis : Basis
+        Bases of the source and target shapes.
+
+    Attributes
+    ----------
+    C : ndarray, shape (k_target, k_source)
+        The matrix (a float copy of the input).
+    source_basis, target_basis : Basis
+        As given.
+
+    Raises
+    ------
+    MapError
+        If the bases are not Basis objects, or C is not a finite matrix that fits them.
     """
 
     __array_priority__ = 1000  # ndarray * FunctionalMap must not broadcast elementwise: see __rmul__
 
-    def __init__(self, C, source_basis: Basis, target_basis: Basis):
+    def __init__(self, C: ArrayLike, source_basis: Basis, target_basis: Basis) -> None:
         if not isinstance(source_basis, Basis) or not isinstance(target_basis, Basis):
             raise MapError("a FunctionalMap needs a source and a target fmaps_core.Basis.")
         C = np.array(C, dtype=float)
@@ -72,33 +105,78 @@ class FunctionalMap:
     # ------------------------------------------------------------------------------------- construction
     @classmethod
     def identity(cls, basis: Basis, k: int | None = None) -> "FunctionalMap":
-        """The identity map of a shape onto itself in its first ``k`` functions (all by default)."""
+        """Build the identity map of a shape onto itself in its first ``k`` functions.
+
+        Parameters
+        ----------
+        basis : Basis
+            Basis of the shape, used as source and target.
+        k : int, optional
+            Number of functions, ``1 <= k <= basis.k`` (default: all).
+
+        Returns
+        -------
+        FunctionalMap
+            ``C`` is the identity, shape (k, k).
+        """
         k = basis.k if k is None else k
         if isinstance(k, bool) or not isinstance(k, numbers.Integral) or not 1 <= k <= basis.k:
             raise MapError(f"identity needs 1 <= k <= {basis.k} (the basis size), got {k!r}.")
         return cls(np.eye(int(k)), basis, basis)
 
     @classmethod
-    def from_point_map(cls, target_to_source, source_basis: Basis, target_basis: Basis, k_source=None, k_target=None):
-        """The functional map of a point map, by projection (:func:`fmap_from_pointwise`)."""
+    def from_point_map(cls, target_to_source: ArrayLike, source_basis: Basis, target_basis: Basis,
+                       k_source: int | None = None, k_target: int | None = None) -> "FunctionalMap":
+        """Build the functional map of a point map, by projection (:func:`fmap_from_pointwise`).
+
+        Parameters
+        ----------
+        target_to_source : array_like of int, shape (n_target,)
+            ``target_to_source[i]`` is the source vertex matched to target vertex i.
+        source_basis, target_basis : Basis
+            Bases of the two shapes.
+        k_source, k_target : int, optional
+            Number of source and target functions (default: all of each basis).
+
+        Returns
+        -------
+        FunctionalMap
+            ``C`` of shape (k_target, k_source).
+        """
         C = fmap_from_pointwise(target_to_source, source_basis, target_basis, k_source, k_target)
         return cls(C, source_basis, target_basis)
 
     def to_point_map(self, method: str = "auto", n_threads: int = 1) -> np.ndarray:
-        """target_to_source point map of this map (§6.1, :func:`pointwise_from_fmap`)."""
+        """Convert to a point map by nearest neighbours in the spectral embedding (§6.1).
+
+        Parameters
+        ----------
+        method : {"auto", "brute", "kdtree"}, optional
+            Nearest-neighbour search, see :func:`pointwise_from_fmap`.
+        n_threads : int, optional
+            Threads for the brute-force search; the result does not depend on it.
+
+        Returns
+        -------
+        target_to_source : ndarray of int, shape (n_target,)
+            ``target_to_source[i]`` is the source vertex matched to target vertex i.
+        """
         return pointwise_from_fmap(self.C, self.source_basis, self.target_basis, method, n_threads)
 
     # ------------------------------------------------------------------------------------------- shape
     @property
     def shape(self) -> tuple:
+        """Shape ``(k_target, k_source)`` of ``C``."""
         return self.C.shape
 
     @property
     def k_source(self) -> int:
+        """Number of source functions (columns of ``C``)."""
         return self.C.shape[1]
 
     @property
     def k_target(self) -> int:
+        """Number of target functions (rows of ``C``)."""
         return self.C.shape[0]
 
     def _check_same_space(self, other, what):
@@ -112,7 +190,18 @@ class FunctionalMap:
             raise MapError(f"{what}: the two maps end in different target bases.")
 
     def truncate(self, k_target: int, k_source: int) -> "FunctionalMap":
-        """The leading k_target x k_source block: the same map restricted to fewer functions."""
+        """Restrict the map to fewer functions: the leading k_target x k_source block of ``C``.
+
+        Parameters
+        ----------
+        k_target, k_source : int
+            New size, at least 1 and at most the current size.
+
+        Returns
+        -------
+        FunctionalMap
+            ``C`` of shape (k_target, k_source), on the same bases.
+        """
         kt, ks = self.C.shape
         if not (1 <= k_target <= kt and 1 <= k_source <= ks):
             raise MapError(f"cannot truncate a {kt}x{ks} map to {k_target}x{k_source}.")
@@ -122,22 +211,26 @@ class FunctionalMap:
     def _new(self, C):
         return FunctionalMap(C, self.source_basis, self.target_basis)
 
-    def __add__(self, other):
+    def __add__(self, other: FunctionalMap) -> FunctionalMap:
+        """Sum of two maps between the same bases, of the same shape (§5.6)."""
         if not isinstance(other, FunctionalMap):
             return NotImplemented
         self._check_same_space(other, "sum")
         return self._new(self.C + other.C)
 
-    def __sub__(self, other):
+    def __sub__(self, other: FunctionalMap) -> FunctionalMap:
+        """Difference of two maps between the same bases, of the same shape (§5.6)."""
         if not isinstance(other, FunctionalMap):
             return NotImplemented
         self._check_same_space(other, "difference")
         return self._new(self.C - other.C)
 
-    def __neg__(self):
+    def __neg__(self) -> FunctionalMap:
+        """Map with ``-C``."""
         return self._new(-self.C)
 
-    def __mul__(self, alpha):
+    def __mul__(self, alpha: float) -> FunctionalMap:
+        """Scale by a real number; maps compose with ``@``, never ``*``."""
         if isinstance(alpha, (bool, np.bool_)) or not isinstance(alpha, numbers.Real):
             if isinstance(alpha, np.ndarray) and alpha.ndim == 0:
                 return self * float(alpha)
@@ -149,21 +242,34 @@ class FunctionalMap:
 
     __rmul__ = __mul__
 
-    def __truediv__(self, alpha):
+    def __truediv__(self, alpha: float) -> FunctionalMap:
+        """Divide by a non-zero real number."""
         if isinstance(alpha, numbers.Real) and not isinstance(alpha, (bool, np.bool_)) and alpha != 0:
             return self * (1.0 / float(alpha))
         raise MapError(f"a functional map is divided by a non-zero real number only, got {alpha!r}.")
 
-    def interpolate(self, other, alpha: float) -> "FunctionalMap":
-        """alpha * self + (1 - alpha) * other, both maps between the same bases (§5.6)."""
+    def interpolate(self, other: FunctionalMap, alpha: float) -> "FunctionalMap":
+        """Interpolate linearly: ``alpha * self + (1 - alpha) * other`` (§5.6).
+
+        Parameters
+        ----------
+        other : FunctionalMap
+            Map between the same bases, of the same shape.
+        alpha : float
+            Weight of ``self``; values outside [0, 1] extrapolate.
+
+        Returns
+        -------
+        FunctionalMap
+        """
         self._check_same_space(other, "interpolation")
         if not isinstance(alpha, numbers.Real) or not np.isfinite(alpha):
             raise MapError(f"alpha must be a real number, got {alpha!r}.")
         return self._new(alpha * self.C + (1.0 - alpha) * other.C)
 
     # -------------------------------------------------------------------------------- composition (§5.6)
-    def __matmul__(self, other):
-        """self @ other: first ``other`` (M -> N), then ``self`` (N -> L); C = C_self C_other."""
+    def __matmul__(self, other: FunctionalMap) -> FunctionalMap:
+        """Compose: ``self @ other`` is first ``other`` (M -> N), then ``self`` (N -> L); C = C_self C_other."""
         if not isinstance(other, FunctionalMap):
             if isinstance(other, np.ndarray):
                 raise MapError("FunctionalMap @ array: compose with a FunctionalMap, or move coefficients with .C @ a.")
@@ -180,16 +286,37 @@ class FunctionalMap:
         return FunctionalMap(self.C @ other.C, other.source_basis, self.target_basis)
 
     def orthogonality_error(self) -> float:
-        """||C^T C - I||_F / sqrt(k) (over the smaller side): 0 for the map of an isometry (§5.4 Remark)."""
+        """Measure how far C is from orthonormal: ||C^T C - I||_F / sqrt(k) over its smaller side.
+
+        Returns
+        -------
+        float
+            0 for orthonormal columns (or rows), as for the map of an isometry (§5.4 Remark).
+        """
         return _orthonormality_error(self.C)
 
     def inverse(self, method: str = "auto", tol: float = 1e-6) -> "FunctionalMap":
-        """The map back from target to source (§5.6), shape (k_source, k_target).
+        """Invert: the map back from target to source (§5.6).
 
-        method "transpose": C^T, the inverse of an orthonormal C (maps of isometries); "pinv": the
-        Moore-Penrose pseudo-inverse (least-squares inverse, singular values below 1e-10 of the largest
-        dropped); "auto" (default) takes the transpose when :meth:`orthogonality_error` <= ``tol``, where
-        the two agree, and the pseudo-inverse otherwise.
+        Parameters
+        ----------
+        method : {"auto", "transpose", "pinv"}, optional
+            "transpose": C^T, the inverse of an orthonormal C (maps of isometries); "pinv": the
+            Moore-Penrose pseudo-inverse (least-squares inverse, singular values below 1e-10 of the
+            largest dropped); "auto" takes the transpose when :meth:`orthogonality_error` <= ``tol``,
+            where the two agree, and the pseudo-inverse otherwise.
+        tol : float, optional
+            Orthogonality threshold of "auto".
+
+        Returns
+        -------
+        FunctionalMap
+            From ``target_basis`` to ``source_basis``, ``C`` of shape (k_source, k_target).
+
+        Raises
+        ------
+        OptionError
+            For an unknown ``method``.
         """
         if method == "auto":
             method = "transpose" if self.orthogonality_error() <= tol else "pinv"
@@ -202,15 +329,39 @@ class FunctionalMap:
         return FunctionalMap(Ci, self.target_basis, self.source_basis)
 
     def distance_from_identity(self) -> float:
-        """||C - I||_F / ||I||_F for a map of a shape onto itself (same basis on both sides)."""
+        """Measure ||C - I||_F / ||I||_F for a map of a shape onto itself.
+
+        Returns
+        -------
+        float
+            0 for the identity.
+
+        Raises
+        ------
+        MapError
+            If the map is not square or its two bases differ.
+        """
         kt, ks = self.C.shape
         if kt != ks or not same_basis(self.source_basis, self.target_basis, ks):
             raise MapError("distance from identity needs a square map of a shape onto itself (the same basis twice).")
         return float(np.linalg.norm(self.C - np.eye(ks)) / np.sqrt(ks))
 
     # ------------------------------------------------------------------------------ functions (§8.3)
-    def transfer(self, functions) -> np.ndarray:
-        """Source vertex functions (n_s,) or (n_s, d) moved to the target through C alone, no point map (§8.3)."""
+    def transfer(self, functions: ArrayLike) -> np.ndarray:
+        """Move source vertex functions to the target through C alone, with no point map (§8.3).
+
+        The functions are projected onto the first ``k_source`` source functions, mapped by ``C`` and
+        reconstructed in the first ``k_target`` target functions, so they arrive smoothed to that band.
+
+        Parameters
+        ----------
+        functions : array_like, shape (n_source,) or (n_source, d)
+            One value (or d values) per source vertex, finite.
+
+        Returns
+        -------
+        ndarray, shape (n_target,) or (n_target, d)
+        """
         f = np.asarray(functions, dtype=float)
         n = self.source_basis.n_vertices
         if f.ndim not in (1, 2) or f.shape[0] != n:
@@ -220,12 +371,25 @@ class FunctionalMap:
         return self.target_basis.reconstruct(self.C @ self.source_basis.project(f, self.k_source))
 
     def __repr__(self) -> str:
+        """Size of the map and of the two meshes."""
         return (f"FunctionalMap({self.k_target}x{self.k_source}, source {self.source_basis.n_vertices} vertices, "
                 f"target {self.target_basis.n_vertices} vertices)")
 
 
 def interpolate(A: FunctionalMap, B: FunctionalMap, alpha: float) -> FunctionalMap:
-    """alpha * A + (1 - alpha) * B (both maps between the same bases)."""
+    """Interpolate two maps between the same bases linearly: ``alpha * A + (1 - alpha) * B`` (§5.6).
+
+    Parameters
+    ----------
+    A, B : FunctionalMap
+        Maps between the same bases, of the same shape.
+    alpha : float
+        Weight of ``A``.
+
+    Returns
+    -------
+    FunctionalMap
+    """
     if not isinstance(A, FunctionalMap):
         raise MapError(f"interpolate needs FunctionalMaps, got {type(A).__name__}.")
     return A.interpolate(B, alpha)
