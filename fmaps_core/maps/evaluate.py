@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from numpy.typing import ArrayLike
 from scipy.sparse.linalg import splu
 
 from ..errors import MapError
@@ -18,10 +19,18 @@ class HeatGeodesics:
     """Approximate geodesic distances by the heat method (Crane et al. 2013), factorised once per mesh.
 
     1. heat flow (M + t L) u = delta, t = h^2 with h the mean edge length; 2. X = -grad u / |grad u|;
-    3. Poisson L phi = -div X; shift phi to 0 at the source. Several sources are solved at once.
+    3. Poisson L phi = -div X; shift phi to 0 at the source. Several sources are solved at once, and
+    both sparse factorisations are reused for every query on the mesh.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The surface; degenerate faces are left out.
+    t_factor : float, optional
+        Heat time as a multiple of h^2 (larger: smoother, less accurate distances).
     """
 
-    def __init__(self, mesh: Mesh, t_factor: float = 1.0):
+    def __init__(self, mesh: Mesh, t_factor: float = 1.0) -> None:
         v, f = mesh.vertices, mesh.faces[~mesh.degenerate_faces()]
         self.n = mesh.n_vertices
         L, mass = laplacian(v, f, mass="barycentric", n_vertices=self.n)
@@ -35,8 +44,19 @@ class HeatGeodesics:
         _, self._areas = face_normals(v, f)
         self._m = len(f)
 
-    def distances(self, sources) -> np.ndarray:
-        """(n, len(sources)) geodesic distance from each source vertex to every vertex."""
+    def distances(self, sources: ArrayLike) -> np.ndarray:
+        """Geodesic distances from each of the given vertices to every vertex.
+
+        Parameters
+        ----------
+        sources : array_like of int, shape (s,)
+            Vertex indices.
+
+        Returns
+        -------
+        ndarray, shape (n_vertices, s)
+            Column j holds the distances from ``sources[j]``, 0 there and non-negative.
+        """
         src = np.asarray(sources, dtype=np.int64).ravel()
         b = len(src)
         rhs = np.zeros((self.n, b))
@@ -51,8 +71,22 @@ class HeatGeodesics:
         phi -= phi[src, np.arange(b)][None, :]
         return np.maximum(phi, 0.0)
 
-    def pairs(self, a, b, block: int = 256) -> np.ndarray:
-        """Distance between vertices a[i] and b[i] for every i, solving once per distinct a."""
+    def pairs(self, a: ArrayLike, b: ArrayLike, block: int = 256) -> np.ndarray:
+        """Geodesic distance between vertices ``a[i]`` and ``b[i]`` for every i.
+
+        One heat solve per distinct vertex of ``a``, ``block`` of them at a time (bounds the memory).
+
+        Parameters
+        ----------
+        a, b : array_like of int, shape (p,)
+            Vertex indices, paired by position.
+        block : int, optional
+            Number of distinct sources solved together.
+
+        Returns
+        -------
+        ndarray, shape (p,)
+        """
         a = np.asarray(a, dtype=np.int64)
         b = np.asarray(b, dtype=np.int64)
         uniq, inverse = np.unique(a, return_inverse=True)
@@ -65,11 +99,32 @@ class HeatGeodesics:
         return out
 
 
-def geodesic_errors(mesh: Mesh, predicted, truth, normalize: bool = True, geodesics: HeatGeodesics | None = None) -> np.ndarray:
-    """Geodesic distance on ``mesh`` between predicted and true vertices, per pair, / sqrt(area).
+def geodesic_errors(mesh: Mesh, predicted: ArrayLike, truth: ArrayLike, normalize: bool = True,
+                    geodesics: HeatGeodesics | None = None) -> np.ndarray:
+    """Geodesic distance on ``mesh`` between predicted and true vertices, per pair (the error of a map).
 
     For a target_to_source map, ``mesh`` is the source (where the matched vertices live):
     ``geodesic_errors(source, match.target_to_source[idx], true_source_vertex[idx])``.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        Mesh on which both vertex arrays index.
+    predicted, truth : array_like of int, shape (p,)
+        Predicted and true vertices, paired by position.
+    normalize : bool, optional
+        Divide by sqrt(mesh area), the usual scale-free error (Kim et al. 2011).
+    geodesics : HeatGeodesics, optional
+        A solver already set up for ``mesh``, to reuse its factorisation across calls.
+
+    Returns
+    -------
+    errors : ndarray, shape (p,)
+
+    Raises
+    ------
+    MapError
+        If the arrays differ in shape or hold vertices outside the mesh.
     """
     predicted = np.asarray(predicted, dtype=np.int64)
     truth = np.asarray(truth, dtype=np.int64)
@@ -83,8 +138,22 @@ def geodesic_errors(mesh: Mesh, predicted, truth, normalize: bool = True, geodes
     return d / np.sqrt(mesh.area) if normalize else d
 
 
-def cumulative_curve(errors, thresholds=None):
-    """Share of correspondences with error <= each threshold (Kim et al. 2011; the paper's Figure 6)."""
+def cumulative_curve(errors: ArrayLike, thresholds: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Share of correspondences with error at most each threshold (Kim et al. 2011; the paper's Figure 6).
+
+    Parameters
+    ----------
+    errors : array_like, shape (p,)
+        Per-correspondence errors, e.g. from :func:`geodesic_errors`.
+    thresholds : array_like, shape (t,), optional
+        Error thresholds (default: 51 values from 0 to 0.25).
+
+    Returns
+    -------
+    thresholds : ndarray, shape (t,)
+    fraction : ndarray, shape (t,)
+        Fraction of ``errors`` at or below each threshold.
+    """
     errors = np.asarray(errors, float)
     if thresholds is None:
         thresholds = np.linspace(0.0, 0.25, 51)

@@ -1,14 +1,16 @@
 """Improving a given point map (§8.1): point map -> C in the first k eigenfunctions -> ICP -> point map.
 
-Works for a map from any outside method. At 50k vertices the exact nearest-neighbour search of §6.1 costs
-n_t x n_s x k operations per point map (about 17 s here), so the ICP runs on fixed vertex samples of both
-shapes (as Fast ZoomOut does), and the final, full point map goes through :class:`_CellIndex`: nearest of
-a fixed set of source centres first, then exactly among the source vertices of the neighbouring cells.
+Works for a map from any outside method. The exact nearest-neighbour search of §6.1 costs
+n_t x n_s x k operations per point map, too slow at tens of thousands of vertices, so the ICP runs on
+fixed vertex samples of both shapes (as Fast ZoomOut does), and the final, full point map goes through
+:class:`_CellIndex`: nearest of a fixed set of source centres first, then exactly among the source
+vertices of the neighbouring cells.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..spectral.basis import Basis
 from ..errors import MapError, OptionError
@@ -37,8 +39,8 @@ class _CellIndex:
         if self.exact:
             return
         self.centres = random_subset(np.random.default_rng(seed), n, n_centres)
-        # Cells only group nearby points, so the leading ``cell_dims`` coordinates suffice (3x faster at
-        # k=100, same final error on FAUST); the search inside them uses all coordinates.
+        # Cells only group nearby points, so the leading ``cell_dims`` coordinates suffice and are much
+        # cheaper; the search inside them uses all coordinates.
         d = min(cell_dims, P.shape[1])
         cell = nearest_neighbors(P[:, :d], P[self.centres, :d], "brute")
         Pc = P[self.centres].astype(np.float32)
@@ -72,7 +74,7 @@ class _CellIndex:
 def improve_point_map(
     source_basis: Basis,
     target_basis: Basis,
-    target_to_source,
+    target_to_source: ArrayLike,
     k: int = 100,
     n_iter: int = 20,
     *,
@@ -81,19 +83,47 @@ def improve_point_map(
     n_centres: int = 1000,
     n_near: int = 8,
 ) -> np.ndarray:
-    """A better target_to_source point map from a given one (the paper's §8.1), for maps of any origin.
+    """Improve a target_to_source point map of any origin through its functional map (the paper's §8.1).
 
-    The point map becomes its functional map in the first ``k`` [100] eigenfunctions (projection), then
-    ``n_iter`` [20] ICP steps alternate the point map of C and the C of that point map, and the last C
-    gives the returned point map (n_target,). The C step is the least-squares fit of the point map in
-    both directions, averaged (``orthonormal=False``, default), or its nearest orthonormal matrix
-    (``orthonormal=True``, the paper's §6.2 step; it keeps C a near-isometry, which costs accuracy
-    between different people: benchmarks/improve_map.py). Bases are used at unit area; ``k`` is capped
-    at the bases' size.
+    The point map becomes its functional map in the first ``k`` eigenfunctions (projection), then
+    ``n_iter`` ICP steps alternate the point map of C and the C of that point map, and the last C gives
+    the returned point map. The C step is the least-squares fit of the point map in both directions,
+    averaged, or its nearest orthonormal matrix (the paper's §6.2 step), which keeps C a near-isometry
+    and so loses accuracy between shapes that are not isometric (different people). Bases are used at
+    unit area. The ICP runs on fixed vertex samples and the final map uses a cell index, so the cost
+    grows slowly with the mesh size; subsets are fixed, so the result is deterministic.
 
-    Speed: the ICP runs on ``n_samples`` [1500] fixed vertices of each shape; the final point map
-    searches through ``n_centres`` [1000] source centres and the ``n_near`` [8] nearest cells (exactly,
-    when the source has at most 4 x n_centres vertices). Subsets are fixed: the result is deterministic.
+    Parameters
+    ----------
+    source_basis, target_basis : Basis
+        Bases of the two shapes.
+    target_to_source : array_like of int, shape (n_target,)
+        Map to improve: ``target_to_source[i]`` is the source vertex matched to target vertex i.
+    k : int, optional
+        Number of eigenfunctions, capped at the bases' size.
+    n_iter : int, optional
+        Maximum number of ICP steps (0: project and convert back only).
+    orthonormal : bool, optional
+        Replace each C by its nearest orthonormal matrix (§6.2).
+    n_samples : int, optional
+        Vertices per shape used inside the ICP.
+    n_centres : int, optional
+        Source centres of the cell index of the final point map.
+    n_near : int, optional
+        Nearest cells searched per query; the search is exact when the source has at most
+        ``4 * n_centres`` vertices.
+
+    Returns
+    -------
+    target_to_source : ndarray of int, shape (n_target,)
+        The improved point map.
+
+    Raises
+    ------
+    OptionError
+        If a basis is not a Basis or an option is not a whole number in range.
+    MapError
+        If the point map is not integer, has the wrong length or indices outside the source.
     """
     for nm, b in (("source_basis", source_basis), ("target_basis", target_basis)):
         if not isinstance(b, Basis):
@@ -112,7 +142,7 @@ def improve_point_map(
 
     # ICP (§6.2) on fixed vertex samples of both shapes, least squares weighted by the area each sample
     # stands for. Both directions, averaged, as in ZoomOut (Melzi et al. 2019): C^T approximates the
-    # inverse of a near-isometric map, and one-sided updates drift (benchmarks/improve_map.py).
+    # inverse of a near-isometric map, and one-sided updates drift.
     phi_s, ls_s = sampled_rows(bs, n_samples, k, seed=0)
     phi_t, ls_t = sampled_rows(bt, n_samples, k, seed=1)
     previous = None

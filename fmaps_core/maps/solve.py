@@ -3,16 +3,28 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import OptionError
 
 __all__ = ["laplacian_mask", "solve_linear", "solve_energy"]
 
 
-def laplacian_mask(evals_source, evals_target) -> np.ndarray:
-    """(k_t, k_s) weights (lambda_t,i - lambda_s,j)^2: ||C Lambda_s - Lambda_t C||^2 = sum mask * C^2.
+def laplacian_mask(evals_source: ArrayLike, evals_target: ArrayLike) -> np.ndarray:
+    """Weights of the Laplacian commutativity term: ||C Lambda_s - Lambda_t C||^2 = sum(mask * C**2).
 
     Eigenvalues are divided by the largest one of the pair so the weight does not depend on scale.
+
+    Parameters
+    ----------
+    evals_source : array_like, shape (k_source,)
+    evals_target : array_like, shape (k_target,)
+        Laplace-Beltrami eigenvalues of the two bases.
+
+    Returns
+    -------
+    mask : ndarray, shape (k_target, k_source)
+        ``mask[i, j] = (lambda_t,i - lambda_s,j)**2`` after the common scaling.
     """
     scale = max(float(np.max(evals_source)), float(np.max(evals_target)), 1e-300)
     es = np.asarray(evals_source) / scale
@@ -20,12 +32,34 @@ def laplacian_mask(evals_source, evals_target) -> np.ndarray:
     return (et[:, None] - es[None, :]) ** 2
 
 
-def solve_linear(A, B, evals_source, evals_target, w_lap: float = 1e-3) -> np.ndarray:
-    """The paper's plain energy ||C A - B||^2 + w_lap ||C Lambda_s - Lambda_t C||^2, solved exactly.
+def solve_linear(A: ArrayLike, B: ArrayLike, evals_source: ArrayLike, evals_target: ArrayLike,
+                 w_lap: float = 1e-3) -> np.ndarray:
+    """Solve the paper's plain energy ||C A - B||^2 + w_lap ||C Lambda_s - Lambda_t C||^2 exactly (§6).
 
-    A (k_s, d) and B (k_t, d) are spectral coefficients of corresponding functions. The Laplacian term
-    is diagonal in the entries of C, so each row i of C solves its own k_s x k_s system
-    (A A^T + w_lap diag(mask_i)) c_i = A b_i.
+    The Laplacian term is diagonal in the entries of C, so each row i of C solves its own
+    k_s x k_s system (A A^T + w_lap diag(mask_i)) c_i = A b_i (see :func:`laplacian_mask`).
+
+    Parameters
+    ----------
+    A : array_like, shape (k_source, d)
+        Source spectral coefficients of d constraint functions (descriptors, landmarks, regions).
+    B : array_like, shape (k_target, d)
+        Target coefficients of the corresponding functions, column for column.
+    evals_source : array_like, shape (k_source,)
+    evals_target : array_like, shape (k_target,)
+        Eigenvalues of the two bases.
+    w_lap : float, optional
+        Weight of the Laplacian commutativity term.
+
+    Returns
+    -------
+    C : ndarray, shape (k_target, k_source)
+        The minimiser; ``C @ A`` approximates ``B``.
+
+    Raises
+    ------
+    OptionError
+        If A and B hold different numbers of functions.
     """
     A = np.asarray(A, float)
     B = np.asarray(B, float)
@@ -56,29 +90,63 @@ def _commutator_normal(Ps, Pt):
 
 
 def solve_energy(
-    A,
-    B,
-    evals_source,
-    evals_target,
+    A: ArrayLike,
+    B: ArrayLike,
+    evals_source: ArrayLike,
+    evals_target: ArrayLike,
     *,
-    dcomm_source=None,
-    dcomm_target=None,
-    orient_source=None,
-    orient_target=None,
+    dcomm_source: ArrayLike | None = None,
+    dcomm_target: ArrayLike | None = None,
+    orient_source: ArrayLike | None = None,
+    orient_target: ArrayLike | None = None,
     w_descr: float = 1.0,
     w_lap: float = 1e-2,
     w_dcomm: float = 1e-1,
     w_orient: float = 0.0,
     orient_sign: float = 1.0,
 ) -> np.ndarray:
-    """Minimise the full quadratic energy over C (k_t x k_s) exactly, by its normal equations.
+    """Minimise the full quadratic energy over C exactly, by its normal equations.
 
-    w_descr ||C A - B||^2 + w_lap sum mask C^2 + w_dcomm sum_f ||C D_s^f - D_t^f C||^2
-    + w_orient sum_f ||C O_s^f - s O_t^f C||^2, with s = +1 for orientation-preserving maps
-    (Ren et al. 2018) and -1 for orientation-reversing ones. Every term is quadratic in C, so the
-    minimiser solves one (k_t k_s)-square linear system: exact, and faster than an iterative solver
-    for the map sizes used before refinement (k <= 40). ``B`` may also be a stack (m, k_t, d) of
-    alternative targets for the same ``A``: one factorisation, m maps (m, k_t, k_s).
+    The energy is w_descr ||C A - B||^2 + w_lap sum(mask * C^2) + w_dcomm sum_f ||C D_s^f - D_t^f C||^2
+    + w_orient sum_f ||C O_s^f - s O_t^f C||^2, with s = ``orient_sign``: +1 for orientation-preserving
+    maps (Ren et al. 2018), -1 for orientation-reversing ones; D are descriptor multiplication operators
+    (Nogneng & Ovsjanikov 2017), O orientation operators. Every term is quadratic in C, so the minimiser
+    solves one (k_t k_s)-square linear system: exact, and faster than an iterative solver for the map
+    sizes used before refinement (k <= 40).
+
+    Parameters
+    ----------
+    A : array_like, shape (k_source, d)
+        Source spectral coefficients of d constraint functions.
+    B : array_like, shape (k_target, d) or (m, k_target, d)
+        Target coefficients of the corresponding functions, or a stack of m alternative targets for the
+        same ``A`` (one factorisation, m maps).
+    evals_source : array_like, shape (k_source,)
+    evals_target : array_like, shape (k_target,)
+        Eigenvalues of the two bases.
+    dcomm_source : array_like, shape (p, k_source, k_source), optional
+    dcomm_target : array_like, shape (p, k_target, k_target), optional
+        Descriptor multiplication operators, pairwise corresponding
+        (:func:`~fmaps_core.spectral.operators.multiplication_operators`).
+    orient_source : array_like, shape (q, k_source, k_source), optional
+    orient_target : array_like, shape (q, k_target, k_target), optional
+        Orientation operators (:func:`~fmaps_core.spectral.operators.orientation_operators`).
+    w_descr, w_lap, w_dcomm, w_orient : float, optional
+        Weights of the descriptor, Laplacian, descriptor-commutativity and orientation terms; a term
+        with weight 0 or no operators is left out.
+    orient_sign : float, optional
+        +1 for orientation-preserving maps, -1 for orientation-reversing ones.
+
+    Returns
+    -------
+    C : ndarray, shape (k_target, k_source) or (m, k_target, k_source)
+        The minimiser, one per target in a stacked ``B``.
+
+    Raises
+    ------
+    OptionError
+        If A and B hold different numbers of functions, k_target * k_source > 4000, or the energy has
+        no finite minimiser.
     """
     A = np.asarray(A, float)
     B = np.asarray(B, float)
