@@ -10,8 +10,22 @@ from ..errors import OptionError
 __all__ = ["cotangent_weights", "weights_from_cotangents", "mass_vector", "mass_from_corners", "half_cotangents"]
 
 
-def half_cotangents(vertices, faces):
-    """Per-face cotangents of the three corner angles (m, 3) and doubled areas (m,)."""
+def half_cotangents(vertices: np.ndarray, faces: np.ndarray) -> tuple:
+    """Cotangents of the three corner angles of every face, with doubled areas and edge vectors.
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (n, 3)
+    faces : ndarray of int, shape (m, 3)
+
+    Returns
+    -------
+    cot : ndarray, shape (m, 3)
+        Cotangent of the angle at corner i; 0 on zero-area faces.
+    doubled_area : ndarray, shape (m,)
+    edges : tuple of three ndarray, shape (m, 3)
+        Edge vectors opposite corners 0, 1, 2.
+    """
     v0, v1, v2 = (vertices[faces[:, i]] for i in range(3))
     e0, e1, e2 = v2 - v1, v0 - v2, v1 - v0  # edge opposite corner i
     dbl = np.linalg.norm(np.cross(e1, e2), axis=1)
@@ -23,15 +37,41 @@ def half_cotangents(vertices, faces):
     return cot, dbl, (e0, e1, e2)
 
 
-def cotangent_weights(vertices, faces, n_vertices=None):
-    """Symmetric sparse matrix of edge weights w_ij = (cot a_ij + cot b_ij) / 2."""
+def cotangent_weights(vertices: np.ndarray, faces: np.ndarray, n_vertices: int | None = None) -> sp.csr_matrix:
+    """Symmetric sparse matrix of cotangent edge weights w_ij = (cot a_ij + cot b_ij) / 2 (§5.1).
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (n, 3)
+    faces : ndarray of int, shape (m, 3)
+    n_vertices : int, optional
+        Size of the matrix (default ``len(vertices)``).
+
+    Returns
+    -------
+    W : scipy.sparse.csr_matrix, shape (n_vertices, n_vertices)
+        a_ij, b_ij are the angles opposite edge ij; a boundary edge has one.
+    """
     n = len(vertices) if n_vertices is None else n_vertices
     cot, _, _ = half_cotangents(vertices, faces)
     return weights_from_cotangents(faces, cot, n)
 
 
-def weights_from_cotangents(faces, cot, n):
-    """Edge weight matrix from per-corner cotangents (m, 3); corner i weighs the edge opposite it."""
+def weights_from_cotangents(faces: np.ndarray, cot: np.ndarray, n: int) -> sp.csr_matrix:
+    """Build the symmetric edge weight matrix from per-corner cotangents.
+
+    Parameters
+    ----------
+    faces : ndarray of int, shape (m, 3)
+    cot : ndarray, shape (m, 3)
+        Cotangent at each corner; corner i weighs the edge opposite it by half its cotangent.
+    n : int
+        Number of vertices.
+
+    Returns
+    -------
+    W : scipy.sparse.csr_matrix, shape (n, n)
+    """
     i, j, k = faces[:, 0], faces[:, 1], faces[:, 2]
     rows = np.concatenate([j, k, i])
     cols = np.concatenate([k, i, j])
@@ -40,16 +80,56 @@ def weights_from_cotangents(faces, cot, n):
     return (W + W.T).tocsr()
 
 
-def mass_vector(vertices, faces, kind: str = "voronoi", n_vertices=None):
-    """Lumped mass per vertex: mixed Voronoi areas (Meyer et al. 2002) or a third of the adjacent areas."""
+def mass_vector(vertices: np.ndarray, faces: np.ndarray, kind: str = "voronoi",
+                n_vertices: int | None = None) -> np.ndarray:
+    """Lumped mass per vertex: mixed Voronoi areas (Meyer et al. 2002) or a third of the adjacent areas.
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (n, 3)
+    faces : ndarray of int, shape (m, 3)
+    kind : {"voronoi", "barycentric"}, optional
+    n_vertices : int, optional
+        Length of the result (default ``len(vertices)``).
+
+    Returns
+    -------
+    mass : ndarray, shape (n_vertices,)
+        Sums to the mesh area; zero at vertices in no face.
+    """
     n = len(vertices) if n_vertices is None else n_vertices
     cot, dbl, edges = half_cotangents(vertices, faces)
     sq = np.stack([(e * e).sum(1) for e in edges], axis=1)  # squared length of edge opposite corner i
     return mass_from_corners(faces, cot, sq, 0.5 * dbl, kind, n)
 
 
-def mass_from_corners(faces, cot, sq, area, kind, n):
-    """Lumped mass from per-corner cotangents, squared opposite edge lengths (m, 3) and face areas (m,)."""
+def mass_from_corners(faces: np.ndarray, cot: np.ndarray, sq: np.ndarray, area: np.ndarray, kind: str,
+                      n: int) -> np.ndarray:
+    """Lumped vertex mass from per-corner quantities, for extrinsic and intrinsic (edge-length) meshes.
+
+    Parameters
+    ----------
+    faces : ndarray of int, shape (m, 3)
+    cot : ndarray, shape (m, 3)
+        Cotangent at each corner.
+    sq : ndarray, shape (m, 3)
+        Squared length of the edge opposite each corner.
+    area : ndarray, shape (m,)
+        Face areas.
+    kind : {"voronoi", "barycentric"}
+        Mixed Voronoi areas (obtuse faces split 1/2, 1/4, 1/4; Meyer et al. 2002) or thirds of faces.
+    n : int
+        Number of vertices.
+
+    Returns
+    -------
+    mass : ndarray, shape (n,)
+
+    Raises
+    ------
+    OptionError
+        For an unknown ``kind``.
+    """
     if kind == "barycentric":
         return np.bincount(faces.ravel(), np.repeat(area / 3.0, 3), minlength=n)
     if kind != "voronoi":

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .basis import Basis
 from ..errors import OptionError
@@ -22,10 +25,24 @@ def _positive(basis: Basis):
     return basis.evals[keep], basis.evecs[:, keep]
 
 
-def hks(basis: Basis, n_scales: int = 100, times=None) -> np.ndarray:
-    """Heat kernel signature (Sun et al. 2009), (n, n_scales), each column divided by its heat trace.
+def hks(basis: Basis, n_scales: int = 100, times: ArrayLike | None = None) -> np.ndarray:
+    """Heat kernel signature (Sun et al. 2009), a point descriptor for the §5.3 constraints.
 
-    Times are log-spaced over [4 ln10 / lambda_max, 4 ln10 / lambda_min] unless given.
+    HKS(x, t) = sum_i exp(-lambda_i t) phi_i(x)^2 over the non-constant eigenpairs, each column divided
+    by its heat trace so that all times weigh alike.
+
+    Parameters
+    ----------
+    basis : Basis
+        Basis of the shape, with at least two non-constant eigenfunctions.
+    n_scales : int, optional
+        Number of times when ``times`` is not given.
+    times : array_like, shape (t,), optional
+        Diffusion times (default: ``n_scales`` log-spaced over [4 ln10 / lambda_max, 4 ln10 / lambda_min]).
+
+    Returns
+    -------
+    ndarray, shape (n_vertices, t)
     """
     evals, evecs = _positive(basis)
     if times is None:
@@ -36,9 +53,25 @@ def hks(basis: Basis, n_scales: int = 100, times=None) -> np.ndarray:
 
 
 def wks(basis: Basis, n_energies: int = 100, variance: float = 7.0) -> np.ndarray:
-    """Wave kernel signature (Aubry et al. 2011), (n, n_energies), normalised per energy.
+    """Wave kernel signature (Aubry et al. 2011), a point descriptor for the §5.3 constraints.
 
-    Energies are spread over the log-spectrum, the band width is ``variance`` times the spacing.
+    Each energy e weighs the eigenfunctions by a Gaussian band exp(-(e - log lambda)^2 / (2 sigma^2))
+    on the log-spectrum; energies are spread over the log-spectrum and sigma is ``variance`` times
+    their spacing. Each column is divided by the sum of its band weights.
+
+    Parameters
+    ----------
+    basis : Basis
+        Basis of the shape, with at least two non-constant eigenfunctions.
+    n_energies : int, optional
+        Number of energies.
+    variance : float, optional
+        Band width in units of the energy spacing.
+
+    Returns
+    -------
+    ndarray, shape (n_vertices, n_energies)
+        Column e - 1 is energy e, from low to high frequency.
     """
     evals, evecs = _positive(basis)
     log_e = np.log(evals)
@@ -50,12 +83,34 @@ def wks(basis: Basis, n_energies: int = 100, variance: float = 7.0) -> np.ndarra
     return (evecs**2 @ coef) / coef.sum(axis=0)
 
 
-def landmark_functions(basis: Basis, indices, radius: float = 0.05, times=None) -> np.ndarray:
-    """Heat kernel maps centred at landmark vertices, (n, len(indices) * n_times).
+def landmark_functions(basis: Basis, indices: ArrayLike, radius: float = 0.05,
+                       times: ArrayLike | None = None) -> np.ndarray:
+    """Heat kernel maps centred at landmark vertices: the §5.3 landmark constraint.
 
-    ``radius`` is the confidence radius as a fraction of sqrt(area): the heat kernel at time
-    t = radius^2 * area / 4 spreads about that far (Ovsjanikov et al. 2010). Each column is scaled
-    to a maximum of 1 so that landmarks weigh alike.
+    The heat kernel at time t = radius^2 * area / 4 spreads about ``radius`` sqrt(area) from its
+    centre (Ovsjanikov et al. 2010), so ``radius`` is a confidence radius of the landmark. Each column
+    is scaled to a maximum of 1 so that landmarks weigh alike.
+
+    Parameters
+    ----------
+    basis : Basis
+        Basis of the shape (the kernels are built in all its functions).
+    indices : array_like of int, shape (L,)
+        Landmark vertices; the same order on both shapes pairs them up.
+    radius : float, optional
+        Confidence radius as a fraction of sqrt(area).
+    times : array_like, shape (t,), optional
+        Heat times, overriding ``radius``.
+
+    Returns
+    -------
+    ndarray, shape (n_vertices, t * L)
+        One block of L columns per time, landmarks in the given order.
+
+    Raises
+    ------
+    OptionError
+        If an index is outside the mesh.
     """
     idx = np.asarray(indices, dtype=np.int64).ravel()
     if idx.size and (idx.min() < 0 or idx.max() >= basis.n_vertices):
@@ -72,8 +127,26 @@ def landmark_functions(basis: Basis, indices, radius: float = 0.05, times=None) 
     return np.concatenate(out, axis=1) if out else np.zeros((basis.n_vertices, 0))
 
 
-def region_functions(n_vertices: int, regions) -> np.ndarray:
-    """Indicator functions of vertex sets (segments), (n, len(regions)): the §5.3 segment constraint."""
+def region_functions(n_vertices: int, regions: Sequence[ArrayLike]) -> np.ndarray:
+    """Build indicator functions of vertex sets (segments): the §5.3 segment constraint.
+
+    Parameters
+    ----------
+    n_vertices : int
+        Number of vertices of the mesh.
+    regions : sequence of array_like
+        Each a boolean mask of shape (n_vertices,) or an array of vertex indices.
+
+    Returns
+    -------
+    ndarray, shape (n_vertices, len(regions))
+        1 inside each region, 0 outside.
+
+    Raises
+    ------
+    OptionError
+        If a mask has the wrong length or an index is outside the mesh.
+    """
     out = np.zeros((n_vertices, len(regions)))
     for j, r in enumerate(regions):
         r = np.asarray(r)
@@ -89,17 +162,42 @@ def region_functions(n_vertices: int, regions) -> np.ndarray:
     return out
 
 
-def normalize_functions(functions, mass) -> np.ndarray:
-    """Scale each column to unit L2 norm under the mass (zero columns stay zero)."""
+def normalize_functions(functions: ArrayLike, mass: np.ndarray) -> np.ndarray:
+    """Scale each column to unit L2 norm under the mass, so that every function weighs alike.
+
+    Parameters
+    ----------
+    functions : array_like, shape (n_vertices, d)
+    mass : ndarray, shape (n_vertices,)
+        Lumped vertex masses.
+
+    Returns
+    -------
+    ndarray, shape (n_vertices, d)
+        Zero columns stay zero.
+    """
     f = np.asarray(functions, float)
     norms = np.sqrt((mass[:, None] * f**2).sum(axis=0))
     return f / np.where(norms > 0, norms, 1.0)
 
 
-def vertex_normals(vertices, faces, face_geometry=None) -> np.ndarray:
-    """Unit area-weighted vertex normals, pointing outward (positive signed volume) whatever the winding.
+def vertex_normals(vertices: ArrayLike, faces: ArrayLike, face_geometry: tuple | None = None) -> np.ndarray:
+    """Compute unit area-weighted vertex normals, pointing outward whatever the winding.
 
-    ``face_geometry``: the (normals, areas) of :func:`geometry.face_normals`, when already at hand.
+    Outward means positive signed volume (:func:`~fmaps_core.spectral.operators.orientation_sign`).
+
+    Parameters
+    ----------
+    vertices : array_like, shape (n, 3)
+    faces : array_like of int, shape (m, 3)
+    face_geometry : tuple of ndarray, optional
+        The (normals (m, 3), areas (m,)) of :func:`~fmaps_core.geometry.differential.face_normals`,
+        when already at hand.
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+        Unit normals; zero at vertices in no face of positive area.
     """
     n, area = face_normals(vertices, faces) if face_geometry is None else face_geometry
     weighted = np.tile(n * area[:, None], (3, 1))  # each face's weighted normal, once per corner
@@ -110,9 +208,10 @@ def vertex_normals(vertices, faces, face_geometry=None) -> np.ndarray:
     return np.where(norm > 0, vn / np.where(norm > 0, norm, 1.0), 0.0)
 
 
-def height_functions(vertices, faces, basis: Basis, radii=(0.04, 0.08, 0.16), n_queries: int = 2000,
+def height_functions(vertices: ArrayLike, faces: ArrayLike, basis: Basis,
+                     radii: Sequence[float] = (0.04, 0.08, 0.16), n_queries: int = 2000,
                      n_probes: int = 1000, k: int = 50, seed: int = 0) -> np.ndarray:
-    """Mean height of the surface above the tangent plane within ball radii r, / r, smoothed (n, len(radii)).
+    """Mean height of the surface above the tangent plane within balls of radius r, divided by r, smoothed.
 
     An integral invariant (Manay et al. 2006, Pottmann et al. 2007): extrinsic, so it sees what the
     intrinsic spectrum cannot, e.g. a kneecap from the hollow of a knee or a face from the back of a
@@ -121,6 +220,26 @@ def height_functions(vertices, faces, basis: Basis, radii=(0.04, 0.08, 0.16), n_
     ``n_probes`` others, mass-weighted, only those facing the same side so a thin part's far side does
     not count), then fitted in the first ``k`` eigenfunctions of ``basis`` by least squares, which
     gives every vertex a smooth value at a cost independent of the mesh size.
+
+    Parameters
+    ----------
+    vertices : array_like, shape (n, 3)
+    faces : array_like of int, shape (m, 3)
+    basis : Basis
+        Basis of the same mesh.
+    radii : sequence of float, optional
+        Ball radii as fractions of sqrt(area).
+    n_queries, n_probes : int, optional
+        Vertices where the heights are computed, and vertices averaged over in each ball.
+    k : int, optional
+        Eigenfunctions of the smoothing fit.
+    seed : int, optional
+        Seed of the fixed query and probe subsets.
+
+    Returns
+    -------
+    ndarray, shape (n, len(radii))
+        Columns in increasing radius.
     """
     v = np.asarray(vertices, float)
     mass = basis.mass

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from numpy.typing import ArrayLike
 
 from ..errors import OptionError
 from .cotangent import cotangent_weights, mass_vector
@@ -19,13 +20,35 @@ def _uniform_weights(faces, n):
     return (W + W.T).tocsr()
 
 
-def laplacian(vertices, faces, weights: str = "cotangent", mass: str = "voronoi", n_vertices=None):
-    """Stiffness matrix L (sparse, symmetric positive semi-definite) and mass vector of the mesh.
+def laplacian(vertices: ArrayLike, faces: ArrayLike, weights: str = "cotangent", mass: str = "voronoi",
+              n_vertices: int | None = None) -> tuple[sp.csc_matrix, np.ndarray]:
+    """Stiffness matrix L (sparse, symmetric positive semi-definite) and lumped mass of a mesh (§5.1).
 
-    The Laplace-Beltrami eigenproblem is L phi = lambda M phi. ``weights="cotangent"`` is the standard
-    FEM discretisation; ``weights="uniform"`` is the paper's unweighted (graph) variant of §5.1;
-    ``weights="robust"`` is the intrinsic Delaunay Laplacian of the tufted cover (Sharp & Crane 2020,
-    see :mod:`fmaps_core.spectral.robust`), well-defined on non-manifold and badly triangulated meshes.
+    The Laplace-Beltrami eigenproblem is L phi = lambda M phi with M = diag(mass).
+
+    Parameters
+    ----------
+    vertices : array_like, shape (n, 3)
+    faces : array_like of int, shape (m, 3)
+    weights : {"cotangent", "uniform", "robust"}, optional
+        "cotangent": the standard FEM discretisation; "uniform": the paper's unweighted (graph) variant
+        of §5.1; "robust": the intrinsic Delaunay Laplacian of the tufted cover (Sharp & Crane 2020, see
+        :mod:`fmaps_core.spectral.robust`), well-defined on non-manifold and badly triangulated meshes.
+    mass : {"voronoi", "barycentric"}, optional
+        Lumped mass, see :func:`~fmaps_core.spectral.cotangent.mass_vector`.
+    n_vertices : int, optional
+        Size of the operator (default ``len(vertices)``).
+
+    Returns
+    -------
+    L : scipy.sparse.csc_matrix, shape (n_vertices, n_vertices)
+    mass : ndarray, shape (n_vertices,)
+        Zero at vertices in no face.
+
+    Raises
+    ------
+    OptionError
+        For an unknown ``weights`` or ``mass``.
     """
     vertices = np.asarray(vertices, float)
     faces = np.asarray(faces, np.int64)
