@@ -1,6 +1,7 @@
-"""A Laplacian for non-manifold and badly triangulated meshes (Sharp & Crane 2020, "A Laplacian for
-Nonmanifold Triangle Meshes"): the cotangent Laplacian of the intrinsic Delaunay triangulation of the
-mesh's tufted cover, in numpy/scipy.
+"""A Laplacian for non-manifold and badly triangulated meshes (Sharp & Crane 2020), in numpy/scipy.
+
+"A Laplacian for Nonmanifold Triangle Meshes": the cotangent Laplacian of the intrinsic Delaunay
+triangulation of the mesh's tufted cover.
 
 1. Tufted cover (§4.1): every face gets a front and a back copy; around each edge the copies are glued in
    the angular order of the faces about that edge, so every edge has exactly two sides. A manifold mesh
@@ -16,6 +17,7 @@ Both copies contribute, so the stiffness and mass are halved at the end.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .cotangent import mass_from_corners, weights_from_cotangents
 
@@ -24,13 +26,26 @@ __all__ = ["robust_laplacian", "tufted_cover", "intrinsic_delaunay"]
 _BACK_CORNER = (2, 1, 0)  # back copy (v0, v2, v1): the halfedge of front corner c is back corner 2 - c
 
 
-def tufted_cover(vertices, faces):
-    """Halfedge connectivity of the tufted cover: triangles (2m, 3) and twin (6m,).
+def tufted_cover(vertices: ArrayLike, faces: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Build the halfedge connectivity of the tufted cover (§4.1).
 
     Copy 2f of face f is (v0, v1, v2), copy 2f+1 is (v0, v2, v1); halfedge 3t + c of copy t runs from
     corner c to corner c+1. Around an edge {a, b} (a < b) the faces are sorted by angle about a->b; the
     side of face f_i facing f_{i+1} (its copy running a->b) is glued to the side of f_{i+1} facing f_i
     (its copy running b->a), which keeps the cover consistently oriented.
+
+    Parameters
+    ----------
+    vertices : array_like, shape (n, 3)
+    faces : array_like of int, shape (m, 3)
+        Faces without a repeated vertex.
+
+    Returns
+    -------
+    tris : ndarray of int, shape (2m, 3)
+        Vertices of the cover's triangles.
+    twin : ndarray of int, shape (6m,)
+        ``twin[h]`` is the halfedge glued to halfedge h (an involution).
     """
     v = np.asarray(vertices, float)
     f = np.asarray(faces, np.int64)
@@ -91,9 +106,11 @@ def _cotangents(l0, l1, l2):
 
 
 def _flipped_diagonal(lij, ljk, lki, lil, llj):
-    """Length d of the other diagonal k-l of triangles ijk and jil laid out flat on either side of edge
-    ij, and whether the flip is possible (d satisfies both new triangle inequalities, d > 0); scalars or
-    arrays."""
+    """Length d of the other diagonal k-l of triangles ijk and jil laid flat on either side of edge ij.
+
+    Also whether the flip is possible (d satisfies both new triangle inequalities, d > 0); scalars or
+    arrays.
+    """
     xk = (lki * lki - ljk * ljk + lij * lij) / (2.0 * lij)
     yk = np.sqrt(np.maximum(lki * lki - xk * xk, 0.0))
     xl = (lil * lil - llj * llj + lij * lij) / (2.0 * lij)
@@ -103,9 +120,11 @@ def _flipped_diagonal(lij, ljk, lki, lil, llj):
 
 
 def _intrinsic_delaunay_loop(tris, twin, length, max_flips=None, edges=None):
-    """Reference edge-flip loop (one edge at a time, a stack of edges); same contract as
-    :func:`intrinsic_delaunay`. ``edges`` (halfedge ids) replaces the first pass: only those edges start
-    on the stack (used to finish a remainder of the rounds)."""
+    """Flip edges one at a time from a stack: the reference loop, same contract as :func:`intrinsic_delaunay`.
+
+    ``edges`` (halfedge ids) replaces the first pass: only those edges start on the stack (used to
+    finish a remainder of the rounds).
+    """
     tri = tris.ravel().tolist()  # tri[3t + c]: vertex at corner c of triangle t
     tw = twin.tolist()
     ln = np.asarray(length, float).tolist()
@@ -189,10 +208,12 @@ _PREV = np.array([2, 0, 1])
 
 
 def _side_cots(L):
-    """Cotangent of the corner opposite each side of triangles with side lengths L (n, 3), as
+    """Cotangent of the corner opposite each side of triangles with side lengths L (n, 3).
+
     (b^2 + c^2 - a^2) / (4 A) with Heron's area; a flat triangle has angle pi opposite its longest side
     (cot -1e300) and 0 at the others (+1e300), as in the reference loop. In place where it can: this
-    runs on every triangle of the cover once."""
+    runs on every triangle of the cover once.
+    """
     a, b, c = L[:, 0], L[:, 1], L[:, 2]
     s = a + b
     s += c
@@ -222,13 +243,16 @@ def _side_cots(L):
 
 
 def _priority(h):
-    """A fixed pseudo-random order of halfedges (Knuth's multiplicative hash, a bijection below 2^32), so
-    the independent set of a round is not one edge per chain of increasing ids."""
+    """Give halfedges a fixed pseudo-random order (Knuth's multiplicative hash, a bijection below 2^32).
+
+    Then the independent set of a round is not one edge per chain of increasing ids.
+    """
     return (h * 2654435761) & 0xFFFFFFFF
 
 
-def intrinsic_delaunay(tris, twin, length, max_flips=None, max_slow_rounds=32):
-    """Flip edges of an edge-length mesh until all are Delaunay; returns (tris, length, n_flips, twin).
+def intrinsic_delaunay(tris: ArrayLike, twin: ArrayLike, length: ArrayLike, max_flips: int | None = None,
+                       max_slow_rounds: int = 32) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """Flip edges of an edge-length mesh until all are Delaunay (§3.2, §4.2).
 
     ``length[h]`` is the length of halfedge h's edge (equal for twins). An edge is flipped when the two
     angles opposite it sum to more than pi, i.e. cot(alpha) + cot(beta) < 0; such a flip always yields
@@ -242,6 +266,27 @@ def intrinsic_delaunay(tris, twin, length, max_flips=None, max_slow_rounds=32):
     ``max_slow_rounds`` rounds have flipped fewer than 4 edges each, the remaining candidates go to that
     loop (a slow round costs as much as a few dozen flips there). Halfedge 3t + c runs corner c -> c+1; an
     edge with both sides in one triangle is never flipped; a flip that is numerically impossible is skipped.
+
+    Parameters
+    ----------
+    tris : array_like of int, shape (t, 3)
+        Triangles, e.g. from :func:`tufted_cover`.
+    twin : array_like of int, shape (3t,)
+        Twin of every halfedge.
+    length : array_like, shape (3t,)
+        Length of every halfedge's edge (equal for twins), satisfying the triangle inequalities.
+    max_flips : int, optional
+        Upper bound on the number of flips (default 20 per halfedge).
+    max_slow_rounds : int, optional
+        Rounds of fewer than 4 flips before the one-edge loop takes over.
+
+    Returns
+    -------
+    tris : ndarray of int, shape (t, 3)
+    length : ndarray, shape (3t,)
+    n_flips : int
+    twin : ndarray of int, shape (3t,)
+        The flipped mesh, in the same layout as the input.
     """
     tri = np.array(tris, np.int64).ravel()  # tri[3t + c]: vertex at corner c of triangle t
     tw = np.array(twin, np.int64)
@@ -310,11 +355,33 @@ def intrinsic_delaunay(tris, twin, length, max_flips=None, max_slow_rounds=32):
     return tri.reshape(-1, 3), ln, flips, tw
 
 
-def robust_laplacian(vertices, faces, mass: str = "voronoi", n_vertices=None, mollify: float = 1e-5, return_info=False):
+def robust_laplacian(vertices: ArrayLike, faces: ArrayLike, mass: str = "voronoi", n_vertices: int | None = None,
+                     mollify: float = 1e-5, return_info: bool = False) -> tuple:
     """Stiffness (sparse, PSD, non-negative edge weights) and lumped mass of the tufted intrinsic Delaunay mesh.
 
-    ``mollify`` is delta relative to the mean edge length (§4.5). Faces with a repeated vertex are dropped
-    (they have no area); zero-area faces with three distinct vertices are kept and mollified.
+    Faces with a repeated vertex are dropped (they have no area); zero-area faces with three distinct
+    vertices are kept and mollified. Both copies of the cover contribute, so stiffness and mass are
+    halved; the mass sums to the (mollified) area of the mesh.
+
+    Parameters
+    ----------
+    vertices : array_like, shape (n, 3)
+    faces : array_like of int, shape (m, 3)
+    mass : {"voronoi", "barycentric"}, optional
+        Lumped mass of the intrinsic triangles.
+    n_vertices : int, optional
+        Size of the operator (default ``len(vertices)``).
+    mollify : float, optional
+        Mollification margin delta relative to the mean edge length (§4.5).
+    return_info : bool, optional
+        Also return a dict with the number of flips, the mollification epsilon and the cover size.
+
+    Returns
+    -------
+    L : scipy.sparse.csc_matrix, shape (n_vertices, n_vertices)
+    mass : ndarray, shape (n_vertices,)
+    info : dict
+        Only with ``return_info=True``: keys "flips", "mollify_epsilon", "cover_triangles".
     """
     import scipy.sparse as sp
 
