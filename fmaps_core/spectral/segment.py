@@ -10,15 +10,17 @@ the saddle (ToMATo, Chazal et al. 2011, as used by Skraba et al. 2010).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+from numpy.typing import ArrayLike
 
 from .basis import Basis, compute_basis
 from .descriptors import wks
 from ..errors import OptionError
-from ..geometry.mesh import as_mesh
+from ..geometry.mesh import Mesh, as_mesh
 from ..geometry.neighbors import nearest_neighbors
 
 __all__ = ["Segmentation", "segment", "persistence_clusters"]
@@ -28,11 +30,24 @@ __all__ = ["Segmentation", "segment", "persistence_clusters"]
 class Segmentation:
     """Result of :func:`segment`: one label per input vertex, in input order, and what made them.
 
-    ``labels`` (n,) in 0..n_segments-1, segments ordered by the height of their peak (highest first);
-    ``seeds`` (n_segments,) the peak vertex of each segment; ``persistence`` (n_segments,) height of
-    each peak above the saddle where it first met a higher segment, as a fraction of the function's
-    range (inf for the highest peak of each connected part); ``function`` (n,) the WKS values
-    segmented; ``threshold`` the persistence below which peaks were merged (same units).
+    Attributes
+    ----------
+    labels : ndarray of int, shape (n_vertices,)
+        Segment of each vertex, in 0..n_segments-1; segments are ordered by the height of their peak
+        (highest first).
+    seeds : ndarray of int, shape (n_segments,)
+        Peak vertex of each segment.
+    persistence : ndarray, shape (n_segments,)
+        Height of each peak above the saddle where it first met a higher segment, as a fraction of the
+        function's range (inf for the highest peak of each connected part).
+    function : ndarray, shape (n_vertices,)
+        The WKS values segmented.
+    threshold : float
+        Persistence below which peaks were merged (same units).
+    energy : int
+        The WKS energy used (1-based).
+    info : dict
+        "mesh" (name), "k" (basis size) and "area_fractions" (share of the area per segment).
     """
 
     labels: np.ndarray
@@ -45,10 +60,17 @@ class Segmentation:
 
     @property
     def n_segments(self) -> int:
+        """Number of segments."""
         return len(self.seeds)
 
     def masks(self) -> list:
-        """One boolean vertex mask per segment (for ``region_functions`` or ``match(regions=...)``)."""
+        """Return one boolean vertex mask per segment (for ``region_functions`` or ``match(regions=...)``).
+
+        Returns
+        -------
+        list of ndarray of bool, shape (n_vertices,)
+            In segment order.
+        """
         return [self.labels == s for s in range(self.n_segments)]
 
 
@@ -61,14 +83,31 @@ def _vertex_graph(n_vertices, faces):
     return (A + A.T).tocsr()
 
 
-def persistence_clusters(function, graph, threshold: float, active=None):
-    """0-dimensional persistence clustering of a vertex function on a graph (ToMATo).
+def persistence_clusters(function: ArrayLike, graph: sp.csr_matrix, threshold: float,
+                         active: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Cluster a vertex function on a graph by 0-dimensional persistence (ToMATo, Chazal et al. 2011).
 
-    Returns (root, first_meeting): ``root[v]`` is the peak vertex of v's cluster (-1 for vertices
-    outside ``active``), ``first_meeting[p]`` the function value at the saddle where peak p first met
-    a higher peak (-inf if never: the highest peak of its connected part). Peaks less than
-    ``threshold`` above such a saddle are merged into the higher cluster. Ties are broken by vertex
-    index, so the result is deterministic.
+    Peaks less than ``threshold`` above the saddle where they meet a higher peak are merged into the
+    higher cluster. Ties are broken by vertex index, so the result is deterministic.
+
+    Parameters
+    ----------
+    function : array_like, shape (n,)
+        Value per vertex.
+    graph : scipy.sparse.csr_matrix, shape (n, n)
+        Symmetric adjacency (only its sparsity pattern is used).
+    threshold : float
+        Merge threshold, in units of ``function`` (``inf``: the elder rule, every meeting merges).
+    active : array_like of bool, shape (n,), optional
+        Vertices taking part (default: all).
+
+    Returns
+    -------
+    root : ndarray of int, shape (n,)
+        Peak vertex of each vertex's cluster; -1 outside ``active``.
+    first_meeting : ndarray, shape (n,)
+        At each peak p, the function value at the saddle where p first met a higher peak (-inf if never:
+        the highest peak of its connected part, and at vertices that are not peaks).
     """
     f = np.asarray(function, float)
     n = len(f)
@@ -120,32 +159,54 @@ def persistence_clusters(function, graph, threshold: float, active=None):
 
 
 def segment(
-    mesh,
+    mesh: Mesh | str | tuple,
     energy: int = 5,
     *,
     basis: Basis | None = None,
     k: int = 100,
     n_energies: int = 100,
     persistence: float = 0.06,
-    cache_dir=None,
+    cache_dir: str | os.PathLike | None = None,
 ) -> Segmentation:
-    """Segment ``mesh`` (a Mesh, a path or (vertices, faces)) by the persistence of its WKS at one energy.
+    """Segment a mesh by the persistence of its WKS at one energy (§7.1).
 
-    Options (defaults in brackets): energy [5] which WKS energy, 1-based, of ``n_energies`` [100]
-    energies of :func:`fmaps_core.wks` (log-spaced from the low to the high end of the spectrum, as in
-    Aubry et al.'s code the paper used; so the paper's e = 5 is our fifth, a low-frequency band: with
-    k = 100 on a FAUST human it is centred at 2.6 lambda_1 and puts 98% of its weight on the first five
-    non-constant eigenfunctions. The energies spread over log lambda_1..log lambda_k, so the band
-    moves a little with k; keep k = 100 as in the paper for comparable segments); basis
-    [None] a precomputed Laplace-Beltrami basis of the mesh (else k [100] eigenpairs are computed, with
-    cache_dir [None]). A basis alone cannot be segmented: the mesh's edges are the graph.
-    persistence [0.06] merge threshold as a fraction of the function's range: peaks that stand less
-    than that above the saddle joining them to a higher peak are merged into it. On the 20 FAUST
-    shapes tried (both meshings) the diagram has a wide gap: the peaks at hands, feet and head stand
-    0.12-0.99 above their saddles, every other peak below 0.035, so 0.06 gives those 5 segments; the
-    TOSCA cats, the lion and the camel get 6 (legs, tail, head); generated bodies one per protrusion.
-    The WKS of the unit-area basis is used, so the result does not change with rigid motion or scale. A function flat to 1% (a sphere) gives one segment per connected part.
-    Loose vertices take the label of their nearest surface vertex.
+    The WKS energies are log-spaced from the low to the high end of the spectrum, as in Aubry et al.'s
+    code the paper used, so the paper's e = 5 is our fifth: a low-frequency band, carried mostly by the
+    first few non-constant eigenfunctions. The energies spread over log lambda_1..log lambda_k, so the
+    band moves a little with k; keep k = 100 as in the paper for comparable segments. The WKS of the
+    unit-area basis is used, so the result does not change with rigid motion or scale. On human and
+    animal bodies the persistence diagram has a wide gap between the peaks at the tips of limbs, head
+    and tail and every other peak; the default threshold falls in it, giving one segment per
+    protrusion. A function flat to 1% (a sphere) gives one segment per connected part. Loose vertices
+    take the label of their nearest surface vertex.
+
+    Parameters
+    ----------
+    mesh : Mesh, path or (vertices, faces)
+        The shape; its edges are the graph, so a basis alone cannot be segmented.
+    energy : int, optional
+        Which WKS energy, 1-based, of ``n_energies`` energies of :func:`fmaps_core.wks`.
+    basis : Basis, optional
+        A precomputed Laplace-Beltrami basis of the mesh (else ``k`` eigenpairs are computed).
+    k : int, optional
+        Number of eigenpairs computed when ``basis`` is not given.
+    n_energies : int, optional
+        Number of WKS energies.
+    persistence : float, optional
+        Merge threshold as a fraction of the function's range, in [0, 1]: peaks that stand less than
+        that above the saddle joining them to a higher peak are merged into it.
+    cache_dir : str or path, optional
+        Cache directory of :func:`~fmaps_core.compute_basis`.
+
+    Returns
+    -------
+    Segmentation
+        Labels per input vertex, seeds, persistence of each segment and the function segmented.
+
+    Raises
+    ------
+    OptionError
+        If ``mesh`` is a Basis, an option is out of range or the basis does not fit the mesh.
     """
     if isinstance(mesh, Basis):
         raise OptionError("segment needs the mesh (its edges are the graph); pass segment(mesh, basis=basis).")
