@@ -1,4 +1,8 @@
-"""Errors raised by fmaps_core: one clear message saying what is wrong, where, and what to do."""
+"""Errors raised by fmaps_core: one clear message saying what is wrong, where, and what to do.
+
+Every error derives from :class:`FmapsError`; those about bad input (mesh, map, option) are also
+``ValueError``, so callers that catch ``ValueError`` keep working.
+"""
 
 
 class FmapsError(Exception):

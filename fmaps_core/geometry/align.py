@@ -13,8 +13,10 @@ spectral starts.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .neighbors import nearest_neighbors
 
@@ -28,8 +30,19 @@ def _frame(x, w):
     return vecs[:, ::-1]
 
 
-def unit_rms(points, weights) -> np.ndarray:
-    """Points centred at their weighted mean and scaled to unit weighted RMS distance from it."""
+def unit_rms(points: np.ndarray, weights: ArrayLike) -> np.ndarray:
+    """Centre points at their weighted mean and scale them to unit weighted RMS distance from it.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, d)
+    weights : array_like, shape (n,)
+        Non-negative weights, e.g. vertex masses.
+
+    Returns
+    -------
+    ndarray, shape (n, d)
+    """
     w = np.asarray(weights, float)
     x = points - (points * w[:, None]).sum(axis=0) / max(w.sum(), 1e-300)
     return x / max(np.sqrt((w * np.sum(x**2, axis=1)).sum() / max(w.sum(), 1e-300)), 1e-300)
@@ -43,16 +56,39 @@ def _kabsch(p, q, w, handedness):
     return Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
 
 
-def rigid_alignments(source_points, target_points, source_weights=None, target_weights=None, *, handedness: int = 1,
-                     n_keep: int = 2, n_icp: int = 8, n_points: int = 300) -> list:
-    """The best rigid alignments of two point sets, best first, as (residual, rotation R) pairs.
+def rigid_alignments(source_points: ArrayLike, target_points: ArrayLike, source_weights: ArrayLike | None = None,
+                     target_weights: ArrayLike | None = None, *, handedness: int = 1, n_keep: int = 2,
+                     n_icp: int = 8, n_points: int = 300) -> list[tuple[float, np.ndarray]]:
+    """Find the best rigid alignments of two point sets, best first.
 
     Points are centred at their weighted means and scaled to unit RMS radius first, so only the
-    rotation is searched; R takes centred, scaled source points onto the target's. Starts: every
-    rotation (``handedness`` +1), reflection (-1) or either (0) that takes the source's principal axes
-    onto the target's, up to sign and order; each is refined by ``n_icp`` rigid ICP steps (nearest
-    neighbours, then Kabsch) on at most ``n_points`` evenly spread points per set, and the ``n_keep``
-    with the lowest mean squared nearest-neighbour distance whose point maps differ are returned.
+    rotation is searched. Starts: every rotation, reflection or either that takes the source's
+    principal axes onto the target's, up to sign and order; the best are refined by ``n_icp`` rigid
+    ICP steps (nearest neighbours, then Kabsch) on at most ``n_points`` evenly spread points per set,
+    and the ``n_keep`` with the lowest mean squared nearest-neighbour distance whose point maps differ
+    (on more than 10% of the points) are returned.
+
+    Parameters
+    ----------
+    source_points : array_like, shape (n_source, 3)
+    target_points : array_like, shape (n_target, 3)
+    source_weights : array_like, shape (n_source,), optional
+    target_weights : array_like, shape (n_target,), optional
+        Point weights, e.g. vertex masses (default: equal).
+    handedness : {1, -1, 0}, optional
+        Search proper rotations (+1), reflections (-1) or either (0).
+    n_keep : int, optional
+        Number of distinct alignments returned (at most).
+    n_icp : int, optional
+        Rigid ICP steps per start.
+    n_points : int, optional
+        Points per set used in the search.
+
+    Returns
+    -------
+    list of (float, ndarray of shape (3, 3))
+        (residual, R) pairs, lowest residual first; R takes centred, scaled source points onto the
+        target's: ``x_target ~ R @ x_source``.
     """
     xs = np.asarray(source_points, float)
     xt = np.asarray(target_points, float)
@@ -96,8 +132,22 @@ def rigid_alignments(source_points, target_points, source_weights=None, target_w
     return [(r[0], r[1]) for r in kept]
 
 
-def similarity_transform(X, Y):
-    """Scale s, rotation R, translation t minimising ||s R x + t - y|| (Umeyama 1991), and the map x -> y."""
+def similarity_transform(X: np.ndarray, Y: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """Fit the similarity x -> s R x + t that takes the points X closest to Y (Umeyama 1991).
+
+    Least squares over scale s, proper rotation R and translation t; with fewer than 3 points or no
+    spread, only the translation of the means.
+
+    Parameters
+    ----------
+    X, Y : ndarray, shape (p, 3)
+        Corresponding points.
+
+    Returns
+    -------
+    callable
+        Applies the fitted transform to points of shape (q, 3).
+    """
     mx, my = X.mean(0), Y.mean(0)
     Xc, Yc = X - mx, Y - my
     var = (Xc**2).sum() / len(X)

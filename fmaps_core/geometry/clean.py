@@ -16,8 +16,23 @@ __all__ = ["operator_surface", "choose_weights"]
 
 
 def choose_weights(mesh: Mesh, weights: str) -> str:
-    """Resolve ``weights="auto"``: the robust Laplacian when the welded mesh has non-manifold edges or
-    zero-area faces (where cotangent weights go negative or infinite), the cotangent one otherwise."""
+    """Resolve ``weights="auto"`` to the Laplacian the mesh needs.
+
+    The robust Laplacian when the welded mesh has non-manifold edges or zero-area faces with three
+    distinct vertices (where cotangent weights go negative or infinite), the cotangent one otherwise.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The welded mesh.
+    weights : str
+        "auto", or any other value, returned unchanged.
+
+    Returns
+    -------
+    str
+        "robust" or "cotangent" for "auto", else ``weights``.
+    """
     if weights != "auto":
         return weights
     f = mesh.faces
@@ -28,11 +43,32 @@ def choose_weights(mesh: Mesh, weights: str) -> str:
     return "robust" if (counts > 2).any() else "cotangent"
 
 
-def operator_surface(mesh: Mesh, weights: str):
-    """(welded mesh, faces to build the operator from, resolved weights) for :func:`compute_basis`.
+def operator_surface(mesh: Mesh, weights: str) -> tuple[Mesh, np.ndarray, str]:
+    """Prepare the surface the Laplacian is built on, for :func:`~fmaps_core.compute_basis`.
 
-    Faces of the returned ``welded`` mesh index representatives only; the robust Laplacian keeps zero-area
-    faces (it mollifies them, Sharp & Crane 2020 §4.5) and drops only faces with a repeated vertex.
+    The robust Laplacian keeps zero-area faces (it mollifies them, Sharp & Crane 2020 §4.5) and drops
+    only faces with a repeated vertex; the others drop every degenerate face.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The user's mesh (not modified).
+    weights : {"auto", "cotangent", "uniform", "robust"}
+        Laplacian weights, "auto" resolved by :func:`choose_weights`.
+
+    Returns
+    -------
+    welded : Mesh
+        The mesh with faces indexing weld representatives only (``mesh`` itself when nothing welds).
+    faces : ndarray of int, shape (m', 3)
+        Faces to build the operator from.
+    weights : str
+        The resolved weights.
+
+    Raises
+    ------
+    OptionError
+        For an unknown ``weights``.
     """
     if weights not in ("auto", "cotangent", "uniform", "robust"):
         raise OptionError(f"weights must be 'auto', 'cotangent', 'uniform' or 'robust', got {weights!r}.")

@@ -15,7 +15,19 @@ __all__ = ["Part", "split_parts", "several_parts"]
 
 @dataclass
 class Part:
-    """One connected part: its vertices (input indices, ascending), faces in those indices, area, centroid."""
+    """One connected part of a mesh, from :func:`split_parts`.
+
+    Attributes
+    ----------
+    vertices : ndarray of int, shape (n_part,)
+        Input vertex indices, ascending.
+    faces : ndarray of int, shape (m_part, 3)
+        Faces of the part, in input vertex indices.
+    area : float
+        Surface area of the part.
+    centroid : ndarray, shape (3,)
+        Area-weighted centroid of its faces.
+    """
 
     vertices: np.ndarray
     faces: np.ndarray
@@ -23,16 +35,43 @@ class Part:
     centroid: np.ndarray
 
     def submesh(self, mesh: Mesh, label: str) -> Mesh:
+        """Return the part as a Mesh of its own, vertices renumbered in ascending input order.
+
+        Parameters
+        ----------
+        mesh : Mesh
+            The mesh the part was split from.
+        label : str
+            Appended to the mesh's name, as ``"name:label"``.
+
+        Returns
+        -------
+        Mesh
+        """
         local = np.full(mesh.n_vertices, -1, dtype=np.int64)
         local[self.vertices] = np.arange(len(self.vertices))
         return Mesh(mesh.vertices[self.vertices], local[self.faces], name=f"{mesh.name}:{label}")
 
 
-def split_parts(mesh: Mesh) -> list:
-    """Connected surface parts after welding coincident vertices, largest area first.
+def split_parts(mesh: Mesh) -> list[Part]:
+    """Split a mesh into its connected surface parts after welding coincident vertices.
 
     Faces without area join no part on their own; vertices in no face go with the part of their nearest
     surface vertex, so the parts cover every vertex exactly once.
+
+    Parameters
+    ----------
+    mesh : Mesh
+
+    Returns
+    -------
+    list of Part
+        Largest area first.
+
+    Raises
+    ------
+    MeshError
+        If no face has positive area.
     """
     rep = mesh.weld_map()
     f = rep[mesh.faces]
@@ -69,8 +108,19 @@ def split_parts(mesh: Mesh) -> list:
     return parts
 
 
-def several_parts(src: Mesh, tgt: Mesh):
-    """(source parts, target parts) when either mesh has more than one part, else None."""
+def several_parts(src: Mesh, tgt: Mesh) -> tuple[list[Part], list[Part]] | None:
+    """Split two meshes into parts, when there is more than one to handle.
+
+    Parameters
+    ----------
+    src, tgt : Mesh
+        Source and target meshes.
+
+    Returns
+    -------
+    (list of Part, list of Part) or None
+        The parts of both (see :func:`split_parts`) when either mesh has more than one, else None.
+    """
     ps, pt = split_parts(src), split_parts(tgt)
     return (ps, pt) if len(ps) > 1 or len(pt) > 1 else None
 

@@ -13,8 +13,21 @@ def _corners(vertices, faces):
     return v0, v1, v2
 
 
-def face_normals(vertices, faces):
-    """Unit face normals (m, 3) and face areas (m,); zero-area faces get a zero normal."""
+def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Compute unit face normals and face areas.
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (n, 3)
+    faces : ndarray of int, shape (m, 3)
+        Normals follow the winding (right-hand rule).
+
+    Returns
+    -------
+    normals : ndarray, shape (m, 3)
+        Zero for zero-area faces.
+    areas : ndarray, shape (m,)
+    """
     v0, v1, v2 = _corners(vertices, faces)
     cr = np.cross(v1 - v0, v2 - v0)
     dbl = np.linalg.norm(cr, axis=1)
@@ -23,11 +36,21 @@ def face_normals(vertices, faces):
     return n, 0.5 * dbl
 
 
-def gradient_matrix(vertices, faces):
-    """Sparse (3m, n) matrix G with G @ f = per-face gradient of the piecewise-linear f, stacked x|y|z.
+def gradient_matrix(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
+    """Build the per-face gradient operator of piecewise-linear vertex functions.
 
     On face t with unit normal N and area A, grad f = sum_i f_i (N x e_i) / (2A), e_i the edge
-    opposite corner i taken counter-clockwise.
+    opposite corner i taken counter-clockwise. Zero-area faces get a zero gradient.
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (n, 3)
+    faces : ndarray of int, shape (m, 3)
+
+    Returns
+    -------
+    G : scipy.sparse.csr_matrix, shape (3m, n)
+        ``(G @ f).reshape(3, m)`` holds the x, y and z components of the gradient on each face.
     """
     n_v = len(vertices)
     m = len(faces)
@@ -48,8 +71,18 @@ def gradient_matrix(vertices, faces):
     )
 
 
-def face_average_matrix(n_vertices, faces):
-    """Sparse (m, n) matrix averaging the three corner values of each face."""
+def face_average_matrix(n_vertices: int, faces: np.ndarray) -> sp.csr_matrix:
+    """Build the matrix that averages the three corner values of each face.
+
+    Parameters
+    ----------
+    n_vertices : int
+    faces : ndarray of int, shape (m, 3)
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (m, n_vertices)
+    """
     m = len(faces)
     rows = np.repeat(np.arange(m), 3)
     return sp.csr_matrix((np.full(3 * m, 1.0 / 3.0), (rows, faces.ravel())), shape=(m, n_vertices))

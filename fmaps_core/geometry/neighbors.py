@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import MapError
 
@@ -11,12 +12,31 @@ __all__ = ["nearest_neighbors"]
 _BLOCK_ELEMENTS = 1 << 23  # distances held at once in the brute-force search (64 MiB of float64)
 
 
-def nearest_neighbors(queries, points, method: str = "auto", n_threads: int = 1) -> np.ndarray:
-    """Index of the nearest row of ``points`` for every row of ``queries`` (Euclidean).
+def nearest_neighbors(queries: ArrayLike, points: ArrayLike, method: str = "auto", n_threads: int = 1) -> np.ndarray:
+    """Find the nearest row of ``points`` for every row of ``queries`` (Euclidean).
 
-    "brute" works in blocks with one matrix product each (BLAS), "kdtree" uses scipy's cKDTree;
-    "auto" takes the tree in low dimension, where it wins, and blocks otherwise. ``n_threads`` > 1
-    spreads the blocks over threads (the products release the GIL); the result is the same.
+    The brute-force search works in float32 blocks with one matrix product each (BLAS), so memory stays
+    bounded whatever the sizes.
+
+    Parameters
+    ----------
+    queries : array_like, shape (q, d)
+    points : array_like, shape (p, d)
+    method : {"auto", "brute", "kdtree"}, optional
+        "brute": blocks of matrix products; "kdtree": scipy's cKDTree; "auto": the tree in low
+        dimension (d <= 8), where it wins, blocks otherwise.
+    n_threads : int, optional
+        Threads for "brute" (the products release the GIL); the result is the same with any number.
+
+    Returns
+    -------
+    ndarray of int, shape (q,)
+        Row of ``points`` nearest to each query.
+
+    Raises
+    ------
+    MapError
+        If the dimensions differ or ``method`` is unknown.
     """
     X = np.asarray(queries)
     Y = np.asarray(points)
@@ -25,7 +45,7 @@ def nearest_neighbors(queries, points, method: str = "auto", n_threads: int = 1)
     if method == "auto":
         method = "kdtree" if X.shape[1] <= 8 else "brute"
     if method == "kdtree":
-        from scipy.spatial import cKDTree  # imported here: it adds 50 ms to every start-up
+        from scipy.spatial import cKDTree  # imported here: slow to import, and only this branch needs it
 
         return cKDTree(Y).query(X, workers=-1)[1].astype(np.int64)
     if method != "brute":

@@ -12,6 +12,7 @@ it is unchanged by a rigid motion of either shape.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import OptionError
 from .grid import radius_pairs
@@ -23,13 +24,25 @@ class PatchRigidity:
     """Patches of target points (every point within ``radius`` of a centre), set up once per target.
 
     Calling it with the source points that a map sends the target points to returns, per patch, the
-    mean squared distance left after the best rotation and translation, divided by radius^2 (NaN for
-    patches of fewer than 4 points). ``centers`` indexes the points used as centres (default all).
-    ``handedness`` of the call: +1 proper rotations only, -1 reflections only (for maps meant to
-    mirror), 0 either.
+    mean squared distance left after the best rotation and translation, divided by radius^2. The
+    target side of every patch is fixed, so scoring many maps costs one batched SVD each.
+
+    Parameters
+    ----------
+    target_points : array_like, shape (m, 3)
+        Target points, in the same length unit as the matched points of the calls.
+    radius : float
+        Patch radius, positive.
+    centers : array_like of int, shape (c,), optional
+        Points used as patch centres (default: all).
+
+    Raises
+    ------
+    OptionError
+        If the points are not (m, 3) or the radius is not positive.
     """
 
-    def __init__(self, target_points, radius: float, centers=None):
+    def __init__(self, target_points: ArrayLike, radius: float, centers: ArrayLike | None = None) -> None:
         p = np.asarray(target_points, float)
         if p.ndim != 2 or p.shape[1] != 3:
             raise OptionError(f"patch rigidity needs (m, 3) points, got shape {p.shape}.")
@@ -54,7 +67,22 @@ class PatchRigidity:
         out = np.add.reduceat(values, np.minimum(self.starts, len(values) - 1), axis=0)
         return np.where(self.n[:, None] > 0, out, 0.0)
 
-    def __call__(self, matched_points, handedness: int = 1) -> np.ndarray:
+    def __call__(self, matched_points: ArrayLike, handedness: int = 1) -> np.ndarray:
+        """Score a map: the residual of the best rigid motion per patch.
+
+        Parameters
+        ----------
+        matched_points : array_like, shape (m, 3)
+            Source point that the map sends each target point to.
+        handedness : {1, -1, 0}, optional
+            +1 proper rotations only, -1 reflections only (for maps meant to mirror), 0 either.
+
+        Returns
+        -------
+        ndarray, shape (c,)
+            Mean squared residual / radius^2 per patch, 0 for rigid; NaN for patches of fewer than 4
+            points.
+        """
         q_all = np.asarray(matched_points, float)
         if q_all.shape != (self.n_points, 3):
             raise OptionError(f"patch rigidity: expected ({self.n_points}, 3) matched points, got {q_all.shape}.")
@@ -73,12 +101,29 @@ class PatchRigidity:
         return np.where(self.n >= 4, out, np.nan)
 
 
-def patch_rigidity(target_points, matched_points, radius: float, centers=None, handedness: int = 1) -> np.ndarray:
+def patch_rigidity(target_points: ArrayLike, matched_points: ArrayLike, radius: float,
+                   centers: ArrayLike | None = None, handedness: int = 1) -> np.ndarray:
     """Per patch of target points, the residual of the best rigid motion onto the matched points / radius^2.
 
-    ``target_points`` (m, 3) are points of the target, ``matched_points`` (m, 3) the source points the
-    map sends them to, both in one length unit (e.g. divided by sqrt(area)); 0 means rigid. See
-    :class:`PatchRigidity`, which sets the patches up once for many maps.
+    See :class:`PatchRigidity`, which sets the patches up once for many maps.
+
+    Parameters
+    ----------
+    target_points : array_like, shape (m, 3)
+        Points of the target.
+    matched_points : array_like, shape (m, 3)
+        Source points the map sends them to, in the same length unit (e.g. divided by sqrt(area)).
+    radius : float
+        Patch radius.
+    centers : array_like of int, shape (c,), optional
+        Points used as patch centres (default: all).
+    handedness : {1, -1, 0}, optional
+        +1 proper rotations only, -1 reflections only, 0 either.
+
+    Returns
+    -------
+    ndarray, shape (c,)
+        0 means rigid; NaN for patches of fewer than 4 points.
     """
     p = np.asarray(target_points, float)
     if np.shape(matched_points) != p.shape:
