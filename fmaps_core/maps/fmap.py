@@ -104,7 +104,7 @@ class FunctionalMap:
 
     # ------------------------------------------------------------------------------------- construction
     @classmethod
-    def identity(cls, basis: Basis, k: int | None = None) -> "FunctionalMap":
+    def identity(cls, basis: Basis, k: int | None = None) -> FunctionalMap:
         """Build the identity map of a shape onto itself in its first ``k`` functions.
 
         Parameters
@@ -126,7 +126,7 @@ class FunctionalMap:
 
     @classmethod
     def from_point_map(cls, target_to_source: ArrayLike, source_basis: Basis, target_basis: Basis,
-                       k_source: int | None = None, k_target: int | None = None) -> "FunctionalMap":
+                       k_source: int | None = None, k_target: int | None = None) -> FunctionalMap:
         """Build the functional map of a point map, by projection (:func:`fmap_from_pointwise`).
 
         Parameters
@@ -189,7 +189,7 @@ class FunctionalMap:
         if not same_basis(self.target_basis, other.target_basis, self.k_target):
             raise MapError(f"{what}: the two maps end in different target bases.")
 
-    def truncate(self, k_target: int, k_source: int) -> "FunctionalMap":
+    def truncate(self, k_target: int, k_source: int) -> FunctionalMap:
         """Restrict the map to fewer functions: the leading k_target x k_source block of ``C``.
 
         Parameters
@@ -248,7 +248,7 @@ class FunctionalMap:
             return self * (1.0 / float(alpha))
         raise MapError(f"a functional map is divided by a non-zero real number only, got {alpha!r}.")
 
-    def interpolate(self, other: FunctionalMap, alpha: float) -> "FunctionalMap":
+    def interpolate(self, other: FunctionalMap, alpha: float) -> FunctionalMap:
         """Interpolate linearly: ``alpha * self + (1 - alpha) * other`` (§5.6).
 
         Parameters
@@ -295,7 +295,7 @@ class FunctionalMap:
         """
         return _orthonormality_error(self.C)
 
-    def inverse(self, method: str = "auto", tol: float = 1e-6) -> "FunctionalMap":
+    def inverse(self, method: str = "auto", tol: float = 1e-6) -> FunctionalMap:
         """Invert: the map back from target to source (§5.6).
 
         Parameters
