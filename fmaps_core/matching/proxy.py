@@ -20,6 +20,7 @@ from ..spectral.basis import Basis
 from ..errors import MeshError, OptionError
 from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
+from ..geometry.triangles import closest_on_triangles
 
 __all__ = ["DEFAULT_ABOVE", "DEFAULT_VERTICES", "LEGACY_VERTICES", "Proxy", "check_proxy", "cluster_proxy", "lift_basis",
            "lift_point_map", "proxies", "same_connectivity", "shared_proxy"]
@@ -154,7 +155,7 @@ def proxies(src: Mesh, tgt: Mesh, size: int, above: int, shared: bool = True):
 
 
 def _locate(points, cluster, pv, pf):
-    """Barycentric location of each point on the proxy face nearest to it among those around its cluster."""
+    """Barycentric location of each point at its closest point on the proxy faces around its cluster."""
     n, n_p = len(points), len(pv)
     inc = sp.csr_matrix((np.ones(3 * len(pf)), (pf.ravel(), np.repeat(np.arange(len(pf)), 3))), shape=(n_p, len(pf)))
     inc.sort_indices()
@@ -170,31 +171,14 @@ def _locate(points, cluster, pv, pf):
         cand = pad[cluster[s : s + _BLOCK]]  # (b, width)
         valid = cand >= 0
         tri = pv[pf[np.where(valid, cand, 0)]]  # (b, width, 3, 3)
-        w = _barycentric(p[:, None, :], tri)
-        closest = np.einsum("bwc,bwcd->bwd", w, tri)
-        d = np.where(valid, np.linalg.norm(closest - p[:, None, :], axis=2), np.inf)
+        w, d2 = closest_on_triangles(p[:, None, :], tri[:, :, 0], tri[:, :, 1], tri[:, :, 2])
+        d = np.where(valid, d2, np.inf)
         best = np.argmin(d, axis=1)
         has = valid.any(axis=1)
         rows = np.flatnonzero(has)
         corners[s + rows] = pf[cand[rows, best[rows]]]
         weights[s + rows] = w[rows, best[rows]]
     return corners, weights
-
-
-def _barycentric(p, tri):
-    """Barycentric weights of the projection of p onto each triangle, clamped into it (approximate nearest point)."""
-    a, b, c = tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]
-    v0, v1, v2 = b - a, c - a, p - a
-    d00, d01, d11 = (v0 * v0).sum(-1), (v0 * v1).sum(-1), (v1 * v1).sum(-1)
-    d20, d21 = (v2 * v0).sum(-1), (v2 * v1).sum(-1)
-    den = d00 * d11 - d01 * d01
-    safe = np.where(np.abs(den) > 1e-300, den, 1.0)
-    v = (d11 * d20 - d01 * d21) / safe
-    w = (d00 * d21 - d01 * d20) / safe
-    bary = np.stack([1.0 - v - w, v, w], axis=-1)
-    bary = np.where((np.abs(den) > 1e-300)[..., None], bary, 1.0 / 3.0)
-    bary = np.clip(bary, 0.0, None)
-    return bary / np.maximum(bary.sum(-1, keepdims=True), 1e-300)
 
 
 def lift_basis(basis: Basis, proxy: Proxy | None, mesh: Mesh) -> Basis:
