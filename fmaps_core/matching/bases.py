@@ -19,7 +19,7 @@ def match_bases(source, target, k: int = 100, *, laplacian_weights: str = "auto"
     (zero off them), for meshes above ``proxy_above`` vertices those of their proxies, interpolated to
     every vertex. Deterministic, so a loaded Match's C can be used again:
     ``fmaps_core.transfer_function(m.C, *match_bases(source, target, max(m.C.shape)), f)``, with the options
-    the match had (:meth:`Match.rebuild_bases` reads the proxy's from ``m.info``).
+    the match had (:meth:`Match.rebuild_bases` uses ``m.basis_options()``).
     ``source_basis`` / ``target_basis``: precomputed bases of the meshes, used (as by match) only when
     neither the parts nor the proxy path applies.
     """

@@ -1,33 +1,18 @@
-"""The result of a match: the functional map C, the point map and what produced them, saved as npz."""
+"""The result of a match: the functional map C, the point map and what produced them (stored by :mod:`.stored`)."""
 
 from __future__ import annotations
-
-import json
-import os
-import zipfile
 
 import numpy as np
 
 from ..errors import MapError
 from ..maps.fmap import FunctionalMap
+from . import stored
 from .bases import match_bases
 from .proxy import DEFAULT_ABOVE, DEFAULT_VERTICES, LEGACY_VERTICES
 
-__all__ = ["Match"]
+__all__ = ["FORMAT_VERSION", "Match"]
 
-_FORMAT_VERSION = 1
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    return x
+FORMAT_VERSION = stored.FORMAT_VERSION
 
 
 def _parts_summary(info) -> str:
@@ -44,17 +29,20 @@ class Match:
 
     ``C`` (k_t, k_s) maps spectral coefficients of source functions to target coefficients in
     ``source_basis`` / ``target_basis`` (the Laplace-Beltrami bases of the two meshes scaled to unit
-    area). ``target_to_source[i]`` is the source vertex matched to target vertex i, so a source function
+    area). ``basis_options`` (see :meth:`basis_options`) overrides what ``info`` implies about how to
+    rebuild those bases. ``target_to_source[i]`` is the source vertex matched to target vertex i, so a source function
     ``f`` pulls back to the target as ``f[target_to_source]``.
     """
 
-    def __init__(self, C, target_to_source, source_basis=None, target_basis=None, timings=None, info=None):
+    def __init__(self, C, target_to_source, source_basis=None, target_basis=None, timings=None, info=None,
+                 basis_options=None):
         self.C = np.asarray(C, float)
         self.target_to_source = np.asarray(target_to_source, dtype=np.int64)
         self.source_basis = source_basis
         self.target_basis = target_basis
         self.timings = dict(timings or {})
         self.info = dict(info or {})
+        self._basis_options = None if basis_options is None else dict(basis_options)
 
     @property
     def fmap(self) -> FunctionalMap:
@@ -94,49 +82,47 @@ class Match:
             lines.append(_parts_summary(self.info))
         return "\n".join(lines)
 
+    def basis_options(self) -> dict:
+        """What :func:`match_bases` needs to rebuild the bases C is expressed in: k, proxy_vertices,
+        proxy_above and proxy_shared, as recorded, else as this match's ``info`` implies (a proxy match
+        saved before the proxy size and sharing were recorded used 12000 vertices and a proxy of each mesh)."""
+        if self._basis_options is not None:
+            return dict(self._basis_options)
+        proxy = self.info.get("proxy") or {}
+        return {"k": int(max(self.C.shape)),
+                "proxy_vertices": int(proxy.get("proxy_vertices", LEGACY_VERTICES if proxy else DEFAULT_VERTICES)),
+                "proxy_above": proxy.get("proxy_above", self.info.get("proxy_above", DEFAULT_ABOVE)),
+                "proxy_shared": bool(proxy.get("shared", False))}
+
+    def to_dict(self, *, arrays: bool = True, point_map: bool = True) -> dict:
+        """This match as a plain dict (format version :data:`FORMAT_VERSION`; see :mod:`.stored` for the keys).
+
+        ``arrays``: C and target_to_source as numpy arrays, else as lists (then the whole dict is JSON-able).
+        ``point_map``: include target_to_source (the Blender add-on keeps it in a mesh attribute instead).
+        The bases are not included; ``basis_options`` says how to rebuild them.
+        """
+        return stored.to_dict(self, arrays=arrays, point_map=point_map)
+
+    @classmethod
+    def from_dict(cls, d, *, target_to_source=None, where: str = "stored match") -> "Match":
+        """A Match from :meth:`to_dict`'s dict (or an npz's arrays), validated; ``target_to_source`` if the
+        dict has none. Raises one :class:`MapError` naming ``where`` and what is wrong."""
+        return cls(**stored.from_dict(d, target_to_source=target_to_source, where=where))
+
     def save(self, path) -> None:
-        """Write an npz with C, target_to_source, the eigenvalues and the options (bases not included)."""
-        extra = {}
-        if self.source_basis is not None:
-            extra["source_evals"] = self.source_basis.evals
-        if self.target_basis is not None:
-            extra["target_evals"] = self.target_basis.evals
-        np.savez_compressed(
-            path,
-            C=self.C,
-            target_to_source=self.target_to_source,
-            info=np.array(json.dumps(_jsonable(self.info))),
-            timings=np.array(json.dumps(self.timings)),
-            format_version=_FORMAT_VERSION,
-            **extra,
-        )
+        """Write the npz of :meth:`to_dict` (C, target_to_source, info, timings, basis options; no bases)."""
+        stored.save(self, path)
 
     @classmethod
     def load(cls, path) -> "Match":
-        """A saved Match without its bases; :func:`match_bases` rebuilds the ones C is expressed in."""
-        path = os.fspath(path)
-        if not os.path.exists(path) and os.path.exists(path + ".npz"):
-            path += ".npz"  # numpy adds the extension on save
-        try:
-            with np.load(path) as d:
-                C, T = d["C"], d["target_to_source"]
-                info = json.loads(str(d["info"])) if "info" in d else {}
-                timings = json.loads(str(d["timings"])) if "timings" in d else {}
-        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
-            raise MapError(f"{path}: not a fmaps match file ({exc}).") from None
-        return cls(C, T, timings=timings, info=info)
+        """A saved Match without its bases (:meth:`rebuild_bases` rebuilds them); files of format version 1 too.
+        A file that is not one gives one :class:`MapError` naming it and what is wrong."""
+        return cls(**stored.load(path))
 
     def rebuild_bases(self, source, target, **options):
         """Set and return the bases C is expressed in, e.g. after :meth:`load`: :func:`match_bases` with
-        k = max(C.shape) and the proxy size, threshold and sharing this match recorded (a proxy match saved
-        before they were recorded used 12000 and 50000, and no shared proxy). ``options``: laplacian_weights,
-        cache_dir, n_jobs."""
-        proxy = self.info.get("proxy") or {}
-        size = proxy.get("proxy_vertices", LEGACY_VERTICES if proxy else DEFAULT_VERTICES)
-        above = proxy.get("proxy_above", self.info.get("proxy_above", DEFAULT_ABOVE))
-        self.source_basis, self.target_basis = match_bases(source, target, max(self.C.shape), proxy_vertices=size,
-                                                           proxy_above=above, proxy_shared=proxy.get("shared", False),
-                                                           **options)
+        :meth:`basis_options`. ``options``: laplacian_weights, cache_dir, n_jobs."""
+        self.source_basis, self.target_basis = match_bases(source, target, **self.basis_options(), **options)
         return self.source_basis, self.target_basis
 
     def __repr__(self) -> str:
