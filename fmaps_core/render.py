@@ -13,6 +13,7 @@ import os
 import numpy as np
 
 from .errors import FmapsError
+from .maps.transfer import coordinate_colors
 
 
 def _plt():
@@ -25,13 +26,6 @@ def _plt():
     except ImportError:
         raise FmapsError("rendering needs matplotlib: pip install 'fmaps[demo]'") from None
     return plt, PolyCollection
-
-
-def coordinate_colors(vertices):
-    """XYZ scaled to [0, 1] per axis: the paper's Figure 7 colouring."""
-    v = np.asarray(vertices, float)
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    return (v - lo) / np.where(hi > lo, hi - lo, 1.0)
 
 
 def draw_mesh(ax, vertices, faces, colors, view=(0.0, 0.0)):

@@ -14,7 +14,7 @@ from ..spectral.basis import Basis
 from ..errors import MapError
 from .fmap import FunctionalMap, same_basis
 
-__all__ = ["SegmentTransfer", "as_fmap", "coordinate_colours", "transfer_coordinates", "transfer_function", "transfer_segmentation"]
+__all__ = ["SegmentTransfer", "as_fmap", "coordinate_colors", "transfer_coordinates", "transfer_function", "transfer_segmentation"]
 
 
 def as_fmap(C, source_basis: Basis | None = None, target_basis: Basis | None = None) -> FunctionalMap:
@@ -61,8 +61,17 @@ def transfer_segmentation(C, source_basis: Basis | None, target_basis: Basis | N
     return SegmentTransfer(ids[np.argmax(soft, axis=1)], soft, ids)
 
 
-def coordinate_colours(vertices) -> np.ndarray:
-    """XYZ scaled per axis to [0, 1] over the bounding box (a flat axis gives 0)."""
+def coordinate_colors(vertices) -> np.ndarray:
+    """XYZ as colours, the paper's Figure 7: each axis scaled to [0, 1] over the bounding box.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array
+
+    Returns
+    -------
+    (n, 3) array in [0, 1]; an axis along which the mesh is flat gives 0.
+    """
     v = np.asarray(vertices, dtype=float)
     lo, hi = v.min(axis=0), v.max(axis=0)
     return (v - lo) / np.where(hi > lo, hi - lo, 1.0)
@@ -78,5 +87,5 @@ def transfer_coordinates(C, source_basis: Basis | None, target_basis: Basis | No
     v = np.asarray(source_vertices, dtype=float)
     if v.shape != (fm.source_basis.n_vertices, 3):
         raise MapError(f"source_vertices must have shape ({fm.source_basis.n_vertices}, 3), got {v.shape}.")
-    colours = coordinate_colours(v)
-    return colours, np.clip(fm.transfer(colours), 0.0, 1.0)
+    colors = coordinate_colors(v)
+    return colors, np.clip(fm.transfer(colors), 0.0, 1.0)

@@ -85,3 +85,12 @@ def test_coordinates_as_colours(bent_pair, bent):
     assert np.abs(tgt_col - src_col[bent_pair.truth]).mean() < 0.015  # measured 0.0045
     with pytest.raises(MapError, match="shape"):
         transfer_coordinates(fm, None, None, v[:, :2])
+
+
+def test_coordinate_colors_are_the_one_colouring_render_uses():
+    from fmaps_core import render
+    from fmaps_core.maps.transfer import coordinate_colors
+
+    v = np.array([[0.0, 2.0, 5.0], [1.0, 4.0, 5.0], [0.5, 3.0, 5.0]])
+    np.testing.assert_allclose(coordinate_colors(v), [[0, 0, 0], [1, 1, 0], [0.5, 0.5, 0]])
+    assert render.coordinate_colors is coordinate_colors
