@@ -92,7 +92,7 @@ def _data_transfer(bpy, src, tgt, mapping):
 def accuracy(pairs, k):
     import bpy
 
-    from fmaps_addon import api, mesh_io
+    from fmaps_addon import api, mesh_io, store
 
     rows = []
     for label, (vs, fs), (vt, ft), labels, truth, partner in pairs:
@@ -156,7 +156,7 @@ def overhead(n_source, n_target, k, repeats=3):
     import fmaps_core as fc
     from characters import BONES, make_character
 
-    from fmaps_addon import api, mesh_io, weights
+    from fmaps_addon import api, mesh_io, store
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     vs, fs, _, _, ws = make_character(n_source, "stocky", "rest", 1)
@@ -183,11 +183,10 @@ def overhead(n_source, n_target, k, repeats=3):
     t = time.perf_counter()
     m = fc.match(fc.Mesh(*geo[0]), fc.Mesh(*geo[1]), k=k)
     med["solve (fmaps_core.match)"] = time.perf_counter() - t
+    weights = fc.maps.weights
     bary = weights.barycentric_points(m.C, m.source_basis, m.target_basis, m.target_to_source, fs)
     moved = weights.limit_and_normalize(weights.pull_back_barycentric(w, *bary))
-    timed("map write (C record + INT point map)",
-          lambda: (tgt.__setitem__(api.MAP_KEY, json.dumps({"C": m.C.ravel().tolist()})),
-                   mesh_io.write_int_attribute(tgt.data, api.POINT_MAP_ATTRIBUTE, m.target_to_source)))
+    timed("map write (stored Match record + INT point map)", lambda: store.write_match(tgt, m))
     timed("vertex-group write (6 groups, bulk)",
           lambda: mesh_io.write_vertex_groups(tgt, {b: moved[:, j] for j, b in enumerate(BONES)}))
     timed("colour attribute write", lambda: mesh_io.write_color_attribute(tgt.data, "c", moved[:, :3]))

@@ -8,19 +8,17 @@ import time
 
 import numpy as np
 
-from . import mesh_io, preview, weights
+from . import mesh_io, preview, store
 from ._core import fc
 
+weights = fc.maps.weights  # the weight maths (points on triangles, limits, blending) is the core's
 HINT_PREFIX = "fmaps:"  # vertex groups named alike on both meshes become region or landmark constraints
 LANDMARK_MAX_VERTICES = 3  # a hint group this small on both meshes is a point (landmark), not a region
-MAP_KEY = "fmaps_map"  # custom property on the target: C, its shape and what produced it
-POINT_MAP_ATTRIBUTE = "fmaps_target_to_source"
+MAP_KEY = store.MAP_KEY  # custom property on the target: the Match in fmaps_core's stored format
+POINT_MAP_ATTRIBUTE = store.POINT_MAP_ATTRIBUTE
+AddonError = mesh_io.AddonError
 AddonWarning = mesh_io.AddonWarning
 limit_and_normalize = weights.limit_and_normalize
-
-
-class AddonError(fc.FmapsError):
-    """A selection or object that the add-on cannot work on."""
 
 
 def check_mesh_object(obj):
@@ -46,7 +44,7 @@ def _geometry_key(mesh):
 
 
 _BASES = {}  # (geometry key, k) -> unit-area Basis of a whole mesh, for this session: the eigenproblem is the slow part
-_MATCH_BASES = {}  # (source key, target key, k, proxy size, proxy shared) -> the bases a map's C is expressed in (fmaps_core.match_bases)
+_MATCH_BASES = {}  # (source key, target key, basis options) -> the bases a map's C is expressed in (fmaps_core.match_bases)
 _BASES_KEPT = 8
 
 
@@ -58,19 +56,21 @@ def _keep(cache, key, value):
     return cache[key]
 
 
-def _pair_key(src, tgt, k, proxy_vertices, proxy_shared):
-    return (_geometry_key(src), _geometry_key(tgt), int(k), int(proxy_vertices), bool(proxy_shared))
+def _pair_key(src, tgt, m):
+    return (_geometry_key(src), _geometry_key(tgt), tuple(sorted(m.basis_options().items())))
 
 
-def _match_bases(src, tgt, k, proxy_vertices, proxy_shared):
-    """The bases C lives in: the meshes' own, or their main parts' or proxies' (meshes in several parts or
-    above 50k vertices), rebuilt deterministically when the map was stored in an earlier session; with the
-    proxy size and sharing the map was made with, or C would be read in other bases."""
-    key = _pair_key(src, tgt, k, proxy_vertices, proxy_shared)
-    if key in _MATCH_BASES:
-        return _MATCH_BASES[key]
-    return _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, k, proxy_vertices=int(proxy_vertices),
-                                                   proxy_shared=bool(proxy_shared), **_cached_bases(src, tgt, k)))
+def _bases(m, src, tgt):
+    """The bases ``m``'s C lives in, set on ``m``: the meshes' own, or their main parts' or proxies' (meshes in
+    several parts or above 50k vertices), rebuilt deterministically when the map was stored in an earlier
+    session; with the basis options the map was made with, or C would be read in other bases."""
+    if m.source_basis is None or m.target_basis is None:
+        key = _pair_key(src, tgt, m)
+        if key not in _MATCH_BASES:
+            options = m.basis_options()
+            _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, **options, **_cached_bases(src, tgt, options["k"])))
+        m.source_basis, m.target_basis = _MATCH_BASES[key]
+    return m.source_basis, m.target_basis
 
 
 def _cached_bases(src, tgt, k):
@@ -78,9 +78,9 @@ def _cached_bases(src, tgt, k):
     return {nm: _BASES.get((_geometry_key(m), int(k))) for nm, m in (("source_basis", src), ("target_basis", tgt))}
 
 
-def _remember(src, tgt, result, k, proxy_vertices):
+def _remember(src, tgt, result, k):
     """Keep the bases of a fresh match: per pair, and per mesh where they are the whole mesh's own."""
-    _keep(_MATCH_BASES, _pair_key(src, tgt, k, proxy_vertices, True), (result.source_basis, result.target_basis))
+    _keep(_MATCH_BASES, _pair_key(src, tgt, result), (result.source_basis, result.target_basis))
     if "parts" not in result.info and "proxy" not in result.info:
         _keep(_BASES, (_geometry_key(src), int(k)), result.source_basis)
         _keep(_BASES, (_geometry_key(tgt), int(k)), result.target_basis)
@@ -133,11 +133,6 @@ def _hint_key(names, regions, landmarks):
     return h.hexdigest()[:16]
 
 
-def _write_map(source, target, C, T, record):
-    target[MAP_KEY] = json.dumps({**record, "C": np.asarray(C).ravel().tolist(), "shape": list(np.shape(C))})
-    mesh_io.write_int_attribute(target.data, POINT_MAP_ATTRIBUTE, T)
-
-
 def compute_map(source, target, *, k: int = 100, orientation: str = "preserving", evaluated: bool = False, meshes=None,
                 proxy_vertices: int = fc.matching.proxy.DEFAULT_VERTICES):
     """Functional map source -> target, stored on the target (custom data + INT point attribute).
@@ -155,91 +150,59 @@ def compute_map(source, target, *, k: int = 100, orientation: str = "preserving"
     hints, regions, landmarks = hint_constraints(source, target, src.vertices, tgt.vertices)
     result = fc.match(src, tgt, k=k, orientation=orientation, regions=regions or None, proxy_vertices=int(proxy_vertices),
                       landmarks=landmarks if len(landmarks) else None, **_cached_bases(src, tgt, k))
-    _remember(src, tgt, result, k, proxy_vertices)
-    record = {
+    _remember(src, tgt, result, k)
+    # What the map was made from, to tell later whether it still fits the objects (see stored_match).
+    result.info["blender"] = {
         "source": source.name,
-        "k": int(k),
         "orientation": orientation,
         "evaluated": bool(evaluated),
-        "proxy_vertices": int(proxy_vertices),
-        "proxy_shared": True,
+        "proxy_vertices": int(proxy_vertices),  # the setting; basis_options has the size a proxy used, if any
         "source_geometry": _geometry_key(src),
         "target_geometry": _geometry_key(tgt),
         "version": fc.__version__,
-        "chosen": result.info.get("chosen", ""),
         "hints": hints,
         "landmarks": landmarks.tolist(),
         "hint_key": _hint_key(hints, regions, landmarks),
         "refined": [],
         "seconds": time.perf_counter() - t,
     }
-    _write_map(source, target, result.C, result.target_to_source, record)
+    store.write_match(target, result)
     return result
 
 
-def stored_record(source, target, evaluated: bool = False, meshes=None):
-    """The stored map's record (with ``C`` as an array) if it was made from this source, with both
-    geometries, the evaluation setting and the hint groups unchanged; None otherwise. ``meshes``: the two
-    fmaps_core meshes if already read."""
-    raw = target.get(MAP_KEY)
-    if raw is None or POINT_MAP_ATTRIBUTE not in target.data.attributes:
+def stored_match(source, target, evaluated: bool = False, meshes=None):
+    """The stored map as a ``fmaps_core.Match`` (C, point map, info; bases not set) if it was made from this
+    source, with both geometries, the evaluation setting and the hint groups unchanged; None otherwise.
+    ``meshes``: the two fmaps_core meshes if already read. A stored map that cannot be read raises
+    AddonError (compute the map again)."""
+    m = store.read_match(target)
+    if m is None:
         return None
-    record = json.loads(raw)
+    made = m.info.get("blender", {})
     src, tgt = meshes or (_as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated))
-    if (record.get("source") != source.name or record.get("source_geometry") != _geometry_key(src)
-            or record.get("target_geometry") != _geometry_key(tgt)
-            or bool(record.get("evaluated", False)) != bool(evaluated)
-            or record.get("hint_key") != _hint_key(*hint_constraints(source, target, src.vertices, tgt.vertices))):
+    if (made.get("source") != source.name or made.get("source_geometry") != _geometry_key(src)
+            or made.get("target_geometry") != _geometry_key(tgt)
+            or bool(made.get("evaluated", False)) != bool(evaluated)
+            or made.get("hint_key") != _hint_key(*hint_constraints(source, target, src.vertices, tgt.vertices))):
         return None
-    record["C"] = np.array(record["C"], dtype=np.float64).reshape(record["shape"])
-    return record
-
-
-def _read_point_map(target):
-    return mesh_io.read_int_attribute(target.data, POINT_MAP_ATTRIBUTE)
+    return m
 
 
 def stored_point_map(source, target, evaluated: bool = False):
-    """The stored target_to_source map if still valid (see :func:`stored_record`); None otherwise."""
-    return None if stored_record(source, target, evaluated) is None else _read_point_map(target)
-
-
-class _Map:
-    """What a transfer needs: C, the point map, the meshes and (on demand) their bases."""
-
-    def __init__(self, C, T, src, tgt, bases=None, *, proxy_vertices, proxy_shared=True):
-        self.C, self.T, self.src, self.tgt = C, T, src, tgt
-        self._bases = bases
-        self.proxy_vertices, self.proxy_shared = proxy_vertices, proxy_shared
-
-    @classmethod
-    def stored(cls, record, T, src, tgt):
-        """The map of a stored record, its bases rebuilt on demand with the record's proxy size and sharing."""
-        # Maps stored before the record held the proxy size were made with fc.matching.proxy.LEGACY_VERTICES, and those
-        # stored before it held the sharing with a proxy of each mesh.
-        return cls(record["C"], T, src, tgt, proxy_vertices=record.get("proxy_vertices", fc.matching.proxy.LEGACY_VERTICES),
-                   proxy_shared=bool(record.get("proxy_shared", False)))
-
-    @property
-    def bases(self):
-        if self._bases is None:
-            self._bases = _match_bases(self.src, self.tgt, max(self.C.shape), self.proxy_vertices, self.proxy_shared)
-        return self._bases
-
-    def transfer(self, functions):
-        """Source vertex functions moved to the target through C alone (§8.3), no point map."""
-        return fc.transfer_function(self.C, *self.bases, functions)
+    """The stored target_to_source map (n_t,) if still valid (see :func:`stored_match`); None otherwise."""
+    m = stored_match(source, target, evaluated)
+    return None if m is None else m.target_to_source
 
 
 def _current_map(source, target, k, orientation, evaluated, proxy_vertices):
-    """The stored map if still valid, a freshly computed (and stored) one otherwise."""
+    """(Match, source mesh, target mesh): the stored map if still valid, a freshly computed (and stored) one
+    otherwise. A stored map's bases are set when first needed (:func:`_bases`)."""
     src, tgt = _as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated)
-    record = stored_record(source, target, evaluated, (src, tgt))
-    if record is not None:
-        return _Map.stored(record, _read_point_map(target), src, tgt)
-    m = compute_map(source, target, k=k, orientation=orientation, evaluated=evaluated, meshes=(src, tgt),
-                    proxy_vertices=proxy_vertices)
-    return _Map(m.C, m.target_to_source, src, tgt, (m.source_basis, m.target_basis), proxy_vertices=proxy_vertices)
+    m = stored_match(source, target, evaluated, (src, tgt))
+    if m is None:
+        m = compute_map(source, target, k=k, orientation=orientation, evaluated=evaluated, meshes=(src, tgt),
+                        proxy_vertices=proxy_vertices)
+    return m, src, tgt
 
 
 def select_groups(obj, names=None, pattern=None):
@@ -253,14 +216,14 @@ def select_groups(obj, names=None, pattern=None):
     return [n for n in all_names if fnmatch.fnmatchcase(n, pattern)] if pattern else all_names
 
 
-def moved_weights(m, source_weights, method: str = "barycentric"):
-    """Source weights (n_s, d) moved onto the target by one of weights.TRANSFER_METHODS (see
-    :func:`transfer_vertex_groups`)."""
+def moved_weights(m, src, tgt, source_weights, method: str = "barycentric"):
+    """Source weights (n_s, d) moved onto the target (n_t, d) through the Match ``m`` between the core meshes
+    ``src`` and ``tgt``, by one of weights.TRANSFER_METHODS (see :func:`transfer_vertex_groups`)."""
     if method == "nearest":
-        return np.asarray(source_weights, float)[m.T]
-    bs, bt = m.bases
+        return m.pull_back(np.asarray(source_weights, float))
+    bs, bt = _bases(m, src, tgt)
     if method == "barycentric":
-        corners, bary = weights.barycentric_points(m.C, bs, bt, m.T, m.src.faces)
+        corners, bary = weights.barycentric_points(m.C, bs, bt, m.target_to_source, src.faces)
         return weights.pull_back_barycentric(source_weights, corners, bary)
     if method == "spectral":
         return weights.clip_unit(m.transfer(source_weights))
@@ -276,7 +239,7 @@ def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int =
     Groups: ``names``, or those matching the glob ``pattern`` (e.g. "*.L"), or all; matched by name, so
     ``hand.L`` lands in ``hand.L`` and the orientation-preserving map keeps it on the left side.
     ``method``: "barycentric" [default] evaluates the source weights at each target vertex's point on a
-    source triangle (its matched vertex's neighbourhood, see weights.barycentric_points); "nearest" copies
+    source triangle (its matched vertex's neighbourhood, see fmaps_core.maps.weights.barycentric_points); "nearest" copies
     the matched vertex's weights; "spectral" moves them through C and clips to [0, 1]. Barycentric is the
     default because it is a convex combination of source weights: values stay in [0, 1], weights that sum
     to 1 still do, borders stay as sharp as on the source, and a target denser than the source gets smooth
@@ -298,8 +261,8 @@ def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int =
         raise AddonError(f"{source.name}: no vertex group named {', '.join(missing)}.")
     if not names:
         raise AddonError(f"{source.name}: no vertex groups to transfer" + (f" match '{pattern}'." if pattern else "."))
-    m = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
-    new = limit_and_normalize(moved_weights(m, mesh_io.read_vertex_groups(source, names), method),
+    m, src, tgt = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
+    new = limit_and_normalize(moved_weights(m, src, tgt, mesh_io.read_vertex_groups(source, names), method),
                               max_influences, normalize)
     if mode != "replace":
         present = [n for n in names if n in target.vertex_groups]
@@ -321,31 +284,30 @@ def refine_map(source, target, *, method: str = "icp", k_start: int = 20, icp_it
     if method not in ("icp", "zoomout"):
         raise AddonError(f"refine method must be 'icp' or 'zoomout', got {method!r}.")
     src, tgt = _as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated)
-    record = stored_record(source, target, evaluated, (src, tgt))
-    if record is None:
+    m = stored_match(source, target, evaluated, (src, tgt))
+    if m is None:
         raise AddonError(f"{target.name}: no valid stored map from {source.name}; compute the map first.")
-    m = _Map.stored(record, None, src, tgt)
-    bs, bt = m.bases
+    bs, bt = _bases(m, src, tgt)
     if method == "icp":
         C, T = fc.icp(m.C, bs, bt, n_iter=icp_iterations)
     else:
         k = min(m.C.shape)
         k0 = max(2, min(int(k_start), k - 1))
         C, T = fc.zoomout(m.C[:k0, :k0], bs, bt, k_final=k)
-    record["refined"] = list(record.get("refined", [])) + [method]
-    _write_map(source, target, C, T, {kk: v for kk, v in record.items() if kk not in ("C", "shape")})
+    made = m.info.get("blender", {})
+    info = dict(m.info, blender=dict(made, refined=list(made.get("refined", [])) + [method]))
+    # The bases stay those the map was made in, whatever shape ZoomOut gives C.
+    store.write_match(target, fc.Match(C, T, bs, bt, timings=m.timings, info=info, basis_options=m.basis_options()))
     return C, T
 
 
 def preview_map(target):
     """The stored C as a heat map of |C| (like the paper's figures): an image datablock ``fmaps C <target>``,
     one pixel per entry, row 0 of C at the top. Returns the image."""
-    raw = target.get(MAP_KEY)
-    if raw is None:
+    m = store.read_match(target)
+    if m is None:
         raise AddonError(f"{target.name}: no stored map; compute the map first.")
-    record = json.loads(raw)
-    C = np.array(record["C"], dtype=np.float64).reshape(record["shape"])
-    return preview.c_matrix_image(C, f"fmaps C {target.name}")
+    return preview.c_matrix_image(m.C, f"fmaps C {target.name}")
 
 
 COORDINATES_ATTRIBUTE = "fmaps_coordinates"
@@ -359,8 +321,8 @@ def transfer_coordinates(source, target, *, k: int = 100, orientation: str = "pr
     coordinates scaled to [0, 1]; target: the same functions moved by C, no point map involved, clipped
     to [0, 1]; ``fmaps_core.transfer_coordinates``).
     """
-    m = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
-    colours, moved = fc.transfer_coordinates(m.C, *m.bases, m.src.vertices)
+    m, src, tgt = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
+    colours, moved = fc.transfer_coordinates(m.C, *_bases(m, src, tgt), src.vertices)
     mesh_io.write_color_attribute(source.data, COORDINATES_ATTRIBUTE, colours)
     mesh_io.write_color_attribute(target.data, COORDINATES_ATTRIBUTE, moved)
     return moved
@@ -405,9 +367,9 @@ def transfer_segmentation(source, target, *, attribute=None, groups_pattern=None
     on both objects. Returns the target labels.
     """
     labels = _segment_labels(source, attribute, groups_pattern)
-    m = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
+    m, src, tgt = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
     # -1 (in no group) is a segment of its own; no point map involved.
-    target_labels = fc.transfer_segmentation(m.C, *m.bases, labels).labels
+    target_labels = fc.transfer_segmentation(m.C, *_bases(m, src, tgt), labels).labels
     for obj, lab in ((source, labels), (target, target_labels)):
         mesh_io.write_int_attribute(obj.data, SEGMENT_ATTRIBUTE, lab)
         mesh_io.write_color_attribute(obj.data, SEGMENT_COLOR_ATTRIBUTE, _palette(lab))

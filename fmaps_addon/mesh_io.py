@@ -6,6 +6,12 @@ import warnings
 
 import numpy as np
 
+from ._core import fc
+
+
+class AddonError(fc.FmapsError):
+    """A selection or object that the add-on cannot work on."""
+
 
 class AddonWarning(UserWarning):
     """Something the add-on worked around (e.g. modifiers it ignored); operators report it as a warning."""

@@ -104,10 +104,11 @@ class Match:
         return stored.to_dict(self, arrays=arrays, point_map=point_map)
 
     @classmethod
-    def from_dict(cls, d, *, target_to_source=None, where: str = "stored match") -> "Match":
+    def from_dict(cls, d, *, target_to_source=None, where: str = "stored match", remedy: str | None = None) -> "Match":
         """A Match from :meth:`to_dict`'s dict (or an npz's arrays), validated; ``target_to_source`` if the
-        dict has none. Raises one :class:`MapError` naming ``where`` and what is wrong."""
-        return cls(**stored.from_dict(d, target_to_source=target_to_source, where=where))
+        dict has none. Raises one :class:`MapError` naming ``where``, what is wrong and what to do (``remedy``
+        instead of the default advice to save or compute the match again)."""
+        return cls(**stored.from_dict(d, target_to_source=target_to_source, where=where, remedy=remedy))
 
     def save(self, path) -> None:
         """Write the npz of :meth:`to_dict` (C, target_to_source, info, timings, basis options; no bases)."""

@@ -140,8 +140,18 @@ def _check_basis_options(opts, where):
     return opts
 
 
-def from_dict(d, *, target_to_source=None, where: str = "stored match") -> dict:
-    """Check a stored dict (version 1 or 2) and return the keyword arguments of ``Match(...)``."""
+def from_dict(d, *, target_to_source=None, where: str = "stored match", remedy: str | None = None) -> dict:
+    """Check a stored dict (version 1 or 2) and return the keyword arguments of ``Match(...)``; ``remedy``
+    replaces the advice that ends each message."""
+    try:
+        return _from_dict(d, target_to_source, where)
+    except MapError as exc:
+        if remedy is None:
+            raise
+        raise MapError(str(exc).replace(_AGAIN, remedy)) from None
+
+
+def _from_dict(d, target_to_source, where):
     if not isinstance(d, Mapping):
         raise MapError(f"{where}: a stored match is a dict, got {_describe(d)}; {_AGAIN}.")
     if "format_version" not in d or "C" not in d:

@@ -53,9 +53,10 @@ def test_compute_map_stores_map_and_point_map(scene):
     _select(scene["src"], scene["tgt"])
     assert bpy.ops.object.fmaps_compute_map() == {"FINISHED"}
     tgt = scene["tgt"]
-    record = json.loads(tgt[api.MAP_KEY])
-    kt, ks = record["shape"]
-    assert (kt, ks) == (100, 100) and len(record["C"]) == kt * ks and record["source"] == "Source"
+    record = json.loads(tgt[api.MAP_KEY])  # fmaps_core's stored format, the point map in the attribute
+    assert record["format"] == "fmaps match" and record["format_version"] == 2 and "target_to_source" not in record
+    assert np.shape(record["C"]) == (100, 100) and record["info"]["blender"]["source"] == "Source"
+    assert record["basis_options"]["k"] == 100
     attr = tgt.data.attributes[api.POINT_MAP_ATTRIBUTE]
     assert attr.data_type == "INT" and attr.domain == "POINT"
     T = api.stored_point_map(scene["src"], tgt)
@@ -139,17 +140,11 @@ def test_hint_groups_steer_the_map(monkeypatch):
     m = api.compute_map(src, tgt, k=30)
     after = fc.geodesic_errors(mesh, m.target_to_source, truth).mean()
     assert before > 0.2 and after < 0.05, (before, after)
-    assert json.loads(tgt[api.MAP_KEY])["hints"] == ["fmaps:arm.L", "fmaps:arm.R", "fmaps:head"]
+    assert json.loads(tgt[api.MAP_KEY])["info"]["blender"]["hints"] == ["fmaps:arm.L", "fmaps:arm.R", "fmaps:head"]
     assert api.select_groups(src) == []  # hint groups are constraints, not weights to transfer
     assert api.stored_point_map(src, tgt) is not None
     tgt.vertex_groups["fmaps:head"].add([0], 1.0, "REPLACE")  # a changed hint makes the stored map stale
     assert api.stored_point_map(src, tgt) is None
-
-
-def test_limit_and_normalize():
-    w = np.array([[0.5, 0.3, 0.1, 0.1], [0.0, 0.0, 0.0, 0.0], [0.2, 0.2, 0.0, 0.6]])
-    np.testing.assert_allclose(api.limit_and_normalize(w, 2), [[0.625, 0.375, 0, 0], [0, 0, 0, 0], [0.25, 0, 0, 0.75]])
-    np.testing.assert_allclose(api.limit_and_normalize(w, 0, normalize=False), w)
 
 
 def test_transfer_coordinates_through_C_only(scene):
@@ -227,13 +222,13 @@ for v in tgt.data.vertices:
         if g.group == gi:
             head[v.index] = g.weight
 record = json.loads(tgt[api.MAP_KEY])
-print(json.dumps({{"shape": record["shape"], "proxy": record["proxy_vertices"], "fresh": api.stored_point_map(src, tgt) is not None,
+print(json.dumps({{"shape": np.shape(record["C"]), "proxy": record["info"]["blender"]["proxy_vertices"], "fresh": api.stored_point_map(src, tgt) is not None,
                   "head": head.tolist()}}))
 """
     r = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
-    assert got["shape"] == [60, 60] and got["fresh"] and got["proxy"] == 30000  # the option reaches the record
+    assert list(got["shape"]) == [60, 60] and got["fresh"] and got["proxy"] == 30000  # the option reaches the record
     assert np.mean(np.abs(np.array(got["head"]) - scene["weights"]["head"][scene["truth"]])) < 0.05
     # Bad input: one line on stderr, exit 2, nothing saved.
     never = tmp_path / "never.blend"

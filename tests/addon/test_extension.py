@@ -123,8 +123,8 @@ def test_installed_extension_runs_its_operators(extension_zip, tmp_path):
 
     assert got["compute_map"] == ["FINISHED"] and got["transfer_vertex_groups"] == ["FINISHED"]
     record = got["record"]
-    assert record["shape"] == [100, 100] and len(record["C"]) == 100 * 100 and record["source"] == "Source"
-    assert record["version"] == fc.__version__ and got["point_map_type"] == "INT"
+    assert np.shape(record["C"]) == (100, 100) and record["info"]["blender"]["source"] == "Source"
+    assert record["format_version"] == 2 and record["info"]["blender"]["version"] == fc.__version__ and got["point_map_type"] == "INT"
     T = np.array(got["target_to_source"])
     assert T.shape == (len(target.vertices),)
     assert fc.geodesic_errors(source, T, truth).mean() < 0.05

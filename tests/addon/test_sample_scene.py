@@ -92,6 +92,6 @@ print(json.dumps({{"groups": [g.name for g in tgt.vertex_groups], "overlap": flo
     assert got["overlap"] > 0.95 and got["segments"] > 0.93, got  # measured 0.969 and 0.951 at k=60
     # The source went through its Armature modifier (rest pose: the same geometry), and the record says so.
     r = subprocess.run([sys.executable, "-c", f"import bpy, json; bpy.ops.wm.open_mainfile(filepath={str(out)!r}); "
-                        f"print(json.loads(bpy.data.objects['Body_B']['fmaps_map'])['evaluated'])"],
+                        f"print(json.loads(bpy.data.objects['Body_B']['fmaps_map'])['info']['blender']['evaluated'])"],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.stdout.strip().splitlines()[-1] == "True"

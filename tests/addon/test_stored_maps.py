@@ -1,10 +1,14 @@
 """A map stored on a target is used again after save, reload and a new session, also where C lives in the
-bases of the main parts (a character with separate eyes and nails) rather than of the whole meshes."""
+bases of the main parts (a character with separate eyes and nails) rather than of the whole meshes. It is
+stored in fmaps_core's format; records of the add-on's earlier format are read as the same map, and one
+that cannot be read is refused with a message to compute the map again."""
 
+import json
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import bpy
 
@@ -16,6 +20,25 @@ from messy_shapes import character, posed  # noqa: E402
 
 import fmaps_addon  # noqa: E402
 from fmaps_addon import api  # noqa: E402
+
+# The keys of the add-on's record before it stored fmaps_core's format (fmaps 0.1), all side by side.
+FORMER_KEYS = ("source", "k", "orientation", "evaluated", "proxy_vertices", "proxy_shared", "source_geometry",
+               "target_geometry", "version", "chosen", "hints", "landmarks", "hint_key", "refined", "seconds")
+
+
+def _former_record(tgt, *, drop=()):
+    """The stored map rewritten by hand as the earlier add-on wrote it: C flattened with its shape."""
+    d = json.loads(tgt[api.MAP_KEY])
+    made, options = d["info"]["blender"], d["basis_options"]
+    record = {"source": made["source"], "k": options["k"], "orientation": made["orientation"],
+              "evaluated": made["evaluated"], "proxy_vertices": options["proxy_vertices"],
+              "proxy_shared": options["proxy_shared"], "source_geometry": made["source_geometry"],
+              "target_geometry": made["target_geometry"], "version": "0.1.0", "chosen": d["info"].get("chosen", ""),
+              "hints": made["hints"], "landmarks": made["landmarks"], "hint_key": made["hint_key"],
+              "refined": made["refined"], "seconds": made["seconds"],
+              "C": np.ravel(d["C"]).tolist(), "shape": list(np.shape(d["C"]))}
+    assert set(record) == set(FORMER_KEYS) | {"C", "shape"}
+    return json.dumps({k: v for k, v in record.items() if k not in drop})
 
 
 def _colours(obj):
@@ -46,8 +69,9 @@ def test_parts_map_reused_after_reload_in_a_new_session(tmp_path):
         api._MATCH_BASES.clear()
         bpy.ops.wm.open_mainfile(filepath=path)
         src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
-        record = api.stored_record(src, tgt)
-        assert record is not None and np.allclose(record["C"], m.C)
+        stored = api.stored_match(src, tgt)
+        assert stored is not None and np.allclose(stored.C, m.C) and stored.source_basis is None
+        assert stored.basis_options() == m.basis_options()
         after = api.transfer_coordinates(src, tgt, k=30)
         np.testing.assert_allclose(after, before, atol=1e-5)
     finally:
@@ -57,8 +81,6 @@ def test_parts_map_reused_after_reload_in_a_new_session(tmp_path):
 def test_proxy_map_reused_with_the_proxy_size_it_was_made_with(tmp_path):
     """A mesh above 50k vertices is matched on a proxy; the stored map records the proxy size, and a new
     session rebuilds the bases C lives in at that size, not at the current default."""
-    import json
-
     from shapes import creature
 
     import fmaps_core as fc
@@ -81,13 +103,16 @@ def test_proxy_map_reused_with_the_proxy_size_it_was_made_with(tmp_path):
         api._MATCH_BASES.clear()
         bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "proxy.blend"))
         src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
-        record = api.stored_record(src, tgt)
-        assert record["proxy_vertices"] == 2000
+        assert api.stored_match(src, tgt).basis_options()["proxy_vertices"] == 2000
+        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
+        # The same map in the add-on's earlier record format: read as the same map, in the same bases.
+        full, sizeless = _former_record(tgt), _former_record(tgt, drop=("proxy_vertices",))
+        tgt[api.MAP_KEY] = full
+        api._MATCH_BASES.clear()
+        np.testing.assert_allclose(api.stored_match(src, tgt).C, m.C)
         np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
         # A map stored before the record held the size was made with 12,000-vertex proxies: read in those bases.
-        raw = json.loads(tgt[api.MAP_KEY])
-        del raw["proxy_vertices"]
-        tgt[api.MAP_KEY] = json.dumps(raw)
+        tgt[api.MAP_KEY] = sizeless
         api._MATCH_BASES.clear()
         read = api._as_core_mesh(src), api._as_core_mesh(tgt)  # the geometry as the add-on reads it (float32)
         legacy = fc.transfer_coordinates(m.C, *fc.match_bases(*read, 20, proxy_vertices=12000), read[0].vertices)[1]
@@ -100,8 +125,6 @@ def test_proxy_map_reused_with_the_proxy_size_it_was_made_with(tmp_path):
 def test_shared_proxy_map_reused_and_an_older_one_read_in_its_own_proxies(tmp_path):
     """Two poses of one 163k-vertex base mesh share one proxy; the stored record says so and a new session
     rebuilds those bases. A record from before it said so was made with a proxy of each mesh."""
-    import json
-
     from shapes import bend_z, creature
 
     import fmaps_core as fc
@@ -121,16 +144,58 @@ def test_shared_proxy_map_reused_and_an_older_one_read_in_its_own_proxies(tmp_pa
         api._MATCH_BASES.clear()
         bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "shared.blend"))
         src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
-        assert api.stored_record(src, tgt)["proxy_shared"] is True
+        assert api.stored_match(src, tgt).basis_options()["proxy_shared"] is True
         np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
-        raw = json.loads(tgt[api.MAP_KEY])
-        del raw["proxy_shared"]
-        tgt[api.MAP_KEY] = json.dumps(raw)
+        tgt[api.MAP_KEY] = _former_record(tgt, drop=("proxy_shared",))
         api._MATCH_BASES.clear()
         read = api._as_core_mesh(src), api._as_core_mesh(tgt)
         own = fc.transfer_coordinates(m.C, *fc.match_bases(*read, 20, proxy_vertices=2000, proxy_shared=False),
                                       read[0].vertices)[1]
         assert np.abs(own - want).max() > 1e-3  # the bases differ, so the check below can fail
         np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), own, atol=1e-5)
+    finally:
+        fmaps_addon.unregister()
+
+
+def test_a_stored_map_that_cannot_be_read_is_refused_with_what_to_do():
+    """Broken records (not JSON, an earlier record without C, a record in the current format with C as text)
+    give one AddonError naming the target and saying to compute the map again; Compute replaces them."""
+    from shapes import creature
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    fmaps_addon.register()
+    try:
+        source = creature(symmetric=False, subdivisions=3)
+        target, _ = posed(source, seed=3)
+        src, tgt = new_object("Source", source), new_object("Target", target)
+        m = api.compute_map(src, tgt, k=20)
+        good = tgt[api.MAP_KEY]
+        d = json.loads(good)
+        broken = {
+            "{not json": "is not a JSON record",
+            _former_record(tgt, drop=("C",)): "earlier version without a readable C",
+            json.dumps(dict(d, C="[[1, 0], [0, 1]]")): "C must be a non-empty 2-D array of numbers .* got a string",
+            json.dumps(dict(d, info=[1, 2])): "info must be a dict",
+            json.dumps(dict(d, format_version=7)): "format version 7",
+        }
+        for raw, message in broken.items():
+            tgt[api.MAP_KEY] = raw
+            for action in (lambda: api.transfer_coordinates(src, tgt, k=20), lambda: api.preview_map(tgt),
+                           lambda: api.refine_map(src, tgt)):
+                with pytest.raises(api.AddonError, match=f"^Target: the stored map \\(custom property fmaps_map\\).*"
+                                                         f"{message}") as caught:
+                    action()
+                assert "\n" not in str(caught.value)
+                assert "compute the map again" in str(caught.value) or "update" in str(caught.value)
+            assert tgt[api.MAP_KEY] == raw  # refused, nothing rewritten
+        api.compute_map(src, tgt, k=20)  # computing again replaces it
+        np.testing.assert_allclose(api.stored_match(src, tgt).C, m.C, atol=1e-8)
+        assert json.loads(tgt[api.MAP_KEY])["format_version"] == 2
+        # An earlier record that is whole is the same map.
+        tgt[api.MAP_KEY] = _former_record(tgt)
+        again = api.stored_match(src, tgt)
+        np.testing.assert_allclose(again.C, m.C)
+        np.testing.assert_array_equal(again.target_to_source, m.target_to_source)
+        assert again.basis_options() == {"k": 20, "proxy_vertices": 24000, "proxy_above": 50000, "proxy_shared": False}
     finally:
         fmaps_addon.unregister()

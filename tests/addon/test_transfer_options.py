@@ -143,16 +143,17 @@ def test_refine_updates_the_stored_map_and_keeps_it_good(pair):
     src, tgt, truth, source = pair["src"], pair["tgt"], pair["truth"], pair["source"]
     mesh = fc.Mesh(*mesh_io.object_geometry(src))
     for method in ("icp", "zoomout"):
-        before = api.stored_record(src, tgt)
+        before = api.stored_match(src, tgt)
         select(src, tgt)
         bpy.context.scene.fmaps.refine_method = method
         assert bpy.ops.object.fmaps_refine_map() == {"FINISHED"}
-        after = api.stored_record(src, tgt)
-        assert after is not None and after["C"].shape == before["C"].shape == (80, 80)
-        assert after["refined"][-1] == method and not np.allclose(after["C"], before["C"])
+        after = api.stored_match(src, tgt)
+        assert after is not None and after.C.shape == before.C.shape == (80, 80)
+        assert after.info["blender"]["refined"][-1] == method and not np.allclose(after.C, before.C)
+        assert after.basis_options() == before.basis_options()
         T = api.stored_point_map(src, tgt)
         assert fc.geodesic_errors(mesh, T, truth).mean() < 0.05
-    C = api.stored_record(src, tgt)["C"]
+    C = api.stored_match(src, tgt).C
     assert np.linalg.norm(C.T @ C - np.eye(80)) / np.sqrt(80) < 0.5  # still near-orthonormal (isometric pair)
     with pytest.raises(api.AddonError, match="refine method"):
         api.refine_map(src, tgt, method="newton")
@@ -179,7 +180,7 @@ def test_preview_creates_a_heat_map_image_of_C(pair):
     px = np.empty(80 * 80 * 4, dtype=np.float32)
     img.pixels.foreach_get(px)
     px = px.reshape(80, 80, 4)[::-1]  # row 0 of C at the top of the image
-    C = api.stored_record(src, tgt)["C"]
+    C = api.stored_match(src, tgt).C
     np.testing.assert_allclose(px, preview.heat_map(C), atol=0.5 / 255 + 1e-6)  # 8 bits per channel
     # Brighter where |C| is larger: the ramp is monotone in |C|.
     brightness = preview.heat_map(C)[..., :3].sum(axis=2).ravel()
@@ -210,7 +211,7 @@ def test_single_vertex_hint_groups_are_landmarks(pair, monkeypatch):
     m = api.compute_map(src, tgt, k=30)
     after = fc.geodesic_errors(mesh, m.target_to_source, truth).mean()
     assert before > 0.2 and after < 0.05, (before, after)
-    record = json.loads(tgt[api.MAP_KEY])
+    record = json.loads(tgt[api.MAP_KEY])["info"]["blender"]
     assert sorted(record["landmarks"]) == sorted(pairs) and record["hints"] == sorted(names)
     # A few vertices painted around a point stand for the middle one; more than three make a region.
     assert api._medoid(np.array([[0.0, 0, 0], [5, 0, 0], [2, 0, 0], [4, 0, 0]]), np.array([0, 1, 3])) == 3
@@ -262,9 +263,9 @@ def test_evaluated_option_changes_the_stored_map(pair):
     key.value = 1.0
     bpy.context.view_layer.update()
     api.compute_map(src, tgt, k=30, evaluated=True)
-    record = json.loads(tgt[api.MAP_KEY])
-    assert record["evaluated"] and api.stored_record(src, tgt, evaluated=True) is not None
-    assert api.stored_record(src, tgt, evaluated=False) is None
+    record = json.loads(tgt[api.MAP_KEY])["info"]["blender"]
+    assert record["evaluated"] and api.stored_match(src, tgt, evaluated=True) is not None
+    assert api.stored_match(src, tgt, evaluated=False) is None
     assert record["target_geometry"] != api._geometry_key(api._as_core_mesh(tgt))
     for o in (src, tgt):
         bpy.data.objects.remove(o)
