@@ -92,7 +92,7 @@ def _data_transfer(bpy, src, tgt, mapping):
 def accuracy(pairs, k):
     import bpy
 
-    from fmaps_addon import api, mesh_io, store
+    from fmaps_addon import api, mesh_io
 
     rows = []
     for label, (vs, fs), (vt, ft), labels, truth, partner in pairs:
@@ -156,7 +156,7 @@ def overhead(n_source, n_target, k, repeats=3):
     import fmaps_core as fc
     from characters import BONES, make_character
 
-    from fmaps_addon import api, mesh_io, store
+    from fmaps_addon import mesh_io, store
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     vs, fs, _, _, ws = make_character(n_source, "stocky", "rest", 1)
