@@ -33,3 +33,10 @@ __all__ += ["CollectionResult", "map_collection"]
 from .spectral.segment import Segmentation, segment  # noqa: E402
 
 __all__ += ["Segmentation", "segment"]
+from .matching.options import (  # noqa: E402
+    BasisOptions, CandidateOptions, DescriptorOptions, EnergyOptions, MatchOptions, ProxyOptions, RefineOptions,
+    SelectionOptions, VerificationOptions,
+)
+
+__all__ += ["BasisOptions", "CandidateOptions", "DescriptorOptions", "EnergyOptions", "MatchOptions", "ProxyOptions",
+            "RefineOptions", "SelectionOptions", "VerificationOptions"]

@@ -1,9 +1,7 @@
-"""``fmaps_core.match``: options checked once, then the route for the meshes: the paper's 2012 pipeline,
-multi-part meshes part by part, large meshes on proxies, or the direct pipeline."""
+"""``fmaps_core.match``: options checked once (options.py), then the route for the meshes: the paper's 2012
+pipeline, multi-part meshes part by part, large meshes on proxies, or the direct pipeline."""
 
 from __future__ import annotations
-
-import numpy as np
 
 from ..errors import OptionError
 from ..geometry.components import several_parts
@@ -11,10 +9,12 @@ from ..geometry.mesh import as_mesh
 from ..spectral.basis import Basis
 from .large import match_single
 from .multipart import match_parts
+from .options import (BasisOptions as _B, CandidateOptions as _C, DescriptorOptions as _D, EnergyOptions as _E,
+                      MatchOptions, ProxyOptions as _P, RefineOptions as _R, SelectionOptions as _S,
+                      VerificationOptions as _V)
 from .paper2012 import match as match_paper2012
-from .pipeline import landmark_pairs
-from .proxy import DEFAULT_ABOVE, DEFAULT_VERTICES, check_proxy
 from .result import Match
+from .sides import landmark_pairs
 
 __all__ = ["match"]
 
@@ -23,121 +23,199 @@ def match(
     source,
     target,
     *,
-    k: int = 100,
-    k_init=20,
-    descriptors: str = "wks",
-    n_descriptors: int = 100,
-    descriptor_step: int = 5,
-    extrinsic: bool = True,
+    k: int = _B.k,
+    k_init=_C.k_init,
+    descriptors: str = _D.descriptors,
+    n_descriptors: int = _D.n_descriptors,
+    descriptor_step: int = _D.descriptor_step,
+    extrinsic: bool = _D.extrinsic,
     landmarks=None,
-    landmark_radius: float = 0.05,
+    landmark_radius: float = _D.landmark_radius,
     regions=None,
-    w_descr: float = 1.0,
-    w_lap: float = 1e-2,
-    w_dcomm: float = 1e-1,
-    w_orient: float = 1.0,
-    orientation: str = "preserving",
-    sign_modes: int = 6,
-    sign_candidates: int = 8,
-    w_pin: float = 3.0,
-    k_select: int = 50,
-    w_rigid: float = 5.0,
-    rigid_starts: int = 2,
-    w_coords: float = 3.0,
-    w_orient_select: float = 0.5,
-    rigid_radius: float = 0.2,
-    consensus_margin: float = 0.2,
-    consensus_radius: float = 0.03,
-    n_verify: int = 3,
-    refine: str = "zoomout",
-    zoomout_step: int = 4,
-    icp_iterations: int = 20,
-    n_samples: int | None = 2000,
-    laplacian_weights: str = "auto",
-    cache_dir=None,
-    n_jobs: int = 1,
+    w_descr: float = _E.w_descr,
+    w_lap: float = _E.w_lap,
+    w_dcomm: float = _E.w_dcomm,
+    w_orient: float = _E.w_orient,
+    orientation: str = MatchOptions.orientation,
+    sign_modes: int = _C.sign_modes,
+    sign_candidates: int = _C.sign_candidates,
+    w_pin: float = _C.w_pin,
+    k_select: int = _S.k_select,
+    w_rigid: float = _S.w_rigid,
+    rigid_starts: int = _C.rigid_starts,
+    w_coords: float = _C.w_coords,
+    w_orient_select: float = _S.w_orient_select,
+    rigid_radius: float = _S.rigid_radius,
+    consensus_margin: float = _S.consensus_margin,
+    consensus_radius: float = _S.consensus_radius,
+    n_verify: int = _V.n_verify,
+    refine: str = _R.refine,
+    zoomout_step: int = _R.zoomout_step,
+    icp_iterations: int = _R.icp_iterations,
+    n_samples: int | None = _R.n_samples,
+    laplacian_weights: str = _B.laplacian_weights,
+    cache_dir=_B.cache_dir,
+    n_jobs: int = MatchOptions.n_jobs,
     source_basis: Basis | None = None,
     target_basis: Basis | None = None,
-    proxy_vertices: int = DEFAULT_VERTICES,
-    proxy_above: int | None = DEFAULT_ABOVE,
-    proxy_shared: bool = True,
-    method: str = "default",
+    proxy_vertices: int = _P.proxy_vertices,
+    proxy_above: int | None = _P.proxy_above,
+    proxy_shared: bool = _P.proxy_shared,
+    method: str = MatchOptions.method,
+    options: MatchOptions | None = None,
 ) -> Match:
-    """Functional map from ``source`` to ``target`` (Meshes, paths, or (vertices, faces) pairs).
+    """Functional map from ``source`` to ``target``, and the target-to-source point map.
 
-    Options (defaults in brackets):
-    k [100] eigenfunctions per shape; k_init [20] size of the map solved before refinement;
-    descriptors ["wks"] ("wks", "hks" or "both"), n_descriptors [100] scales, every descriptor_step-th [5]
-    used; landmarks [None] as (source_index, target_index) pairs with landmark_radius [0.05, fraction of
-    sqrt(area)]; regions [None] as (source_vertices, target_vertices) pairs of corresponding segments
-    (index lists or boolean masks), preserved as indicator functions (§5.3); energy weights w_descr [1], w_lap [1e-2], w_dcomm [1e-1], w_orient [1];
-    orientation ["preserving"]: "preserving" keeps left and right, "reversing" asks for the mirror map,
-    "any" drops the orientation criteria; sign_modes [6] and sign_candidates [8]: coarse sign-flip
-    candidates over the first eigenfunctions (0 to skip), each solved with those eigenfunctions pinned
-    by weight w_pin [3] (0: the bare sign-flip diagonal); rigid_starts [2]: starts from the best rigid
-    alignments of the two shapes (align.py), the aligned coordinates solved with the descriptors at
-    weight w_coords [3] (rigid_starts=0 skips them; they fix FAUST 001 -> 019, where every spectral
-    start is turned front to back); extrinsic [True] adds local surface heights
-    (rigid- and scale-invariant integral invariants) to the descriptors, which tell a body's front from
-    its back where the intrinsic spectrum cannot; k_select [50] size at which candidates are
-    compared; in that comparison w_orient_select [0.5] weighs the orientation residual and w_rigid [5]
-    how far the candidate's point map is from moving each surface patch of radius rigid_radius [0.2,
-    fraction of sqrt(area)] rigidly (see rigidity.py; 0 to skip); candidates scoring within consensus_margin
-    [0.2, relative] of the best are a near tie, and among three or more of them the lowest score of the
-    largest group that reach one map (mean distance below consensus_radius [0.03, fraction of sqrt(area)]) is
-    chosen (0: the lowest score alone; see _select); n_verify [3]: with refine "zoomout" and extrinsic
-    heights, that many of the best-scoring distinct maps (on the wanted orientation's side) are refined to
-    k; if the chosen one's point map preserves fine surface heights clearly worse (misfit over 15% higher)
-    than one that differs from it on most of the surface, the best-scoring of the maps not so ruled out is
-    returned, and a map that differs from that one on part of the surface and tears clearly less (a swapped
-    limb is torn off at its root) replaces it (1: the chosen one only); refine ["zoomout"], "icp" or "none";
-    zoomout_step [4]; icp_iterations [20]; n_samples [2000] vertices per shape in the refinement's
-    inner loop (None: all; on 25 FAUST pairs 2000 samples and steps of 4 give a median error of 1.45
-    against 1.63 with 1000 and 2, for 40% more refinement time); laplacian_weights
-    ["auto"]: "cotangent", "uniform", "robust" (Sharp & Crane 2020) or "auto" (robust on non-manifold
-    or zero-area faces); meshes in several parts are matched part by part (see multipart.py); cache_dir [None] for bases on disk; n_jobs [1] processes for the two
-    meshes' bases and descriptors and for scoring the candidates (forked, on Linux only; keep 1 inside Blender),
-    and threads for the refinement's nearest-neighbour searches; precomputed source_basis /
-    target_basis may be passed (they are scaled to unit area internally). A mesh with more than
-    proxy_above [50000] vertices (None: never) is matched on a geodesic-Voronoi proxy of about
-    proxy_vertices [24000] vertices and the map lifted back to every vertex (see proxy.py); with proxy_shared
-    [True], two meshes of the same connectivity (same faces, same vertex order) get one proxy, moved to
-    each (the same sampling, as their full meshes have). method ["default"] or
-    "paper2012", the paper's segment-based pipeline (:func:`fmaps_core.matching.paper2012.match`; it uses k,
-    n_descriptors, descriptor_step, icp_iterations, laplacian_weights, cache_dir, n_jobs and the bases).
+    The energy of §5 is solved from several starts; every candidate is refined cheaply and scored; the
+    best few distinct maps are refined to size k and judged by fine surface heights and continuity
+    (see pipeline.py for the stages). Every option below is declared, with its allowed values, in
+    :mod:`fmaps_core.matching.options`; a value outside them raises :class:`fmaps_core.OptionError`.
 
-    One unlucky initialisation must not decide the result: the energy is solved for both
-    orientations and the coarse sign-flip maps are added; every candidate is refined cheaply to
-    k_select and scored by how well its point map preserves the descriptors, how well it commutes
-    with the orientation operators (Ren et al. 2018) and how rigidly it moves small surface patches
-    (which tells a body's front from its back where the first two cannot). The best few distinct maps
-    are refined to k; fine surface heights rule out the ones that turn a body front to back, the score
-    picks among the rest, and a clearly shorter seam beats a map with a limb torn off and swapped.
-    ``info`` lists the candidates with their scores and says which was chosen and why.
+    Parameters
+    ----------
+    source, target : Mesh, path or (vertices, faces)
+        The meshes; meshes in several parts are matched part by part (multipart.py), meshes above
+        ``proxy_above`` vertices on proxies (proxy.py).
+
+    Bases (:class:`~fmaps_core.matching.options.BasisOptions`)
+
+    k : int, default 100
+        Laplace-Beltrami eigenfunctions per shape, at most each mesh's vertex count; C is (k, k).
+    laplacian_weights : {"auto", "cotangent", "uniform", "robust"}, default "auto"
+        "robust" is Sharp & Crane 2020; "auto" uses it on non-manifold or zero-area faces.
+    cache_dir : str or None, default None
+        Folder to keep bases in.
+    source_basis, target_basis : Basis or None, default None
+        Precomputed bases of the meshes (scaled to unit area internally).
+
+    Descriptors and constraints (:class:`~fmaps_core.matching.options.DescriptorOptions`)
+
+    descriptors : {"wks", "hks", "both"}, default "wks"
+    n_descriptors : int, default 100
+        Scales of the descriptors; every ``descriptor_step``-th (default 5) is used.
+    extrinsic : bool, default True
+        Add local surface heights (rigid- and scale-invariant integral invariants), which tell a body's
+        front from its back where the intrinsic spectrum cannot; they also enable the verification.
+    landmarks : (L, 2) int array-like or None, default None
+        (source_index, target_index) pairs, preserved as functions of radius ``landmark_radius``
+        (default 0.05, fraction of sqrt(area)).
+    regions : list of (source_vertices, target_vertices) or None, default None
+        Corresponding segments (index lists or boolean masks), preserved as indicator functions (§5.3).
+
+    Energy (:class:`~fmaps_core.matching.options.EnergyOptions`)
+
+    w_descr, w_lap, w_dcomm, w_orient : float, defaults 1, 1e-2, 1e-1, 1
+        Weights of descriptor preservation, Laplacian commutativity, descriptor-operator commutativity
+        (§5.3) and orientation (Ren et al. 2018).
+
+    Candidate starts (:class:`~fmaps_core.matching.options.CandidateOptions`)
+
+    k_init : int or list of int, default 20
+        Size(s) of the maps solved from the energy, 2 <= k_init <= k.
+    sign_modes, sign_candidates : int, defaults 6, 8
+        The best ``sign_candidates`` sign-flip maps over the first ``sign_modes`` eigenfunctions (0: none),
+        each solved with those eigenfunctions pinned by weight ``w_pin`` (default 3; 0: the bare diagonal).
+    rigid_starts : int, default 2
+        Starts from the best rigid alignments of the shapes, the aligned coordinates solved with the
+        descriptors at weight ``w_coords`` (default 3); 0: none.
+
+    Selection (:class:`~fmaps_core.matching.options.SelectionOptions`)
+
+    k_select : int, default 50
+        Size at which the candidates are compared.
+    w_orient_select, w_rigid : float, defaults 0.5, 5
+        Weights of the orientation residual and of patch rigidity (patches of radius ``rigid_radius``,
+        default 0.2 of sqrt(area); 0: skip) in the score.
+    consensus_margin, consensus_radius : float, defaults 0.2, 0.03
+        Candidates within ``consensus_margin`` (relative) of the best score are a near tie; among three or
+        more, the largest group reaching one map (mean distance below ``consensus_radius``, fraction of
+        sqrt(area)) wins (0: the lowest score alone).
+
+    Verification (:class:`~fmaps_core.matching.options.VerificationOptions`)
+
+    n_verify : int, default 3
+        With refine "zoomout" and extrinsic heights, this many of the best distinct maps on the wanted
+        orientation's side are refined to k; one that preserves fine heights clearly better than a map
+        differing from it on most of the surface, or that tears clearly less than one differing on part of
+        it, replaces the score's pick (1: the pick only).
+
+    Refinement (:class:`~fmaps_core.matching.options.RefineOptions`)
+
+    refine : {"zoomout", "icp", "none"}, default "zoomout"
+        ZoomOut from the chosen start, spectral ICP at size k (§6.2), or the chosen candidate's k_select
+        map as the leading block of a (k, k) C.
+    zoomout_step : int, default 4
+    icp_iterations : int, default 20
+    n_samples : int or None, default 2000
+        Vertices per shape in ZoomOut's inner loop (None: all).
+
+    Proxies (:class:`~fmaps_core.matching.options.ProxyOptions`)
+
+    proxy_vertices : int, default 24000
+        Proxy size for large meshes: fewer is faster, more is finer.
+    proxy_above : int or None, default 50000
+        Meshes above this many vertices are matched on geodesic-Voronoi proxies and the map lifted to
+        every vertex (None: never).
+    proxy_shared : bool, default True
+        Two meshes of the same connectivity (same faces, same vertex order) get one proxy, moved to each.
+
+    The whole match (:class:`~fmaps_core.matching.options.MatchOptions`)
+
+    orientation : {"preserving", "reversing", "any"}, default "preserving"
+        Keep left and right, ask for the mirror map, or drop the orientation criteria.
+    n_jobs : int, default 1
+        Processes for the two meshes' bases and descriptors and for scoring the candidates (forked, on
+        Linux only; keep 1 inside Blender), and threads for the refinement's nearest-neighbour searches.
+    method : {"default", "paper2012"}, default "default"
+        "paper2012": the paper's segment-based pipeline (:func:`fmaps_core.matching.paper2012.match`; it
+        uses k, n_descriptors, descriptor_step, icp_iterations, laplacian_weights, cache_dir, n_jobs and
+        the bases).
+    options : MatchOptions or None, default None
+        All the options above in one object, instead of the keywords (which must then stay at their
+        defaults).
+
+    Returns
+    -------
+    Match
+        ``C`` of shape (k_target, k_source), ``target_to_source`` of shape (n_target,), the bases C is
+        expressed in, ``timings`` per stage and ``info``: the candidates with their scores, which was
+        chosen and why.
     """
-    if method != "default":
-        if method != "paper2012":
-            raise OptionError(f"method must be one of 'default', 'paper2012', got {method!r}.")
+    keywords = {key: value for key, value in locals().items() if key not in _INPUTS}
+    if options is None:
+        options = MatchOptions.from_keywords(**keywords)
+    elif not isinstance(options, MatchOptions):
+        raise OptionError(f"options={options!r} is not allowed: options must be a MatchOptions or None.")
+    else:
+        changed = [key for key, value in keywords.items() if not _is_default(key, value)]
+        if changed:
+            raise OptionError(f"{changed[0]}= and options= given together: pass every option in options, or none there.")
+    if options.method == "paper2012":
         if landmarks is not None or regions is not None:
             raise OptionError("method='paper2012' finds its own segment constraints; landmarks and regions are for method='default'.")
-        return match_paper2012(source, target, k=k, n_descriptors=n_descriptors, descriptor_step=descriptor_step,
-                               icp_iterations=icp_iterations, laplacian_weights=laplacian_weights, cache_dir=cache_dir,
-                               n_jobs=n_jobs, source_basis=source_basis, target_basis=target_basis)
-    opts = {key: value for key, value in locals().items() if key not in ("source", "target")}
     src = as_mesh(source, "source")
     tgt = as_mesh(target, "target")
-    check_proxy(proxy_vertices, proxy_above, proxy_shared)
-    if orientation not in ("preserving", "reversing", "any"):
-        raise OptionError(f"orientation must be 'preserving', 'reversing' or 'any', got {orientation!r}.")
-    if refine not in ("zoomout", "icp", "none"):
-        raise OptionError(f"refine must be 'zoomout', 'icp' or 'none', got {refine!r}.")
-    if isinstance(n_verify, bool) or not isinstance(n_verify, (int, np.integer)) or n_verify < 1:
-        raise OptionError(f"n_verify must be a whole number of at least 1, got {n_verify!r}.")
-    k_inits = sorted({int(x) for x in np.atleast_1d(k_init)})
-    if k_inits[0] < 2 or int(k) < k_inits[-1]:
-        raise OptionError(f"need 2 <= k_init <= k, got k_init={k_init}, k={k}.")
+    for mesh in (src, tgt):
+        if options.basis.k > mesh.n_vertices:
+            raise OptionError(f"k={options.basis.k} but mesh {mesh.name} has only {mesh.n_vertices} vertices: "
+                              f"k can be at most {mesh.n_vertices}.")
+    if options.method == "paper2012":
+        b = options.basis
+        return match_paper2012(src, tgt, k=b.k, n_descriptors=options.descriptors.n_descriptors,
+                               descriptor_step=options.descriptors.descriptor_step,
+                               icp_iterations=options.refine.icp_iterations, laplacian_weights=b.laplacian_weights,
+                               cache_dir=b.cache_dir, n_jobs=options.n_jobs, source_basis=source_basis,
+                               target_basis=target_basis)
     landmark_pairs(landmarks, src.n_vertices, tgt.n_vertices)  # checked here, before any route
     several = several_parts(src, tgt)  # separate eyes, teeth, clothes: see multipart.py
     if several is not None:
-        return match_parts(src, tgt, opts, several)
-    return match_single(src, tgt, opts)
+        return match_parts(src, tgt, options, landmarks, regions, several)
+    return match_single(src, tgt, options, landmarks, regions, source_basis, target_basis)
+
+
+_INPUTS = ("source", "target", "landmarks", "regions", "source_basis", "target_basis", "options")
+
+
+def _is_default(key, value) -> bool:
+    default = match.__kwdefaults__[key]
+    return value is default or (type(value) is type(default) and value == default)

@@ -5,13 +5,15 @@ from __future__ import annotations
 from ..geometry.components import several_parts
 from ..geometry.mesh import as_mesh
 from ..spectral.basis import Basis, extend_basis, unit_bases
+from .options import BasisOptions, ProxyOptions
 from .proxy import DEFAULT_ABOVE, DEFAULT_VERTICES, check_proxy, lift_basis, proxies
 
 __all__ = ["match_bases"]
 
 
-def match_bases(source, target, k: int = 100, *, laplacian_weights: str = "auto", proxy_vertices: int = DEFAULT_VERTICES,
-                proxy_above: int | None = DEFAULT_ABOVE, proxy_shared: bool = True, source_basis: Basis | None = None,
+def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: str = BasisOptions.laplacian_weights,
+                proxy_vertices: int = DEFAULT_VERTICES, proxy_above: int | None = DEFAULT_ABOVE,
+                proxy_shared: bool = ProxyOptions.proxy_shared, source_basis: Basis | None = None,
                 target_basis: Basis | None = None, cache_dir=None, n_jobs: int = 1):
     """The two bases that :func:`match` with these options expresses C in, on every input vertex.
 

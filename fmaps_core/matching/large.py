@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from ..geometry.mesh import Mesh
+from .options import MatchOptions
 from .pipeline import match_direct
 from .proxy import lift_basis, lift_point_map, proxies
 from .result import Match
@@ -14,32 +16,32 @@ from .result import Match
 __all__ = ["match_single", "match_proxy"]
 
 
-def match_single(src: Mesh, tgt: Mesh, options: dict) -> Match:
-    """Two single-part meshes: through proxies when either has more than ``options["proxy_above"]`` vertices,
-    else directly."""
-    above = options["proxy_above"]
+def match_single(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=None, source_basis=None,
+                 target_basis=None) -> Match:
+    """Two single-part meshes: through proxies when either has more than ``options.proxy.proxy_above``
+    vertices, else directly."""
+    above = options.proxy.proxy_above
     if above is not None and max(src.n_vertices, tgt.n_vertices) > above:
-        return match_proxy(src, tgt, options)
-    return match_direct(src, tgt, **options)
+        return match_proxy(src, tgt, options, landmarks, regions)
+    return match_direct(src, tgt, options, landmarks, regions, source_basis, target_basis)
 
 
-def match_proxy(src: Mesh, tgt: Mesh, options: dict) -> Match:
-    """:func:`fmaps_core.match` through proxies for the meshes above ``options["proxy_above"]`` vertices."""
+def match_proxy(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=None) -> Match:
+    """:func:`fmaps_core.match` through proxies for the meshes above ``options.proxy.proxy_above`` vertices;
+    landmarks and regions are carried to the proxies."""
     t0 = time.perf_counter()
-    above, size = options["proxy_above"], options["proxy_vertices"]
-    ps, pt, shared = proxies(src, tgt, size, above, options["proxy_shared"])
+    p = options.proxy
+    above, size = p.proxy_above, p.proxy_vertices
+    ps, pt, shared = proxies(src, tgt, size, above, p.proxy_shared)
     t_proxy = time.perf_counter() - t0
-    opts = dict(options, proxy_above=None)
-    opts.pop("source_basis", None)
-    opts.pop("target_basis", None)
-    lm = opts.get("landmarks")
+    inner_options = replace(options, proxy=replace(p, proxy_above=None))
+    lm = landmarks
     if lm is not None and len(lm):
         lm = np.asarray(lm, dtype=np.int64)
-        opts["landmarks"] = np.column_stack([
-            ps.cluster[lm[:, 0]] if ps else lm[:, 0], pt.cluster[lm[:, 1]] if pt else lm[:, 1]])
-    if opts.get("regions") is not None and len(opts["regions"]):
-        opts["regions"] = [(_region(rs, ps, src.n_vertices), _region(rt, pt, tgt.n_vertices)) for rs, rt in opts["regions"]]
-    inner = match_direct(ps.mesh if ps else src, pt.mesh if pt else tgt, **opts)
+        lm = np.column_stack([ps.cluster[lm[:, 0]] if ps else lm[:, 0], pt.cluster[lm[:, 1]] if pt else lm[:, 1]])
+    if regions is not None and len(regions):
+        regions = [(_region(rs, ps, src.n_vertices), _region(rt, pt, tgt.n_vertices)) for rs, rt in regions]
+    inner = match_direct(ps.mesh if ps else src, pt.mesh if pt else tgt, inner_options, lm, regions)
     t1 = time.perf_counter()
     T = lift_point_map(inner.target_to_source, src, ps, tgt, pt)
     bs = lift_basis(inner.source_basis, ps, src)

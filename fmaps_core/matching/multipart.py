@@ -18,6 +18,7 @@ from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
 from ..spectral.basis import extend_basis
 from .large import match_single
+from .options import MatchOptions
 from .result import Match
 
 __all__ = ["match_parts"]
@@ -50,19 +51,15 @@ def _remap_indices(indices, part_vertices, n):
     return local[np.asarray(indices, dtype=np.int64)]
 
 
-def _part_options(options, src, tgt, ps, pt):
-    """The match options for a pair of parts: landmarks and regions restricted to them, no full-mesh bases."""
-    opts = dict(options)
-    opts.pop("source_basis", None)
-    opts.pop("target_basis", None)
-    lm = opts.get("landmarks")
+def _part_inputs(landmarks, regions, src, tgt, ps, pt):
+    """(landmarks, regions) restricted to a pair of parts, in the parts' vertex indices."""
+    lm = landmarks
     if lm is not None and len(lm):
         lm = np.asarray(lm)
         a = _remap_indices(lm[:, 0], ps.vertices, src.n_vertices)
         b = _remap_indices(lm[:, 1], pt.vertices, tgt.n_vertices)
         ok = (a >= 0) & (b >= 0)
-        opts["landmarks"] = np.column_stack([a[ok], b[ok]]) if ok.any() else None
-    regions = opts.get("regions")
+        lm = np.column_stack([a[ok], b[ok]]) if ok.any() else None
     if regions is not None and len(regions):
         new = []
         for rs, rt in regions:
@@ -71,12 +68,14 @@ def _part_options(options, src, tgt, ps, pt):
             mt[np.asarray(rt)] = True
             if ms[ps.vertices].any() and mt[pt.vertices].any():
                 new.append((ms[ps.vertices], mt[pt.vertices]))
-        opts["regions"] = new or None
-    return opts
+        regions = new or None
+    return lm, regions
 
 
-def match_parts(src: Mesh, tgt: Mesh, options: dict, parts=None):
-    """:func:`fmaps_core.match` for meshes in several parts; ``info["parts"]`` says how each target part was mapped."""
+def match_parts(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=None, parts=None):
+    """:func:`fmaps_core.match` for meshes in several parts; ``info["parts"]`` says how each target part was mapped.
+
+    Whole-mesh bases are not used: each pair of parts gets its own."""
     src_parts, tgt_parts = parts if parts is not None else (split_parts(src), split_parts(tgt))
     a_s = sum(p.area for p in src_parts)
     a_t = sum(p.area for p in tgt_parts)
@@ -89,7 +88,7 @@ def match_parts(src: Mesh, tgt: Mesh, options: dict, parts=None):
             "Join the parts that belong together (or separate the same ones on both meshes), or match the parts one by one."
         )
     sub_s, sub_t = ms.submesh(src, "part0"), mt.submesh(tgt, "part0")
-    main = match_single(sub_s, sub_t, _part_options(options, src, tgt, ms, mt))
+    main = match_single(sub_s, sub_t, options, *_part_inputs(landmarks, regions, src, tgt, ms, mt))
     T = np.full(tgt.n_vertices, -1, dtype=np.int64)
     T[mt.vertices] = ms.vertices[main.target_to_source]
     report = [{"part": 0, "vertices": len(mt.vertices), "area_share": share_t, "source_part": 0,
@@ -129,7 +128,8 @@ def match_parts(src: Mesh, tgt: Mesh, options: dict, parts=None):
     for i, j in spectral.items():
         ps, pt = src_parts[j], tgt_parts[i]
         try:
-            m = match_single(ps.submesh(src, f"part{j}"), pt.submesh(tgt, f"part{i}"), _part_options(options, src, tgt, ps, pt))
+            m = match_single(ps.submesh(src, f"part{j}"), pt.submesh(tgt, f"part{i}"), options,
+                             *_part_inputs(landmarks, regions, src, tgt, ps, pt))
         except MapError:
             continue  # could not be matched spectrally: carried over with the others below
         T[pt.vertices] = ps.vertices[m.target_to_source]

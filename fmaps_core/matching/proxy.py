@@ -17,19 +17,19 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..spectral.basis import Basis
-from ..errors import MeshError, OptionError
+from ..errors import MeshError
 from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
+from .options import ProxyOptions
 
 __all__ = ["DEFAULT_ABOVE", "DEFAULT_VERTICES", "LEGACY_VERTICES", "Proxy", "check_proxy", "cluster_proxy", "lift_basis",
            "lift_point_map", "proxies", "same_connectivity", "shared_proxy"]
 
-# Proxy size of match() and match_bases(). A proxy match records the size it used in info["proxy"]["proxy_vertices"];
-# earlier builds used LEGACY_VERTICES and did not record it.
-DEFAULT_VERTICES = 24000
+# Proxy size and threshold of match() and match_bases() (declared in options.py). A proxy match records the size it
+# used in info["proxy"]["proxy_vertices"]; earlier builds used LEGACY_VERTICES and did not record it.
+DEFAULT_VERTICES = ProxyOptions.proxy_vertices
 LEGACY_VERTICES = 12000
-# Meshes above this many vertices go through a proxy (match()'s proxy_above; the same in every build so far).
-DEFAULT_ABOVE = 50000
+DEFAULT_ABOVE = ProxyOptions.proxy_above
 
 _BLOCK = 16384  # full-resolution vertices located on the proxy at once
 
@@ -240,14 +240,5 @@ def lift_point_map(T_proxy, src: Mesh, ps: Proxy | None, tgt: Mesh, pt: Proxy | 
 
 
 def check_proxy(proxy_vertices, proxy_above, proxy_shared):
-    """One clear error for a proxy size, threshold or sharing that cannot work (a proxy needs some vertices)."""
-    def whole(value, low):
-        return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and value >= low
-
-    if not whole(proxy_vertices, 100):
-        raise OptionError(f"proxy_vertices must be a whole number of at least 100, got {proxy_vertices!r}.")
-    if proxy_above is not None and not whole(proxy_above, 0):
-        raise OptionError("proxy_above must be a whole number of at least 0 (or None: never use a proxy), "
-                          f"got {proxy_above!r}.")
-    if not isinstance(proxy_shared, (bool, np.bool_)):
-        raise OptionError(f"proxy_shared must be True or False, got {proxy_shared!r}.")
+    """One clear error for a proxy size, threshold or sharing that cannot work (see :class:`ProxyOptions`)."""
+    ProxyOptions(proxy_vertices, proxy_above, proxy_shared)

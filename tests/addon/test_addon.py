@@ -128,7 +128,7 @@ def test_hint_groups_steer_the_map(monkeypatch):
     verified = fc.geodesic_errors(mesh, api.compute_map(src, tgt, k=30).target_to_source, truth).mean()
     assert verified < 0.05, verified
     match_module = importlib.import_module("fmaps_core.matching.pipeline")
-    monkeypatch.setattr(match_module, "_contenders", lambda chosen, *args: [chosen])  # the score's pick alone
+    monkeypatch.setattr(match_module, "contenders", lambda chosen, *args: [chosen])  # the score's pick alone
     before = fc.geodesic_errors(mesh, api.compute_map(src, tgt, k=30).target_to_source, truth).mean()
     v = source.vertices
     for name, d in (("fmaps:head", (0, 0, 1)), ("fmaps:arm.R", (1, 0.2, 0.3)), ("fmaps:arm.L", (-1, 0.1, 0.2))):

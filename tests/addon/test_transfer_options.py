@@ -195,7 +195,7 @@ def test_single_vertex_hint_groups_are_landmarks(pair, monkeypatch):
     source, target, truth = make_pair(N_SOURCE, N_TARGET, bend=0.2)
     src, tgt = new_object("LmSource", source), new_object("LmTarget", target)
     mesh = fc.Mesh(*mesh_io.object_geometry(src))
-    monkeypatch.setattr(importlib.import_module("fmaps_core.matching.pipeline"), "_contenders", lambda chosen, *args: [chosen])
+    monkeypatch.setattr(importlib.import_module("fmaps_core.matching.pipeline"), "contenders", lambda chosen, *args: [chosen])
     before = fc.geodesic_errors(mesh, api.compute_map(src, tgt, k=30).target_to_source, truth).mean()
     v = source.vertices
     pairs = []

@@ -8,6 +8,7 @@ from scipy.spatial import cKDTree
 
 import fmaps_core as fc
 from fmaps_core import Match, MapError, OptionError, compute_basis, match
+from fmaps_core.matching import verification
 from shapes import K, grid, rotation
 
 OPTS = dict(k=K, k_init=20)
@@ -201,53 +202,53 @@ def _candidates(rng, scores_and_offsets):
 
 
 def test_a_near_tie_goes_to_the_map_several_starts_reach():
-    from fmaps_core.matching.pipeline import _select
+    from fmaps_core.matching.selection import select
     rng = np.random.default_rng(0)
     swap = np.zeros((300, 3))
     swap[:30] = 0.5  # a tenth of the samples sent half a unit away: one limb on the other side
     noise = 1e-3 * rng.normal(size=(300, 3))
     cands = _candidates(rng, [(0.30, swap), (0.335, 0.0), (0.337, noise), (0.9, 0.0)])
-    chosen, agreeing = _select(cands, margin=0.2, radius=0.03)
+    chosen, agreeing = select(cands, margin=0.2, radius=0.03)
     assert chosen["start"] == "c1" and agreeing == ["c2"]  # c3 reaches it too but is no near tie
     # Two in the tie, or no tie margin: the lowest score decides.
-    chosen, agreeing = _select(cands[:2] + cands[3:], margin=0.2, radius=0.03)
+    chosen, agreeing = select(cands[:2] + cands[3:], margin=0.2, radius=0.03)
     assert chosen["start"] == "c0" and agreeing == []
-    assert _select(cands, margin=0.0, radius=0.03) == (cands[0], [])
+    assert select(cands, margin=0.0, radius=0.03) == (cands[0], [])
     # Maps that differ by more than the radius are no group: the lowest score again.
     far = _candidates(rng, [(0.30, swap), (0.335, 0.0), (0.337, 0.1)])
-    assert _select(far, margin=0.2, radius=0.03)[0]["start"] == "c0"
+    assert select(far, margin=0.2, radius=0.03)[0]["start"] == "c0"
     # The lowest score is kept when its own group is the largest.
     cands = _candidates(rng, [(0.30, 0.0), (0.31, noise), (0.32, swap)])
-    assert _select(cands, margin=0.2, radius=0.03) == (cands[0], [])
+    assert select(cands, margin=0.2, radius=0.03) == (cands[0], [])
 
 
 def test_a_half_wrong_map_near_the_group_does_not_take_it_over():
     """Links chain: a wrong map near a half-wrong one near the right maps is in their group, but only members
     close to at least half of the group can win."""
-    from fmaps_core.matching.pipeline import _select
+    from fmaps_core.matching.selection import select
     rng = np.random.default_rng(1)
     half = np.full((300, 3), 0.0167)  # 0.029 from each right map, under the radius
     wrong = np.full((300, 3), 0.0334)  # 0.029 from the half-wrong map, 0.058 from the right ones
     cands = _candidates(rng, [(0.30, wrong), (0.33, half), (0.331, 0.0), (0.332, 0.0), (0.333, 0.0)])
-    chosen, agreeing = _select(cands, margin=0.2, radius=0.03)
+    chosen, agreeing = select(cands, margin=0.2, radius=0.03)
     assert chosen["start"] == "c1" and sorted(agreeing) == ["c0", "c2", "c3", "c4"]  # close to all, lowest of them
     cands = _candidates(rng, [(0.30, wrong), (0.34, half), (0.331, 0.0), (0.332, 0.0), (0.333, 0.0)])
-    chosen, agreeing = _select(cands, margin=0.2, radius=0.03)
+    chosen, agreeing = select(cands, margin=0.2, radius=0.03)
     assert chosen["start"] == "c2" and sorted(agreeing) == ["c0", "c1", "c3", "c4"]
 
 
 def test_near_tie_window_when_the_lowest_score_is_zero():
     """Scores are relative misfits, so the best can be exactly 0 (no rigidity, any orientation): the window
     keeps a floor instead of closing."""
-    from fmaps_core.matching.pipeline import _select
+    from fmaps_core.matching.selection import select
     rng = np.random.default_rng(2)
     swap = np.zeros((300, 3))
     swap[:30] = 0.5
     cands = _candidates(rng, [(0.0, swap), (0.005, 0.0), (0.006, 0.0)])
-    assert _select(cands, margin=0.2, radius=0.03)[0]["start"] == "c1"
+    assert select(cands, margin=0.2, radius=0.03)[0]["start"] == "c1"
     # Equal scores: the lowest score wins and nothing is reported as overridden.
     cands = _candidates(rng, [(0.3, 0.0), (0.3, 0.0), (0.3, swap)])
-    chosen, agreeing = _select(cands, margin=0.2, radius=0.03)
+    chosen, agreeing = select(cands, margin=0.2, radius=0.03)
     assert chosen["score"] == 0.3 and agreeing == []
 
 
@@ -255,14 +256,14 @@ def test_an_overriding_near_tie_is_reported_and_saved(bilateral_pair, bilateral_
     """When the tie rule picks a candidate over the lowest score, the reason says so; the sample images the
     rule compared stay out of info, so the Match saves."""
     module = importlib.import_module("fmaps_core.matching.pipeline")
-    real = module._select
+    real = module.select
 
     def second_best(candidates, margin, radius):
         ranked = sorted(candidates, key=lambda c: c["score"])
         assert all(c["images"].shape == ranked[0]["images"].shape for c in candidates)
         return ranked[1], [ranked[2]["start"]]
 
-    monkeypatch.setattr(module, "_select", second_best)
+    monkeypatch.setattr(module, "select", second_best)
     m = run(bilateral_pair, bilateral_bases, n_verify=1)  # the tie rule's pick, not overturned by the heights
     ranked = sorted(m.info["candidates"], key=lambda c: c["score"])
     assert m.info["chosen"] == ranked[1]["start"]
@@ -271,7 +272,7 @@ def test_an_overriding_near_tie_is_reported_and_saved(bilateral_pair, bilateral_
     assert all("images" not in c for c in m.info["candidates"])
     m.save(tmp_path / "m.npz")
     assert fc.Match.load(tmp_path / "m.npz").info["chosen"] == ranked[1]["start"]
-    monkeypatch.setattr(module, "_select", real)
+    monkeypatch.setattr(module, "select", real)
 
 
 def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, monkeypatch):
@@ -282,7 +283,7 @@ def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, m
     def worst_right_way(candidates, margin, radius):
         return max((c for c in candidates if c["orientation_residual"] < 1.0), key=lambda c: c["score"]), []
 
-    monkeypatch.setattr(module, "_select", worst_right_way)
+    monkeypatch.setattr(module, "select", worst_right_way)
     wrong = run(bilateral_pair, bilateral_bases, n_verify=1)
     assert bilateral_pair.error(wrong.target_to_source) > MIRROR and wrong.info["verified"] == []
     fixed = run(bilateral_pair, bilateral_bases)
@@ -290,7 +291,7 @@ def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, m
     verified = fixed.info["verified"]
     assert len(verified) == 3 and verified[0]["start"] == wrong.info["chosen"]
     misfits = [v["height_misfit"] for v in verified]
-    assert (1 - module._VERIFY_MARGIN) * misfits[0] > min(misfits)  # the wrong pick is ruled out
+    assert (1 - verification.VERIFY_MARGIN) * misfits[0] > min(misfits)  # the wrong pick is ruled out
     picked = next(v for v in verified if v["start"] == fixed.info["chosen"])
     assert picked["differs_from_pick"] and picked["start"] != wrong.info["chosen"]
     assert "preserves the fine extrinsic heights clearly worse" in fixed.info["reason"]
@@ -299,7 +300,7 @@ def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, m
 def test_verification_rules_maps_out_and_the_score_decides():
     """Heights rule out a map only against one that differs from it on most of the surface (a turn, not a
     swapped leg), and among those left the score decides (figures measured on FAUST pairs)."""
-    verdict = importlib.import_module("fmaps_core.matching.pipeline")._verdict
+    verdict = verification.verdict
     no_seams = [0.0, 0.0, 0.0]
     # FAUST 000 -> 005 on proxies at 441k vertices: the pick (truth) 0.138, a swapped leg 0.106 (23% lower,
     # 18% of the area) and a turn 0.371: the swap differs on a leg only, so the pick stays; were it a turn, it
@@ -318,7 +319,7 @@ def test_verification_rules_maps_out_and_the_score_decides():
 
 def test_verification_takes_the_map_without_a_torn_off_limb():
     """A map that differs from the pick on part of the surface and tears clearly less replaces it."""
-    verdict = importlib.import_module("fmaps_core.matching.pipeline")._verdict
+    verdict = verification.verdict
     # FAUST 021 -> 028, one proxy at 441k vertices: the pick has both arms swapped (8.5% of the area; seam
     # 1.02), the truth none (0.00), another map one more part (26%; 1.25). Heights alone keep the pick.
     shares = [[0.0, 0.085, 0.261], [0.085, 0.0, 0.25], [0.261, 0.25, 0.0]]
@@ -344,21 +345,21 @@ def test_seam_is_the_length_where_a_map_tears():
     """On a unit square: the identity has no seam; swapping the left and right halves tears the map along
     the middle (a tear of length 1: the edges across it and their diagonals sum to about 2.5); moving only
     the bottom-left quarter tears it along a cut of the same length."""
-    module = importlib.import_module("fmaps_core.matching.pipeline")
+    module = verification
     v, f = grid(21, 21, 1.0, 1.0)
     edges = np.unique(np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
-    assert module._seam(np.arange(len(v)), v, v, edges) == 0.0
+    assert module.seam(np.arange(len(v)), v, v, edges) == 0.0
     left = v[:, 0] < 0.5 - 1e-9
     swap = cKDTree(v).query(v + np.where(left, 0.5, -0.5)[:, None] * [1.0, 0.0, 0.0])[1]
-    seam = module._seam(swap, v, v, edges)
+    seam = module.seam(swap, v, v, edges)
     assert 2.0 <= seam <= 3.0
     bottom = left & (v[:, 1] < 0.5 - 1e-9)
     quarter = cKDTree(v).query(v + np.where(bottom, 0.5, 0.0)[:, None] * [1.0, 0.0, 0.0])[1]
-    assert 0.3 * seam < module._seam(quarter, v, v, edges) < 1.5 * seam
+    assert 0.3 * seam < module.seam(quarter, v, v, edges) < 1.5 * seam
 
 
 def test_apart_tells_a_turn_from_a_swapped_part():
-    module = importlib.import_module("fmaps_core.matching.pipeline")
+    module = verification
     rng = np.random.default_rng(0)
     points = rng.uniform(-1, 1, (400, 3))
     T = rng.permutation(400)
@@ -366,9 +367,9 @@ def test_apart_tells_a_turn_from_a_swapped_part():
     part = np.arange(400) < 120  # 30% of the (equal-mass) target vertices
     swapped = np.where(part, near[T, 5], T)  # a few neighbours away on the part only
     turned = near[T, 5]
-    shares = np.array(module._apart([T, swapped, turned], points, np.ones(400), 0.03))
+    shares = np.array(module.apart([T, swapped, turned], points, np.ones(400), 0.03))
     assert np.allclose(np.diag(shares), 0.0) and np.allclose(shares, shares.T)
-    assert abs(shares[0, 1] - 0.3) < 0.05 and shares[0, 2] > module._TURN_SHARE >= shares[0, 1] > module._PART_SHARE
+    assert abs(shares[0, 1] - 0.3) < 0.05 and shares[0, 2] > module.TURN_SHARE >= shares[0, 1] > module.PART_SHARE
 
 
 def test_verification_keeps_the_pick_without_clear_evidence(bilateral_pair, bilateral_bases):
@@ -381,28 +382,28 @@ def test_verification_keeps_the_pick_without_clear_evidence(bilateral_pair, bila
 
 
 def test_contenders_are_distinct_and_keep_the_orientation():
-    module = importlib.import_module("fmaps_core.matching.pipeline")
+    module = verification
     rng = np.random.default_rng(0)
     cands = _candidates(rng, [(0.1, 0.0), (0.2, 0.001), (0.3, 0.5), (0.4, 1.0), (0.5, 2.0)])
     for c, ori in zip(cands, [0.3, 0.3, 1.6, 0.4, 0.2]):
         c["orientation_residual"] = ori
     names = lambda taken: [c["start"] for c in taken]  # noqa: E731
     # c1 reaches c0's map; c2 is a mirror (anticommutes with the orientation operators).
-    assert names(module._contenders(cands[0], cands, 3, 0.03, 1.0)) == ["c0", "c3", "c4"]
-    assert names(module._contenders(cands[0], cands, 3, 0.03, 0.0)) == ["c0", "c2", "c3"]
-    assert names(module._contenders(cands[2], cands, 3, 0.03, -1.0)) == ["c2"]
-    assert names(module._contenders(cands[3], cands, 2, 0.03, 1.0)) == ["c3", "c0"]
-    assert names(module._contenders(cands[2], cands, 3, 0.03, 1.0)) == ["c2"]  # a mirror pick is left to the score
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0)) == ["c0", "c3", "c4"]
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 0.0)) == ["c0", "c2", "c3"]
+    assert names(module.contenders(cands[2], cands, 3, 0.03, -1.0)) == ["c2"]
+    assert names(module.contenders(cands[3], cands, 2, 0.03, 1.0)) == ["c3", "c0"]
+    assert names(module.contenders(cands[2], cands, 3, 0.03, 1.0)) == ["c2"]  # a mirror pick is left to the score
 
 
 def test_height_misfit_is_zero_for_the_truth_and_about_one_for_an_unrelated_map(bilateral_pair, bilateral_bases):
-    module = importlib.import_module("fmaps_core.matching.pipeline")
+    module = verification
     from fmaps_core.spectral.descriptors import height_functions
     src, tgt = bilateral_pair.source, bilateral_pair.target
     bs, bt = bilateral_bases
-    Hs = height_functions(src.vertices, src.faces, bs, radii=module._VERIFY_RADII, k=K)
-    Ht = height_functions(tgt.vertices, tgt.faces, bt, radii=module._VERIFY_RADII, k=K)
-    truth = module._height_misfit(Hs, Ht, bilateral_pair.truth, bt.mass)
-    shuffled = module._height_misfit(Hs, Ht, np.random.default_rng(0).permutation(bilateral_pair.truth), bt.mass)
+    Hs = height_functions(src.vertices, src.faces, bs, radii=module.VERIFY_RADII, k=K)
+    Ht = height_functions(tgt.vertices, tgt.faces, bt, radii=module.VERIFY_RADII, k=K)
+    truth = module.height_misfit(Hs, Ht, bilateral_pair.truth, bt.mass)
+    shuffled = module.height_misfit(Hs, Ht, np.random.default_rng(0).permutation(bilateral_pair.truth), bt.mass)
     assert truth < 0.2  # the bend changes heights a little
     assert 0.8 < shuffled < 3.0

@@ -1,0 +1,153 @@
+"""Stage 4 of the direct pipeline: the best distinct maps refined to k and judged by fine surface heights
+and by how much they tear.
+
+A front/back turn of a body can score as well as the truth at k_select; refined, the turned map sends a
+face to the back of a head and toes to heels, which fine extrinsic heights see. Heights cannot tell a map
+from its mirror or a leg from the other leg, so they only rule out maps that differ from a better one
+almost everywhere; the score (with its orientation penalty) chooses among the rest. A swapped limb is
+judged by continuity instead: it is torn off at its root.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry.mesh import Mesh
+from ..spectral.descriptors import height_functions
+from .options import MatchOptions
+from .refinement import grow
+from .sides import Sides
+
+__all__ = ["PART_SHARE", "SEAM_MARGIN", "SEAM_RADIUS", "SEAM_RATIO", "TURN_SHARE", "VERIFY_MARGIN", "VERIFY_PROBES",
+           "VERIFY_QUERIES", "VERIFY_RADII", "apart", "contenders", "height_misfit", "seam", "verdict", "verified_maps",
+           "verify_reason"]
+
+# The heights that judge the refined contenders: ball radii (fractions of sqrt(area)) finer than the
+# descriptors' (0.04, 0.08, 0.16), to see noses and toes, and dense sampling, so that sampling noise in a
+# ball of radius 0.02 does not make a wrong map look better than the truth.
+VERIFY_RADII = (0.02, 0.04, 0.08)
+VERIFY_QUERIES = 4000
+VERIFY_PROBES = 20000
+# The heights veto, the score decides, and only between maps that differ on most of the surface: the chosen
+# map stays unless such a map has a height misfit this much lower (relatively); then the best-scoring map
+# that no such map rules out is taken. A swapped leg changes the heights as a pose does, either way, so
+# heights do not judge partial differences.
+VERIFY_MARGIN = 0.15
+TURN_SHARE = 0.5  # "most of the surface": the share of the target's area two maps send apart
+# Partial differences are judged by continuity. A map that differs from the pick on part of the surface
+# (more than PART_SHARE of it) replaces the pick when the pick's seam is over SEAM_RATIO times its seam plus
+# SEAM_MARGIN. The seam is the summed length of the target edges whose ends land more than SEAM_RADIUS
+# apart, in units of sqrt(area): about 2.5x the length of the tear on a regular triangulation (edges across
+# it and diagonals), so it compares maps of one pair, not meshes; right maps tear a little at the fingers
+# too, hence the clear margin.
+PART_SHARE = 0.02
+SEAM_RADIUS = 0.1
+SEAM_RATIO = 2.0
+SEAM_MARGIN = 0.2
+
+
+def contenders(chosen, candidates, n: int, radius: float, wanted: float) -> list:
+    """The chosen candidate and the next best-scoring ones whose maps differ from all taken (mean sample
+    image distance at least ``radius``), at most n in all; with an orientation wanted, only candidates on
+    its side of the orientation residual's midpoint 1 (0: commutes, 2: anticommutes with the orientation
+    operators), since heights cannot tell a map from its mirror. The chosen one alone if it is not."""
+    def right_way(c):
+        return wanted == 0 or (c["orientation_residual"] - 1.0) * wanted < 0
+
+    if not right_way(chosen):
+        return [chosen]
+    taken = [chosen]
+    for c in sorted(candidates, key=lambda c: c["score"]):
+        if len(taken) >= n:
+            break
+        if right_way(c) and all(np.linalg.norm(c["images"] - t["images"], axis=1).mean() >= radius for t in taken):
+            taken.append(c)
+    return taken
+
+
+def _area_weights(mass) -> np.ndarray:
+    """Lumped masses as weights summing to 1."""
+    return np.asarray(mass, float) / max(float(np.sum(mass)), 1e-300)
+
+
+def height_misfit(heights_source, heights_target, target_to_source, target_mass) -> float:
+    """How badly a point map preserves functions: mass-weighted squared misfit of each pulled-back
+    function relative to its variance on the target (0 exact, about 1 or more for an unrelated map),
+    averaged over the functions."""
+    w = _area_weights(target_mass)
+    Ht = np.asarray(heights_target, float)
+    diff = Ht - np.asarray(heights_source, float)[target_to_source]
+    var = (w[:, None] * (Ht - w @ Ht) ** 2).sum(axis=0)
+    return float(np.mean((w[:, None] * diff**2).sum(axis=0) / np.maximum(var, 1e-300)))
+
+
+def verdict(misfits, scores, shares, seams) -> tuple:
+    """(index of the refined map to return, why: "kept", "heights" or "seam"). 0 is the score's pick; a map
+    is ruled out when one that differs from it on most of the surface (``shares[i][j]``, the share of the
+    area sent apart) has a height misfit more than VERIFY_MARGIN lower, and the best-scoring map left is
+    taken; then a map left that differs from it on part of the surface and has a clearly shorter seam wins."""
+    n = len(misfits)
+    ruled_out = [any(shares[i][j] > TURN_SHARE and misfits[j] < (1.0 - VERIFY_MARGIN) * misfits[i] for j in range(n))
+                 for i in range(n)]
+    pick, why = 0, "kept"
+    if ruled_out[0]:
+        pick, why = min((i for i in range(n) if not ruled_out[i]), key=lambda i: scores[i]), "heights"
+    intact = [j for j in range(n) if not ruled_out[j] and PART_SHARE < shares[pick][j] <= TURN_SHARE
+              and seams[pick] > SEAM_RATIO * seams[j] + SEAM_MARGIN]
+    if intact:
+        pick, why = min(intact, key=lambda j: seams[j]), "seam"
+    return pick, why
+
+
+def apart(point_maps, source_points, target_mass, radius: float) -> list:
+    """shares[i][j]: the share of the target's area that refined point maps i and j send more than
+    ``radius`` apart (over TURN_SHARE: a turn of the whole body; less: a swapped limb, say)."""
+    w = _area_weights(target_mass)
+    images = [source_points[T] for T in point_maps]
+    return [[float(w @ (np.linalg.norm(a - b, axis=1) > radius)) for b in images] for a in images]
+
+
+def seam(point_map, source_points, target_points, target_edges) -> float:
+    """Summed length of the target edges whose ends the point map sends more than SEAM_RADIUS apart: how
+    much the map tears (points in units of sqrt(area), so the length is too)."""
+    a, b = target_edges[:, 0], target_edges[:, 1]
+    torn = np.linalg.norm(source_points[point_map[a]] - source_points[point_map[b]], axis=1) > SEAM_RADIUS
+    return float(np.linalg.norm(target_points[a[torn]] - target_points[b[torn]], axis=1).sum())
+
+
+def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: MatchOptions) -> dict:
+    """Refine each contender to k (:func:`grow`) and judge them (:func:`verdict`).
+
+    Returns {"index": the winner's index in ``contenders_``, "why", "maps": [(height misfit, candidate, C,
+    target_to_source)], "apart": shares between the maps, "seams"}."""
+    bs, bt = sides.bs, sides.bt
+    heights = dict(radii=VERIFY_RADII, k=sides.k, n_queries=VERIFY_QUERIES, n_probes=VERIFY_PROBES)
+    Hs = height_functions(src.vertices, src.faces, bs, **heights)
+    Ht = height_functions(tgt.vertices, tgt.faces, bt, **heights)
+    maps = []
+    for cand in contenders_:
+        C, T = grow(cand, sides, options)
+        maps.append((height_misfit(Hs, Ht, T, bt.mass), cand, C, T))
+    unit_src = src.vertices / np.sqrt(max(src.area, 1e-300))
+    shares = apart([v[3] for v in maps], unit_src, bt.mass, options.selection.consensus_radius)
+    edges = tgt.edges()[0]
+    unit_tgt = tgt.vertices / np.sqrt(max(tgt.area, 1e-300))
+    seams = [seam(v[3], unit_src, unit_tgt, edges) for v in maps]
+    index, why = verdict([v[0] for v in maps], [v[1]["score"] for v in maps], shares, seams)
+    return {"index": index, "why": why, "maps": maps, "apart": shares, "seams": seams}
+
+
+def verify_reason(why: str, maps, seams) -> str:
+    """The clause of info["reason"] on the verification: which map won and the misfits (and seams) compared."""
+    if not maps:
+        return ""
+    text = {
+        "kept": "it stays: no other preserves the fine extrinsic heights clearly better or tears clearly less",
+        "heights": "the score's pick preserves the fine extrinsic heights clearly worse than another: the "
+                   "best-scoring of those that do not is taken",
+        "seam": "a map that differs from the heights' choice on part of the surface tears clearly less (a "
+                "swapped limb is torn off): it is taken",
+    }[why]
+    figures = ", ".join(f"{v[1]['start']} {v[0]:.3f}" for v in maps)
+    torn = ", ".join(f"{v[1]['start']} {s:.2f}" for v, s in zip(maps, seams))
+    return f"; refined with the next best distinct maps, {text} (height misfit: {figures}; seam: {torn})"
