@@ -54,12 +54,12 @@ def test_reversing_asks_for_the_mirror_map(bilateral_pair, bilateral_bases):
 
 @pytest.mark.parametrize("refine", ["icp", "none"])
 def test_other_refinements(bilateral_pair, bilateral_bases, refine):
-    m = run(bilateral_pair, bilateral_bases, refine=refine)
-    kc = m.C.shape[0]
-    assert m.C.shape == (kc, kc) and 20 <= kc <= K
+    """C has the requested size k, also when the candidates are compared at a smaller k_select."""
+    m = run(bilateral_pair, bilateral_bases, refine=refine, k_select=30)
+    assert m.C.shape == (K, K)
     assert bilateral_pair.error(m.target_to_source) < GOOD
     if refine == "icp":
-        np.testing.assert_allclose(m.C.T @ m.C, np.eye(kc), atol=1e-8)
+        np.testing.assert_allclose(m.C.T @ m.C, np.eye(K), atol=1e-8)
 
 
 def test_invariant_to_rigid_motion_and_scale(bilateral_pair, default):
