@@ -6,20 +6,26 @@ from . import operators
 from ._core import fc
 
 
+_K = fc.matching.options.declared("k")
+_PROXY = fc.matching.options.declared("proxy_vertices")
+_ABOVE = fc.matching.options.declared("proxy_above").default
+_ORIENTATION = fc.matching.options.declared("orientation")
+_ORIENTATION_LABELS = {"preserving": "Keep Left/Right", "reversing": "Mirror", "any": "Any"}  # the panel's names
+
+
 class FMAPS_PG_settings(bpy.types.PropertyGroup):
-    k: bpy.props.IntProperty(name="Eigenfunctions", default=100, min=20, max=300,
+    k: bpy.props.IntProperty(name="Eigenfunctions", default=_K.default, min=_K.ui[0], max=_K.ui[1],
                              description="Laplace-Beltrami eigenfunctions per mesh (the paper uses 100)")
     proxy_vertices: bpy.props.IntProperty(
-        name="Proxy Size", default=fc.matching.proxy.DEFAULT_VERTICES, min=2000, max=200000,
-        description="Meshes above 50,000 vertices are matched on proxies of about this many vertices and the "
+        name="Proxy Size", default=_PROXY.default, min=_PROXY.ui[0], max=_PROXY.ui[1],
+        description=f"Meshes above {_ABOVE:,} vertices are matched on proxies of about this many vertices and the "
                     "map lifted to every vertex: fewer is faster, more is finer. Used when a map is computed; a "
                     "stored map keeps the size it was made with until it is computed again")
     orientation: bpy.props.EnumProperty(
         name="Orientation",
-        items=[("preserving", "Keep Left/Right", "Orientation-preserving map (characters)"),
-               ("reversing", "Mirror", "Orientation-reversing map"),
-               ("any", "Any", "No orientation criterion")],
-        default="preserving",
+        items=[(value, _ORIENTATION_LABELS.get(value, value.title()), doc[:1].upper() + doc[1:])
+               for value, doc in _ORIENTATION.choices.items()],
+        default=_ORIENTATION.default,
     )
     group_pattern: bpy.props.StringProperty(name="Groups", default="*",
                                             description="Vertex groups to transfer (glob pattern, e.g. *.L)")

@@ -138,8 +138,8 @@ def _write_map(source, target, C, T, record):
     mesh_io.write_int_attribute(target.data, POINT_MAP_ATTRIBUTE, T)
 
 
-def compute_map(source, target, *, k: int = 100, orientation: str = "preserving", evaluated: bool = False, meshes=None,
-                proxy_vertices: int = fc.matching.proxy.DEFAULT_VERTICES):
+def compute_map(source, target, *, k: int = fc.BasisOptions.k, orientation: str = fc.MatchOptions.orientation,
+                evaluated: bool = False, meshes=None, proxy_vertices: int = fc.ProxyOptions.proxy_vertices):
     """Functional map source -> target, stored on the target (custom data + INT point attribute).
 
     Vertex groups named ``fmaps:...`` on both meshes are constraints the map must keep: regions (e.g.
@@ -267,10 +267,10 @@ def moved_weights(m, source_weights, method: str = "barycentric"):
     raise AddonError(f"transfer method must be one of {', '.join(weights.TRANSFER_METHODS)}, got {method!r}.")
 
 
-def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int = 100, orientation: str = "preserving",
-                           max_influences: int = 4, normalize: bool = True, method: str = "barycentric",
-                           mode: str = "replace", factor: float = 1.0, evaluated: bool = False,
-                           proxy_vertices: int = fc.matching.proxy.DEFAULT_VERTICES):
+def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int = fc.BasisOptions.k,
+                           orientation: str = fc.MatchOptions.orientation, max_influences: int = 4, normalize: bool = True,
+                           method: str = "barycentric", mode: str = "replace", factor: float = 1.0, evaluated: bool = False,
+                           proxy_vertices: int = fc.ProxyOptions.proxy_vertices):
     """Move the source's vertex groups onto the target; returns the names written.
 
     Groups: ``names``, or those matching the glob ``pattern`` (e.g. "*.L"), or all; matched by name, so
@@ -351,8 +351,8 @@ def preview_map(target):
 COORDINATES_ATTRIBUTE = "fmaps_coordinates"
 
 
-def transfer_coordinates(source, target, *, k: int = 100, orientation: str = "preserving", evaluated: bool = False,
-                         proxy_vertices: int = fc.matching.proxy.DEFAULT_VERTICES):
+def transfer_coordinates(source, target, *, k: int = fc.BasisOptions.k, orientation: str = fc.MatchOptions.orientation,
+                         evaluated: bool = False, proxy_vertices: int = fc.ProxyOptions.proxy_vertices):
     """The paper's Figure 7: source XYZ as colours, and their image on the target through C alone.
 
     Writes the FLOAT_COLOR point attribute ``fmaps_coordinates`` on both objects (source: its own
@@ -395,9 +395,9 @@ def _palette(labels):
     return out
 
 
-def transfer_segmentation(source, target, *, attribute=None, groups_pattern=None, k: int = 100,
-                          orientation: str = "preserving", evaluated: bool = False,
-                          proxy_vertices: int = fc.matching.proxy.DEFAULT_VERTICES):
+def transfer_segmentation(source, target, *, attribute=None, groups_pattern=None, k: int = fc.BasisOptions.k,
+                          orientation: str = fc.MatchOptions.orientation, evaluated: bool = False,
+                          proxy_vertices: int = fc.ProxyOptions.proxy_vertices):
     """The paper's Figure 12: source segments as indicator functions through C, argmax on the target.
 
     Segments come from an INT point attribute of the source or, by default, from its vertex groups (the

@@ -13,6 +13,9 @@ import time
 
 
 def _parser():
+    from ._core import fc
+
+    declared = fc.matching.options.declared
     p = argparse.ArgumentParser(prog="python -m fmaps_addon.batch", description=__doc__.splitlines()[0])
     p.add_argument("blend", help="input .blend file")
     p.add_argument("--source", required=True, help="name of the source mesh object")
@@ -28,9 +31,10 @@ def _parser():
     p.add_argument("--segmentation", nargs="?", const="", default=None, metavar="ATTRIBUTE",
                    help="transfer the source's segments (from this INT point attribute, or its vertex groups)")
     p.add_argument("--coordinates", action="store_true", help="write the coordinate colours (Figure 7)")
-    p.add_argument("--k", type=int, default=100)
-    p.add_argument("--proxy-vertices", type=int, default=None,
-                   help="proxy size for meshes above 50,000 vertices [24000]: fewer is faster, more is finer")
+    p.add_argument("--k", type=int, default=declared("k").default)
+    proxy, above = declared("proxy_vertices").default, declared("proxy_above").default
+    p.add_argument("--proxy-vertices", type=int, default=proxy,
+                   help=f"proxy size for meshes above {above:,} vertices [{proxy}]: fewer is faster, more is finer")
     p.add_argument("--out", required=True, help="output .blend file")
     return p
 
@@ -56,8 +60,7 @@ def main(argv=None) -> int:
         for name in args.targets:
             t = time.perf_counter()
             tgt = objects[name]
-            api.compute_map(src, tgt, k=args.k, evaluated=args.evaluated,
-                            proxy_vertices=fc.matching.proxy.DEFAULT_VERTICES if args.proxy_vertices is None else args.proxy_vertices)
+            api.compute_map(src, tgt, k=args.k, evaluated=args.evaluated, proxy_vertices=args.proxy_vertices)
             done = ["map"]
             if args.vertex_groups:
                 names = api.transfer_vertex_groups(src, tgt, k=args.k, method=args.method, mode=args.mode,

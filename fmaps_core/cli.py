@@ -10,6 +10,20 @@ import sys
 import time
 
 
+def _default(option):
+    """The default of one of match()'s options, as declared in matching/options.py."""
+    from .matching.options import declared
+
+    return declared(option).default
+
+
+def _choices(option):
+    """The allowed values of one of match()'s options, as declared in matching/options.py."""
+    from .matching.options import declared
+
+    return list(declared(option).choices)
+
+
 def _parser():
     p = argparse.ArgumentParser(prog="fmaps", description="Functional maps between triangle meshes.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -18,19 +32,21 @@ def _parser():
     m.add_argument("target", help="target mesh (OBJ, OFF, PLY)")
     m.add_argument("--out", required=True, help="output .npz (C, target_to_source, info)")
     m.add_argument("--point-map", help="also write target_to_source as text, one source index per target vertex")
-    m.add_argument("--k", type=int, default=100, help="eigenfunctions per shape (default 100)")
-    m.add_argument("--k-init", type=int, default=20, help="size of the initial map (default 20)")
-    m.add_argument("--descriptors", choices=["wks", "hks", "both"], default="wks")
-    m.add_argument("--refine", choices=["zoomout", "icp", "none"], default="zoomout")
-    m.add_argument("--orientation", choices=["preserving", "reversing", "any"], default="preserving")
-    m.add_argument("--method", choices=["default", "paper2012"], default="default",
+    m.add_argument("--k", type=int, default=_default("k"), help=f"eigenfunctions per shape (default {_default('k')})")
+    m.add_argument("--k-init", type=int, default=_default("k_init"),
+                   help=f"size of the initial map (default {_default('k_init')})")
+    m.add_argument("--descriptors", choices=_choices("descriptors"), default=_default("descriptors"))
+    m.add_argument("--refine", choices=_choices("refine"), default=_default("refine"))
+    m.add_argument("--orientation", choices=_choices("orientation"), default=_default("orientation"))
+    m.add_argument("--method", choices=_choices("method"), default=_default("method"),
                    help="default pipeline, or the paper's segment-based one (§7.1)")
     m.add_argument("--landmarks", help="text file of landmark pairs, one 'source_index target_index' per line")
     m.add_argument("--cache-dir", help="directory to cache Laplace-Beltrami bases in")
-    m.add_argument("--proxy-vertices", type=int, default=None,
-                   help="proxy size for meshes above --proxy-above vertices (default 24000): fewer is faster")
-    m.add_argument("--proxy-above", type=int, default=50000,
-                   help="meshes above this many vertices are matched on a proxy (default 50000; 0: never)")
+    m.add_argument("--proxy-vertices", type=int, default=_default("proxy_vertices"),
+                   help=f"proxy size for meshes above --proxy-above vertices (default {_default('proxy_vertices')}): "
+                        "fewer is faster")
+    m.add_argument("--proxy-above", type=int, default=_default("proxy_above"),
+                   help=f"meshes above this many vertices are matched on a proxy (default {_default('proxy_above')}; 0: never)")
     m.add_argument("--separate-proxies", action="store_true",
                    help="a proxy of each mesh even when both have the same faces (by default such meshes share one)")
     m.add_argument("--jobs", type=int, default=2, help="processes for the two meshes' bases and descriptors (default 2)")
@@ -102,7 +118,6 @@ def run_match(args) -> int:
     from .blas import set_blas_threads
     from .matching.api import match
     from .geometry.mesh import Mesh
-    from .matching.proxy import DEFAULT_VERTICES
 
     t0 = time.perf_counter()
     set_blas_threads(1)  # small matrices: threads cost more than they give; bases run in 2 processes
@@ -116,7 +131,7 @@ def run_match(args) -> int:
         source, target, k=args.k, k_init=args.k_init, descriptors=args.descriptors, refine=args.refine,
         orientation=args.orientation, landmarks=landmarks, cache_dir=args.cache_dir, n_jobs=args.jobs,
         method=args.method, proxy_above=args.proxy_above or None,
-        proxy_vertices=DEFAULT_VERTICES if args.proxy_vertices is None else args.proxy_vertices,
+        proxy_vertices=args.proxy_vertices,
         proxy_shared=not args.separate_proxies,
     )
     stages = ", ".join(f"{k} {v:.2f}s" for k, v in result.timings.items() if k != "total")

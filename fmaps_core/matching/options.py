@@ -218,7 +218,8 @@ class MatchOptions(_Checked):
     refine: RefineOptions = field(default_factory=RefineOptions)
     proxy: ProxyOptions = field(default_factory=ProxyOptions)
     orientation: str = option("choice", "preserving", "the map's orientation", choices={
-        "preserving": "keeps left and right", "reversing": "the mirror map", "any": "no orientation criterion"})
+        "preserving": "orientation-preserving map: keeps left and right (characters)",
+        "reversing": "orientation-reversing map: the mirror image", "any": "no orientation criterion"})
     n_jobs: int = option("int", 1, "processes for the bases, descriptors and scoring (forked, Linux; 1 in Blender)", low=1)
     method: str = option("choice", "default", "the pipeline", choices={
         "default": "the pipeline of fmaps_core.match", "paper2012": "the paper's segment-based pipeline (§7.1)"})

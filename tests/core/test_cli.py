@@ -353,12 +353,14 @@ def test_bad_truth_fails_cleanly(case, pair, tmp_path):
         assert f"for {N_TARGET} target vertices" in stderr
 
 
-@pytest.mark.parametrize("argv", [["--k-init", "1"], ["--k", "10"], ["--k", "-5"]], ids=["k-init-1", "k-below-k-init", "k-negative"])
-def test_bad_sizes_fail_cleanly(argv, pair, tmp_path):
+@pytest.mark.parametrize("argv, message", [(["--k-init", "1"], "k_init=1"), (["--k", "10"], "k_init"), (["--k", "-5"], "k=-5"),
+                                           (["--k", "5000"], "only 800 vertices")],
+                         ids=["k-init-1", "k-below-k-init", "k-negative", "k-above-vertices"])
+def test_bad_sizes_fail_cleanly(argv, message, pair, tmp_path):
     outdir = tmp_path / "out"
     outdir.mkdir()
     rc, stdout, stderr = _run(["match", pair["source"], pair["target"], "--out", outdir / "m.npz", *argv])
-    _assert_clean_failure(rc, stdout, stderr, outdir, "k_init")
+    _assert_clean_failure(rc, stdout, stderr, outdir, message)
 
 
 # ---------------------------------------------------------------------------------------------- old outputs kept
@@ -498,3 +500,14 @@ def test_off_with_counts_on_the_header_line(header, tmp_path):
     tet.write_text(f"{header}\n" + _V + "3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n")
     mesh = fc.Mesh.load(tet)  # trimesh reads both
     assert mesh.n_vertices == 4 and mesh.n_faces == 4
+
+
+def test_match_flags_take_defaults_and_choices_from_the_options():
+    from fmaps_core.matching.options import declared
+
+    match_parser = next(a for a in cli._parser()._actions if a.dest == "command").choices["match"]
+    actions = {a.dest: a for a in match_parser._actions}
+    for name in ("k", "k_init", "descriptors", "refine", "orientation", "method", "proxy_vertices", "proxy_above"):
+        assert actions[name].default == declared(name).default, name
+    for name in ("descriptors", "refine", "orientation", "method"):
+        assert actions[name].choices == list(declared(name).choices), name
