@@ -92,6 +92,26 @@ def option(kind: str, default, doc: str, **spec):
     return field(default=default, metadata={"option": Option(kind, default, doc, **spec)})
 
 
+_KIND = {"int": "int", "real": "float", "bool": "bool", "choice": "str", "path": "str", "ints": "int or list of int"}
+
+
+def _documented(cls):
+    """Append a numpydoc Parameters section, written from the declarations, to the class's docstring."""
+    lines = ["", "Parameters", "----------"]
+    for f in fields(cls):
+        o = f.metadata.get("option")
+        if o is None:
+            lines += [f"{f.name} : {f.type}", f"    The {f.name} options."]
+            continue
+        kind = "{" + ", ".join(repr(c) for c in o.choices) + "}" if o.choices else _KIND[o.kind]
+        doc = o.doc[:1].upper() + o.doc[1:]
+        lines += [f"{f.name} : {kind}{' or None' if o.none else ''}, default {o.default!r}",
+                  f"    {doc}." if o.choices else f"    {doc}; {o.allowed()}."]
+        lines += [f"    ``{c!r}``: {text}." for c, text in (o.choices or {}).items()]
+    cls.__doc__ = cls.__doc__.rstrip() + "\n" + "\n".join("    " + ln if ln else "" for ln in lines) + "\n"
+    return cls
+
+
 class _Checked:
     """Checks every declared option of the dataclass when it is made."""
 
@@ -101,6 +121,7 @@ class _Checked:
                 check(f.name, getattr(self, f.name), f.metadata["option"])
 
 
+@_documented
 @dataclass(frozen=True)
 class BasisOptions(_Checked):
     """The Laplace-Beltrami bases (§5.1): how many eigenfunctions, which Laplacian, where to cache them."""
@@ -114,6 +135,7 @@ class BasisOptions(_Checked):
     cache_dir: str | None = option("path", None, "folder to keep bases in", none="no cache")
 
 
+@_documented
 @dataclass(frozen=True)
 class DescriptorOptions(_Checked):
     """The corresponding functions the energy preserves (§5.1, §5.3)."""
@@ -127,6 +149,7 @@ class DescriptorOptions(_Checked):
     landmark_radius: float = option("real", 0.05, "landmark functions' radius, fraction of sqrt(area)", above=0)
 
 
+@_documented
 @dataclass(frozen=True)
 class EnergyOptions(_Checked):
     """The weights of the energy's terms (§5.2-5.3; orientation: Ren et al. 2018)."""
@@ -137,6 +160,7 @@ class EnergyOptions(_Checked):
     w_orient: float = option("real", 1.0, "commutativity with the orientation operators", low=0)
 
 
+@_documented
 @dataclass(frozen=True)
 class CandidateOptions(_Checked):
     """The starts the energy is solved from: sizes, sign-flip starts, rigid-alignment starts."""
@@ -153,6 +177,7 @@ class CandidateOptions(_Checked):
         object.__setattr__(self, "k_init", tuple(sorted({int(x) for x in _listed(self.k_init)})))
 
 
+@_documented
 @dataclass(frozen=True)
 class SelectionOptions(_Checked):
     """How the cheaply refined candidates are scored and one is chosen."""
@@ -166,6 +191,7 @@ class SelectionOptions(_Checked):
                                      low=0)
 
 
+@_documented
 @dataclass(frozen=True)
 class VerificationOptions(_Checked):
     """How many of the best distinct maps are refined and judged by fine heights and seams (zoomout only)."""
@@ -173,6 +199,7 @@ class VerificationOptions(_Checked):
     n_verify: int = option("int", 3, "maps refined and compared (1: the chosen one only)", low=1)
 
 
+@_documented
 @dataclass(frozen=True)
 class RefineOptions(_Checked):
     """The refinement of the chosen map to size k and its point map (§6)."""
@@ -185,6 +212,7 @@ class RefineOptions(_Checked):
     n_samples: int | None = option("int", 2000, "vertices per shape in ZoomOut's inner loop", low=1, none="all")
 
 
+@_documented
 @dataclass(frozen=True)
 class ProxyOptions(_Checked):
     """Large meshes are matched on geodesic-Voronoi proxies and the map lifted to every vertex (proxy.py)."""
@@ -201,6 +229,7 @@ _GROUPS = {"basis": BasisOptions, "descriptors": DescriptorOptions, "energy": En
            "refine": RefineOptions, "proxy": ProxyOptions}
 
 
+@_documented
 @dataclass(frozen=True)
 class MatchOptions(_Checked):
     """Every option of :func:`fmaps_core.match`: the groups and three options of the whole match.

@@ -36,9 +36,8 @@ def segment_descriptors(segmentation: Segmentation, basis: Basis, n_energies: in
     With the basis at unit area each WKS energy integrates to 1 over the shape (the eigenfunctions
     have unit norm), so a "sum" entry is the share of that energy's band lying in the segment and
     compares across shapes as it is. The "mean" (sum / segment area) changes less when the flat body
-    between the protrusions is shared out differently among the segments, as bending does: on bent
-    generated bodies (two bends, k = 40 and 100) the mutual nearest neighbours of means were right
-    15 times of 16, of sums 13 of 18. On FAUST both give the same maps.
+    between the protrusions is shared out differently among the segments, as bending does, so means pair
+    segments of bent shapes more reliably.
     """
     if kind not in ("sum", "mean"):
         raise OptionError(f"segment descriptor kind must be 'sum' or 'mean', got {kind!r}.")

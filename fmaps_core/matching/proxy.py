@@ -145,8 +145,7 @@ def proxies(src: Mesh, tgt: Mesh, size: int, above: int, shared: bool = True):
     """(source proxy or None, target proxy or None, whether they are one proxy): a proxy for each mesh above
     ``above`` vertices; with ``shared``, two meshes of the same connectivity get one, moved to each."""
     # Two proxies built apart are two samplings of the surfaces, and their discrete bases differ by more than
-    # the pose does; one proxy leaves the pose as the only difference, as between the full meshes. FAUST pairs
-    # subdivided to 110k vertices: 003->017 mean error 2.69 with a proxy each, 2.18 with one (direct 2.11).
+    # the pose does; one proxy leaves the pose as the only difference, as between the full meshes.
     ps = cluster_proxy(src, size) if src.n_vertices > above else None
     if shared and ps is not None and same_connectivity(src, tgt):
         return ps, shared_proxy(ps, tgt), True
