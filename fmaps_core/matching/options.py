@@ -259,7 +259,7 @@ class MatchOptions(_Checked):
             if not isinstance(getattr(self, name), cls):
                 raise OptionError(f"{name}={getattr(self, name)!r} is not allowed: {name} must be a {cls.__name__}.")
         k, k_init = self.basis.k, self.candidates.k_init
-        if k < k_init[-1]:
+        if self.method == "default" and k < k_init[-1]:  # the paper's pipeline has no k_init
             raise OptionError(f"k_init={list(k_init)} is not allowed with k={k}: need 2 <= k_init <= k.")
 
     @classmethod

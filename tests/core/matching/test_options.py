@@ -51,6 +51,12 @@ def test_k_above_the_vertex_count_is_refused(small):
         fc.match(small, small, k=43, method="paper2012")
 
 
+def test_k_init_is_only_checked_against_k_where_it_is_used():
+    assert MatchOptions.from_keywords(k=10, method="paper2012").basis.k == 10
+    with pytest.raises(OptionError, match="k_init"):
+        MatchOptions.from_keywords(k=10)
+
+
 def test_numpy_values_and_lists_are_accepted():
     o = MatchOptions.from_keywords(k=np.int64(60), k_init=np.array([30, 10, 30]), w_lap=np.float32(0.5),
                                    proxy_shared=np.bool_(False), n_samples=None, proxy_above=None)
