@@ -6,7 +6,7 @@ from scipy.spatial import cKDTree
 
 from fmaps_core import MatchOptions, fmap_from_pointwise, pointwise_from_fmap
 from fmaps_core.matching import candidates, refinement, selection, sides, verification
-from shapes import K
+from shapes import K, grid
 
 OPTIONS = MatchOptions.from_keywords(k=K, k_init=20)
 
@@ -143,3 +143,167 @@ def test_refinement_gives_a_k_by_k_map(bilateral_pair, stage_sides, scored, refi
         np.testing.assert_array_equal(T, pointwise_from_fmap(cand["C"], stage_sides.bs, stage_sides.bt))
     if refine == "icp":
         np.testing.assert_allclose(C.T @ C, np.eye(K), atol=1e-8)
+
+
+def _candidates(rng, scores_and_offsets):
+    """Candidates with the given scores whose sample images are one map moved by the given offsets."""
+    base = rng.normal(size=(300, 3))
+    out = []
+    for i, (score, offset) in enumerate(scores_and_offsets):
+        images = base + offset
+        out.append({"start": f"c{i}", "score": score, "images": images})
+    return out
+
+
+def test_a_near_tie_goes_to_the_map_several_starts_reach():
+    from fmaps_core.matching.selection import select
+    rng = np.random.default_rng(0)
+    swap = np.zeros((300, 3))
+    swap[:30] = 0.5  # a tenth of the samples sent half a unit away: one limb on the other side
+    noise = 1e-3 * rng.normal(size=(300, 3))
+    cands = _candidates(rng, [(0.30, swap), (0.335, 0.0), (0.337, noise), (0.9, 0.0)])
+    chosen, agreeing = select(cands, margin=0.2, radius=0.03)
+    assert chosen["start"] == "c1" and agreeing == ["c2"]  # c3 reaches it too but is no near tie
+    # Two in the tie, or no tie margin: the lowest score decides.
+    chosen, agreeing = select(cands[:2] + cands[3:], margin=0.2, radius=0.03)
+    assert chosen["start"] == "c0" and agreeing == []
+    assert select(cands, margin=0.0, radius=0.03) == (cands[0], [])
+    # Maps that differ by more than the radius are no group: the lowest score again.
+    far = _candidates(rng, [(0.30, swap), (0.335, 0.0), (0.337, 0.1)])
+    assert select(far, margin=0.2, radius=0.03)[0]["start"] == "c0"
+    # The lowest score is kept when its own group is the largest.
+    cands = _candidates(rng, [(0.30, 0.0), (0.31, noise), (0.32, swap)])
+    assert select(cands, margin=0.2, radius=0.03) == (cands[0], [])
+
+
+def test_a_half_wrong_map_near_the_group_does_not_take_it_over():
+    """Links chain: a wrong map near a half-wrong one near the right maps is in their group, but only members
+    close to at least half of the group can win."""
+    from fmaps_core.matching.selection import select
+    rng = np.random.default_rng(1)
+    half = np.full((300, 3), 0.0167)  # 0.029 from each right map, under the radius
+    wrong = np.full((300, 3), 0.0334)  # 0.029 from the half-wrong map, 0.058 from the right ones
+    cands = _candidates(rng, [(0.30, wrong), (0.33, half), (0.331, 0.0), (0.332, 0.0), (0.333, 0.0)])
+    chosen, agreeing = select(cands, margin=0.2, radius=0.03)
+    assert chosen["start"] == "c1" and sorted(agreeing) == ["c0", "c2", "c3", "c4"]  # close to all, lowest of them
+    cands = _candidates(rng, [(0.30, wrong), (0.34, half), (0.331, 0.0), (0.332, 0.0), (0.333, 0.0)])
+    chosen, agreeing = select(cands, margin=0.2, radius=0.03)
+    assert chosen["start"] == "c2" and sorted(agreeing) == ["c0", "c1", "c3", "c4"]
+
+
+def test_near_tie_window_when_the_lowest_score_is_zero():
+    """Scores are relative misfits, so the best can be exactly 0 (no rigidity, any orientation): the window
+    keeps a floor instead of closing."""
+    from fmaps_core.matching.selection import select
+    rng = np.random.default_rng(2)
+    swap = np.zeros((300, 3))
+    swap[:30] = 0.5
+    cands = _candidates(rng, [(0.0, swap), (0.005, 0.0), (0.006, 0.0)])
+    assert select(cands, margin=0.2, radius=0.03)[0]["start"] == "c1"
+    # Equal scores: the lowest score wins and nothing is reported as overridden.
+    cands = _candidates(rng, [(0.3, 0.0), (0.3, 0.0), (0.3, swap)])
+    chosen, agreeing = select(cands, margin=0.2, radius=0.03)
+    assert chosen["score"] == 0.3 and agreeing == []
+
+
+def test_verification_rules_maps_out_and_the_score_decides():
+    """Heights rule out a map only against one that differs from it on most of the surface (a turn, not a
+    swapped leg), and among those left the score decides (figures measured on FAUST pairs)."""
+    verdict = verification.verdict
+    no_seams = [0.0, 0.0, 0.0]
+    # FAUST 000 -> 005 on proxies at 441k vertices: the pick (truth) 0.138, a swapped leg 0.106 (23% lower,
+    # 18% of the area) and a turn 0.371: the swap differs on a leg only, so the pick stays; were it a turn, it
+    # would win. The swap's seam (0.9) is the longer one, so continuity keeps the pick too.
+    leg = [[0.0, 0.18, 1.0], [0.18, 0.0, 1.0], [1.0, 1.0, 0.0]]
+    assert verdict([0.138, 0.106, 0.371], [0.815, 0.817, 0.870], leg, [0.0, 0.9, 0.0]) == (0, "kept")
+    assert verdict([0.138, 0.106, 0.371], [0.815, 0.817, 0.870], [[1.0] * 3] * 3, no_seams) == (1, "heights")
+    # FAUST 017 -> 023: a turned pick 0.937; the truth 0.635 and a leg swap 0.594 are both left, the truth
+    # scores better.
+    shares = [[0.0, 0.9, 0.9], [0.9, 0.0, 0.2], [0.9, 0.2, 0.0]]
+    assert verdict([0.937, 0.635, 0.594], [1.248, 1.397, 1.525], shares, no_seams) == (1, "heights")
+    # FAUST 014 -> 003: only the truth (0.476) is left; it wins although it scored worse than the turned pick.
+    assert verdict([0.742, 0.476, 0.872], [2.624, 2.669, 2.752], [[1.0] * 3] * 3, no_seams) == (1, "heights")
+    assert verdict([0.5], [1.0], [[0.0]], [0.0]) == (0, "kept")
+
+
+def test_verification_takes_the_map_without_a_torn_off_limb():
+    """A map that differs from the pick on part of the surface and tears clearly less replaces it."""
+    verdict = verification.verdict
+    # FAUST 021 -> 028, one proxy at 441k vertices: the pick has both arms swapped (8.5% of the area; seam
+    # 1.02), the truth none (0.00), another map one more part (26%; 1.25). Heights alone keep the pick.
+    shares = [[0.0, 0.085, 0.261], [0.085, 0.0, 0.25], [0.261, 0.25, 0.0]]
+    args = [0.123, 0.092, 0.114], [0.216, 0.247, 0.584], shares
+    assert verdict(*args, [1.02, 0.0, 1.25]) == (1, "seam")
+    assert verdict(*args, [0.0, 0.0, 0.0]) == (0, "kept")
+    # Right maps tear at the fingers too: FAUST 003 -> 022 (6890 vertices), the pick 1.43 against 0.98 for a
+    # map 16% apart, with mean errors 3.13 and 3.02: not clearly shorter, the pick stays.
+    assert verdict([0.5, 0.5], [1.0, 1.1], [[0.0, 0.16], [0.16, 0.0]], [1.43, 0.98]) == (0, "kept")
+    # A turn is for the heights to judge, however continuous (differs on most of the surface).
+    assert verdict([0.5, 0.5], [1.0, 1.1], [[0.0, 0.9], [0.9, 0.0]], [1.0, 0.0]) == (0, "kept")
+    # Nor a map that is the pick up to a sliver.
+    assert verdict([0.5, 0.5], [1.0, 1.1], [[0.0, 0.01], [0.01, 0.0]], [1.0, 0.0]) == (0, "kept")
+    # Nor a map the heights ruled out: map 1 is torn less than the pick but turned against map 2.
+    assert verdict([0.5, 0.6, 0.3], [1.0, 1.1, 1.2], [[0.0, 0.2, 0.3], [0.2, 0.0, 0.9], [0.3, 0.9, 0.0]],
+                   [1.0, 0.0, 0.8]) == (0, "kept")
+    # After the heights replaced a turned pick, the seam is compared with the map they chose.
+    assert verdict([0.5, 0.4, 0.3], [1.0, 2.0, 3.0], [[0.0, 0.9, 0.9], [0.9, 0.0, 0.1], [0.9, 0.1, 0.0]],
+                   [0.0, 5.0, 0.0]) == (2, "seam")
+
+
+def test_seam_is_the_length_where_a_map_tears():
+    """On a unit square: the identity has no seam; swapping the left and right halves tears the map along
+    the middle (a tear of length 1: the edges across it and their diagonals sum to about 2.5); moving only
+    the bottom-left quarter tears it along a cut of the same length."""
+    module = verification
+    v, f = grid(21, 21, 1.0, 1.0)
+    edges = np.unique(np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+    assert module.seam(np.arange(len(v)), v, v, edges) == 0.0
+    left = v[:, 0] < 0.5 - 1e-9
+    swap = cKDTree(v).query(v + np.where(left, 0.5, -0.5)[:, None] * [1.0, 0.0, 0.0])[1]
+    seam = module.seam(swap, v, v, edges)
+    assert 2.0 <= seam <= 3.0
+    bottom = left & (v[:, 1] < 0.5 - 1e-9)
+    quarter = cKDTree(v).query(v + np.where(bottom, 0.5, 0.0)[:, None] * [1.0, 0.0, 0.0])[1]
+    assert 0.3 * seam < module.seam(quarter, v, v, edges) < 1.5 * seam
+
+
+def test_apart_tells_a_turn_from_a_swapped_part():
+    module = verification
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-1, 1, (400, 3))
+    T = rng.permutation(400)
+    near = np.argsort(np.linalg.norm(points[:, None] - points[None], axis=2), axis=1)
+    part = np.arange(400) < 120  # 30% of the (equal-mass) target vertices
+    swapped = np.where(part, near[T, 5], T)  # a few neighbours away on the part only
+    turned = near[T, 5]
+    shares = np.array(module.apart([T, swapped, turned], points, np.ones(400), 0.03))
+    assert np.allclose(np.diag(shares), 0.0) and np.allclose(shares, shares.T)
+    assert abs(shares[0, 1] - 0.3) < 0.05 and shares[0, 2] > module.TURN_SHARE >= shares[0, 1] > module.PART_SHARE
+
+
+def test_contenders_are_distinct_and_keep_the_orientation():
+    module = verification
+    rng = np.random.default_rng(0)
+    cands = _candidates(rng, [(0.1, 0.0), (0.2, 0.001), (0.3, 0.5), (0.4, 1.0), (0.5, 2.0)])
+    for c, ori in zip(cands, [0.3, 0.3, 1.6, 0.4, 0.2]):
+        c["orientation_residual"] = ori
+    names = lambda taken: [c["start"] for c in taken]  # noqa: E731
+    # c1 reaches c0's map; c2 is a mirror (anticommutes with the orientation operators).
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0)) == ["c0", "c3", "c4"]
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 0.0)) == ["c0", "c2", "c3"]
+    assert names(module.contenders(cands[2], cands, 3, 0.03, -1.0)) == ["c2"]
+    assert names(module.contenders(cands[3], cands, 2, 0.03, 1.0)) == ["c3", "c0"]
+    assert names(module.contenders(cands[2], cands, 3, 0.03, 1.0)) == ["c2"]  # a mirror pick is left to the score
+
+
+def test_height_misfit_is_zero_for_the_truth_and_about_one_for_an_unrelated_map(bilateral_pair, bilateral_bases):
+    module = verification
+    from fmaps_core.spectral.descriptors import height_functions
+    src, tgt = bilateral_pair.source, bilateral_pair.target
+    bs, bt = bilateral_bases
+    Hs = height_functions(src.vertices, src.faces, bs, radii=module.VERIFY_RADII, k=K)
+    Ht = height_functions(tgt.vertices, tgt.faces, bt, radii=module.VERIFY_RADII, k=K)
+    truth = module.height_misfit(Hs, Ht, bilateral_pair.truth, bt.mass)
+    shuffled = module.height_misfit(Hs, Ht, np.random.default_rng(0).permutation(bilateral_pair.truth), bt.mass)
+    assert truth < 0.2  # the bend changes heights a little
+    assert 0.8 < shuffled < 3.0
