@@ -189,7 +189,8 @@ def match(
     else:
         changed = [key for key, value in keywords.items() if not _is_default(key, value)]
         if changed:
-            raise OptionError(f"{changed[0]}= and options= given together: pass every option in options, or none there.")
+            raise OptionError(f"{changed[0]}={keywords[changed[0]]!r} and options= given together: set it in options "
+                              f"instead (options.with_keywords({changed[0]}=...)).")
     if options.method == "paper2012":
         if landmarks is not None or regions is not None:
             raise OptionError("method='paper2012' finds its own segment constraints; landmarks and regions are for method='default'.")

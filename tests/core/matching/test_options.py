@@ -94,7 +94,7 @@ def test_options_object_gives_the_keyword_result(bilateral_pair, bilateral_bases
                          options=MatchOptions.from_keywords(**kw))
     np.testing.assert_array_equal(by_object.C, by_keywords.C)
     np.testing.assert_array_equal(by_object.target_to_source, by_keywords.target_to_source)
-    with pytest.raises(OptionError, match="k= and options= given together"):
+    with pytest.raises(OptionError, match=r"k=30 and options= given together: set it in options instead"):
         fc.match(bilateral_pair.source, bilateral_pair.target, k=30, options=MatchOptions())
     with pytest.raises(OptionError, match="options must be a MatchOptions"):
         fc.match(bilateral_pair.source, bilateral_pair.target, options={"k": 30})
