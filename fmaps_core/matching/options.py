@@ -70,7 +70,7 @@ def _fits(spec: Option, value) -> bool:
     if spec.kind == "choice":
         return isinstance(value, str) and value in spec.choices
     if spec.kind == "bool":
-        return isinstance(value, bool) or type(value).__name__ == "bool_"  # numpy's bool too
+        return isinstance(value, bool) or (type(value).__module__ == "numpy" and type(value).__name__ in ("bool", "bool_"))
     if spec.kind == "path":
         return isinstance(value, (str, os.PathLike))
     if spec.kind == "ints":
