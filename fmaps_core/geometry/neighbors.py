@@ -9,6 +9,7 @@ from ..errors import MapError
 __all__ = ["nearest_neighbors"]
 
 _BLOCK_ELEMENTS = 1 << 23  # distances held at once in the brute-force search (64 MiB of float64)
+_BLOCK_ROWS = 1024  # queries per block at most, whatever n_threads, so that threads have blocks to share
 
 
 def nearest_neighbors(queries, points, method: str = "auto", n_threads: int = 1) -> np.ndarray:
@@ -34,9 +35,9 @@ def nearest_neighbors(queries, points, method: str = "auto", n_threads: int = 1)
     y2 = np.einsum("ij,ij->i", Yf, Yf)
     Yf *= -2.0  # exact (a power of two), and one pass over the distances fewer
     out = np.empty(len(X), dtype=np.int64)
-    block = max(1, _BLOCK_ELEMENTS // max(len(Y), 1))
-    if n_threads > 1 and len(X) > 256:
-        block = min(block, -(-len(X) // n_threads))
+    # The blocks never depend on n_threads: float32 products round differently with the row count of
+    # the product (BLAS picks kernels by shape), and a near-tie could then pick another point.
+    block = max(1, min(_BLOCK_ELEMENTS // max(len(Y), 1), _BLOCK_ROWS))
 
     def run(s):
         # |x - y|^2 = |x|^2 - 2 x.y + |y|^2; |x|^2 is constant per row and drops out of the argmin.
