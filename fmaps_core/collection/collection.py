@@ -19,6 +19,8 @@ import numpy as np
 
 from ..spectral.basis import compute_basis
 from .consistency import confidences, cycle_scores, diffuse_maps, icsm
+from .dask_connect import connect_client
+from .files import pair_file_names
 from ..errors import FmapsError, MeshError, OptionError
 from ..matching.result import Match
 from ..geometry.mesh import as_mesh
@@ -165,10 +167,7 @@ class _DaskRunner:
         if isinstance(scheduler, Client):
             self.client, self._own = scheduler, False
         else:
-            try:
-                self.client, self._own = Client(scheduler, timeout="20s"), True
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise OptionError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
+            self.client, self._own = connect_client(str(scheduler)), True
         self.meshes = self.client.scatter(list(meshes))
         self.bases = [None] * len(meshes)
         self.basis_futures = None
@@ -275,10 +274,7 @@ class CollectionResult:
         return rows
 
     def _file_names(self):
-        stems = [os.path.splitext(os.path.basename(x))[0] for x in self.names]
-        if len(set(stems)) < len(stems):
-            stems = [f"{s}_{i}" for i, s in enumerate(stems)]
-        return {(i, j): f"{stems[i]}__to__{stems[j]}.npz" for i in range(self.n) for j in range(self.n) if i != j}
+        return pair_file_names(self.names)
 
     def save(self, folder) -> None:
         """One npz per pair (:meth:`Match.save`, final stage) plus summary.json and summary.csv."""
