@@ -10,8 +10,33 @@ import sys
 import time
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line (what is wrong, and where the options are listed), exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"fmaps: error: {message} (see '{self.prog} --help').\n")
+
+
+def _at_least_1(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread like KeyboardInterrupt: temp files go, workers are stopped."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def _parser():
-    p = argparse.ArgumentParser(prog="fmaps", description="Functional maps between triangle meshes.")
+    p = _Parser(prog="fmaps", description="Functional maps between triangle meshes.")
     sub = p.add_subparsers(dest="command", required=True)
     m = sub.add_parser("match", help="map SOURCE to TARGET; writes C and the target-to-source point map")
     m.add_argument("source", help="source mesh (OBJ, OFF, PLY)")
@@ -33,7 +58,7 @@ def _parser():
                    help="meshes above this many vertices are matched on a proxy (default 50000; 0: never)")
     m.add_argument("--separate-proxies", action="store_true",
                    help="a proxy of each mesh even when both have the same faces (by default such meshes share one)")
-    m.add_argument("--jobs", type=int, default=2, help="processes for the two meshes' bases and descriptors (default 2)")
+    m.add_argument("--jobs", type=_at_least_1, default=2, help="processes for the two meshes' bases and descriptors (default 2)")
     m.add_argument("--truth", help="text file of true target_to_source indices: print the geodesic error")
     i = sub.add_parser("improve", help="improve a given target-to-source point map (paper §8.1: map -> C -> ICP -> map)")
     i.add_argument("source", help="source mesh (OBJ, OFF, PLY)")
@@ -44,56 +69,27 @@ def _parser():
     i.add_argument("--n-iter", type=int, default=20, help="ICP iterations (default 20)")
     i.add_argument("--orthonormal", action="store_true", help="orthonormal C in every ICP step (the paper's §6.2)")
     i.add_argument("--cache-dir", help="directory to cache Laplace-Beltrami bases in")
-    i.add_argument("--jobs", type=int, default=2, help="processes for the two Laplace-Beltrami bases (default 2)")
+    i.add_argument("--jobs", type=_at_least_1, default=2, help="processes for the two Laplace-Beltrami bases (default 2)")
     i.add_argument("--truth", help="text file of true target_to_source indices: print the error before and after")
     c = sub.add_parser("collection", help="maps between all pairs of a collection, made consistent (ICSM, diffusion)")
     c.add_argument("shapes", nargs="+", help="a folder of meshes, a text file listing mesh paths, or mesh files")
     c.add_argument("--out", required=True, help="output folder: one .npz per ordered pair, summary.json, summary.csv")
     c.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default: local processes")
-    c.add_argument("--jobs", type=int, default=None, help="local worker processes (default: all cores)")
+    c.add_argument("--jobs", type=_at_least_1, default=None, help="local worker processes (default: all cores)")
     c.add_argument("--k", type=int, default=50, help="eigenfunctions per shape (default 50)")
     c.add_argument("--consistency", choices=["none", "icsm", "diffusion"], default="diffusion")
     c.add_argument("--cache-dir", help="directory to cache Laplace-Beltrami bases in")
     return p
 
 
-def _load_indices(path, what, columns):
-    """Whole-number indices from a text file, ``columns`` per line; one clear error otherwise."""
-    import numpy as np
-
+def _check_k(k, meshes):
+    """--k at most the vertex count of every mesh (checked once the meshes are loaded, before any work)."""
     from .errors import OptionError
 
-    try:
-        with open(path) as fh:
-            rows = [ln.split("#", 1)[0].split() for ln in fh]
-    except OSError as exc:
-        raise OptionError(f"{path}: cannot read {what} ({exc.strerror}).") from None
-    rows = [r for r in rows if r]
-    if columns == 1:  # one index per vertex: layout does not matter, the count is checked by the caller
-        rows = [[x] for r in rows for x in r]
-    elif not rows:
-        raise OptionError(f"{path}: the {what} file is empty.")
-    elif any(len(r) != columns for r in rows):
-        raise OptionError(f"{path}: cannot read {what}: lines must be pairs of vertex indices 'source target'.")
-    try:
-        values = [[int(x) for x in r] for r in rows]
-    except ValueError:
-        raise OptionError(f"{path}: cannot read {what}: indices must be whole numbers.") from None
-    out = np.asarray(values, dtype=np.int64).reshape(-1, columns)
-    return out[:, 0] if columns == 1 else out
-
-
-def _stage(path):
-    """A fresh temporary file next to ``path`` (renamed onto it only when everything succeeded)."""
-    import tempfile
-
-    folder = os.path.dirname(os.path.abspath(path))
-    if os.path.isdir(path):
-        raise OSError(21, "is a folder", path)
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
-    os.close(fd)
-    return tmp
+    small = min(meshes, key=lambda m: m.n_vertices)
+    if k > small.n_vertices:
+        raise OptionError(f"--k {k}: {small.name} has only {small.n_vertices} vertices, and a mesh has at most "
+                          f"as many eigenfunctions; give --k {small.n_vertices} or less.")
 
 
 def run_match(args) -> int:
@@ -103,12 +99,17 @@ def run_match(args) -> int:
     from .matching.api import match
     from .geometry.mesh import Mesh
     from .matching.proxy import DEFAULT_VERTICES
+    from .indexfiles import load_indices
+    from .outputs import check_outputs, write_outputs
 
     t0 = time.perf_counter()
+    check_outputs([(args.out, "--out"), (args.point_map, "--point-map")],
+                  inputs=[args.source, args.target, args.landmarks, args.truth])
     set_blas_threads(1)  # small matrices: threads cost more than they give; bases run in 2 processes
     source = Mesh.load(args.source)
     target = Mesh.load(args.target)
-    landmarks = _load_indices(args.landmarks, "landmarks", 2) if args.landmarks else None
+    _check_k(args.k, [source, target])
+    landmarks = load_indices(args.landmarks, "landmarks", 2) if args.landmarks else None
     truth = _load_point_map(args.truth, "truth", source, target) if args.truth else None
     print(f"source {source.name}: {source.n_vertices} vertices, {source.n_faces} faces")
     print(f"target {target.name}: {target.n_vertices} vertices, {target.n_faces} faces")
@@ -130,7 +131,8 @@ def run_match(args) -> int:
     outputs = [(args.out, result.save)]
     if args.point_map:
         outputs.append((args.point_map, lambda fh: np.savetxt(fh, result.target_to_source, fmt="%d")))
-    _write_all(outputs)
+    write_outputs(outputs)
+    args.wrote = True
     print(f"wrote {args.out}" + (f" and {args.point_map}" if args.point_map else ""))
     print(f"total {time.perf_counter() - t0:.2f}s")
     return 0
@@ -139,30 +141,14 @@ def run_match(args) -> int:
 def _load_point_map(path, what, source, target):
     """A target_to_source map from a text file, checked against both meshes."""
     from .errors import OptionError
+    from .indexfiles import load_indices
 
-    T = _load_indices(path, what, 1)
+    T = load_indices(path, what, 1)
     if T.shape != (target.n_vertices,):
         raise OptionError(f"{path}: {T.size} indices for {target.n_vertices} target vertices.")
     if T.min() < 0 or T.max() >= source.n_vertices:
         raise OptionError(f"{path}: indices outside 0..{source.n_vertices - 1} (the source vertices).")
     return T
-
-
-def _write_all(outputs):
-    """Write every (path, write(fh)) to a temporary file first; rename them only when all are complete."""
-    staged = []
-    try:
-        for path, write in outputs:
-            tmp = _stage(path)
-            staged.append((tmp, path))
-            with open(tmp, "wb") as fh:
-                write(fh)
-        for tmp, path in staged:
-            os.replace(tmp, path)
-    finally:
-        for tmp, _ in staged:
-            if os.path.exists(tmp):
-                os.remove(tmp)
 
 
 def run_improve(args) -> int:
@@ -172,11 +158,14 @@ def run_improve(args) -> int:
     from .spectral.basis import compute_bases
     from .maps.improve import improve_point_map
     from .geometry.mesh import Mesh
+    from .outputs import check_outputs, write_outputs
 
     t0 = time.perf_counter()
+    check_outputs([(args.out, "--out")], inputs=[args.source, args.target, args.map, args.truth])
     set_blas_threads(1)
     source = Mesh.load(args.source)
     target = Mesh.load(args.target)
+    _check_k(args.k, [source, target])
     given = _load_point_map(args.map, "point map", source, target)
     truth = _load_point_map(args.truth, "truth", source, target) if args.truth else None
     print(f"source {source.name}: {source.n_vertices} vertices; target {target.name}: {target.n_vertices} vertices")
@@ -195,7 +184,8 @@ def run_improve(args) -> int:
         for label, err in (("input", both[: len(truth)]), ("improved", both[len(truth) :])):
             print(f"geodesic error of the {label} map (x100, normalised by sqrt(area)): mean {100 * err.mean():.2f}, "
                   f"median {100 * np.median(err):.2f}")
-    _write_all([(args.out, lambda fh: np.savetxt(fh, improved, fmt="%d"))])
+    write_outputs([(args.out, lambda fh: np.savetxt(fh, improved, fmt="%d"))])
+    args.wrote = True
     print(f"wrote {args.out}")
     print(f"total {time.perf_counter() - t0:.2f}s")
     return 0
@@ -203,17 +193,24 @@ def run_improve(args) -> int:
 
 def run_collection(args) -> int:
     from .blas import set_blas_threads
-    from .collection.collection import collection_paths, map_collection
-    from .errors import FmapsError, OptionError
+    from .collection.collection import MESH_EXTENSIONS, collection_paths, map_collection
+    from .collection.files import SUMMARY_FILES, pair_file_names
+    from .errors import FmapsError
     from .geometry.mesh import Mesh
+    from .indexfiles import read_text
+    from .outputs import check_folder_output, write_folder
 
     t0 = time.perf_counter()
-    if args.jobs is not None and args.jobs < 1:
-        raise OptionError(f"--jobs must be at least 1, got {args.jobs}.")
-    if os.path.exists(args.out) and not os.path.isdir(args.out):
-        raise OptionError(f"{args.out}: exists and is not a folder; --out takes a folder.")
+    for item in args.shapes:  # a list file: binary or undecodable content is one clear error
+        if os.path.isfile(item) and not item.lower().endswith(MESH_EXTENSIONS):
+            read_text(item, "collection list")
+    paths = collection_paths(args.shapes)
+    names = [os.path.basename(p) for p in paths]
+    check_folder_output(args.out, list(pair_file_names(names).values()) + list(SUMMARY_FILES),
+                        inputs=paths + [x for x in args.shapes if os.path.isfile(x)])
     set_blas_threads(1)  # this process composes small matrices; workers set their own
-    meshes = [Mesh.load(p) for p in collection_paths(args.shapes)]
+    meshes = [Mesh.load(p) for p in paths]
+    _check_k(args.k, meshes)
     print(f"{len(meshes)} shapes, {len(meshes) * (len(meshes) - 1)} ordered pairs")
 
     def progress(stage, done, total, key, error):
@@ -226,18 +223,26 @@ def run_collection(args) -> int:
                             scheduler=args.scheduler, cache_dir=args.cache_dir, progress=progress)
     if not result.final:
         raise FmapsError("every pair failed; see the errors above (nothing written).")
-    result.save(args.out)
+    written = write_folder(args.out, result.save)
+    args.wrote = True
     failed = sum(result.status(p) == "failed" for p in result.failures)
-    print(f"wrote {len(result.final)} maps and summary.json, summary.csv to {args.out}"
-          + (f"; {failed} pairs failed" if failed else ""))
+    n_maps = sum(n.endswith(".npz") for n in written)
+    others = ", ".join(n for n in written if not n.endswith(".npz"))
+    print(f"wrote {n_maps} maps and {others} to {args.out}" + (f"; {failed} pairs failed" if failed else ""))
     print(f"total {time.perf_counter() - t0:.2f}s")
     return 0
 
 
 def main(argv=None) -> int:
+    import signal
+
     args = _parser().parse_args(argv)
     from .errors import FmapsError
 
+    try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread (an embedding host): SIGTERM keeps its handler
+        previous = None
     try:
         if args.command == "match":
             return run_match(args)
@@ -252,8 +257,15 @@ def main(argv=None) -> int:
         print(f"fmaps: error: {exc.filename or ''}: {exc.strerror or exc}; nothing written", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("fmaps: interrupted; nothing written", file=sys.stderr)
+        print("fmaps: interrupted" + ("" if getattr(args, "wrote", False) else "; nothing written"), file=sys.stderr)
         return 130
+    except _Terminated:
+        print("fmaps: terminated (SIGTERM)" + ("" if getattr(args, "wrote", False) else "; nothing written"),
+              file=sys.stderr)
+        return 143
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return 1
 
 
