@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 
 import numpy as np
@@ -18,7 +19,7 @@ from ..parallel import fork_map
 
 __all__ = ["Basis", "compute_basis", "compute_bases"]
 
-_CACHE_VERSION = 2
+_CACHE_VERSION = 3  # 3: what the entry was built from, and a checksum, stored with it
 
 
 class Basis:
@@ -74,13 +75,48 @@ class Basis:
         a = self.area
         return Basis(self.evals * a, self.evecs * np.sqrt(a), self.mass / a)
 
-    def save(self, path) -> None:
-        np.savez(path, evals=self.evals, evecs=self.evecs, mass=self.mass, version=_CACHE_VERSION)
+    def checksum(self) -> str:
+        """SHA-256 of the three arrays (little-endian float64), as stored by :meth:`save`."""
+        import hashlib
+
+        h = hashlib.sha256()
+        for a in (self.evals, self.evecs, self.mass):
+            h.update(np.asarray(a.shape, "<i8").tobytes())
+            h.update(np.ascontiguousarray(a, "<f8").tobytes())
+        return h.hexdigest()
+
+    def save(self, path, built_from: dict | None = None) -> None:
+        """An npz with the arrays, their checksum, the format version and ``built_from`` (what made it)."""
+        meta = json.dumps({"version": _CACHE_VERSION, "checksum": self.checksum(), **(built_from or {})})
+        np.savez(path, evals=self.evals, evecs=self.evecs, mass=self.mass, version=_CACHE_VERSION, meta=meta)
 
     @classmethod
-    def load(cls, path) -> "Basis":
-        with np.load(path) as d:
-            return cls(d["evals"], d["evecs"], d["mass"])
+    def load(cls, path, built_from: dict | None = None) -> "Basis":
+        """The basis :meth:`save` wrote, checked: checksum, finite values, and ``built_from`` if given.
+
+        Raises MapError for anything that does not match (another mesh's entry, fewer eigenpairs than
+        named, edited or truncated arrays, NaN); the cache then recomputes.
+        """
+        try:
+            with np.load(path, allow_pickle=False) as d:
+                arrays = {key: np.array(d[key]) for key in ("evals", "evecs", "mass", "meta")}
+            meta = json.loads(str(arrays.pop("meta")))
+            basis = cls(arrays["evals"], arrays["evecs"], arrays["mass"])
+        except MapError:
+            raise
+        except Exception as exc:  # not an npz, missing arrays, truncated: one kind of error
+            raise MapError(f"{path}: not a basis file ({type(exc).__name__}: {exc}).") from None
+        if not isinstance(meta, dict) or meta.get("version") != _CACHE_VERSION:
+            raise MapError(f"{path}: basis format version {meta.get('version') if isinstance(meta, dict) else None}, "
+                           f"expected {_CACHE_VERSION}.")
+        if meta.get("checksum") != basis.checksum():
+            raise MapError(f"{path}: the arrays do not match their checksum (edited or damaged).")
+        if not (np.all(np.isfinite(basis.evals)) and np.all(np.isfinite(basis.evecs)) and np.all(np.isfinite(basis.mass))):
+            raise MapError(f"{path}: the basis has NaN or infinite values.")
+        for key, value in (built_from or {}).items():
+            if meta.get(key) != value:
+                raise MapError(f"{path}: built from {key}={meta.get(key)!r}, expected {value!r}.")
+        return basis
 
     def __repr__(self) -> str:
         return f"Basis(k={self.k}, n_vertices={self.n_vertices})"
@@ -162,11 +198,16 @@ def compute_basis(
             raise OptionError(f"cache_dir {cache_dir}: cannot use it as a folder ({exc.strerror}).") from None
         key = f"{mesh.geometry_hash()}_k{k}_{weights}_{mass}_v{_CACHE_VERSION}.npz"
         cache_path = os.path.join(os.fspath(cache_dir), key)
+        built_from = {"geometry": mesh.geometry_hash(), "n_vertices": mesh.n_vertices, "k": k,
+                      "weights": weights, "mass": mass}
         if os.path.isfile(cache_path):
             try:
-                return Basis.load(cache_path)
-            except Exception:
-                pass  # a broken cache entry is recomputed
+                cached = Basis.load(cache_path, built_from)
+                # k eigenpairs, or all of them when the mesh's usable vertices (positive mass) are fewer
+                if cached.n_vertices == mesh.n_vertices and cached.k == min(k, int(np.count_nonzero(cached.mass > 0))):
+                    return cached
+            except MapError:
+                pass  # an entry that does not match what it claims is recomputed and replaced
 
     # Coincident vertices welded, unusable faces dropped; duplicates then count as loose vertices below.
     welded, faces, weights = operator_surface(mesh, weights)
@@ -212,7 +253,7 @@ def compute_basis(
     if cache_path is not None:
         tmp = f"{cache_path}.{os.getpid()}.tmp.npz"
         try:
-            basis.save(tmp)
+            basis.save(tmp, built_from)
             os.replace(tmp, cache_path)
         except OSError:
             pass  # a cache that cannot be written is only a slower next run

@@ -77,8 +77,10 @@ def test_cache_dir_reuses_the_stored_basis(tmp_path, asym):
     assert os.listdir(tmp_path) == files
     for name in ("evals", "evecs", "mass"):
         np.testing.assert_array_equal(getattr(second, name), getattr(first, name))
-    # The stored entry is what is returned: a marked copy comes back unchanged.
-    Basis(first.evals + 1.0, first.evecs, first.mass).save(tmp_path / files[0])
+    # The stored entry is what is returned: a marked copy (stored as built from this mesh) comes back unchanged.
+    built_from = {"geometry": asym.geometry_hash(), "n_vertices": asym.n_vertices, "k": 12, "weights": "auto",
+                  "mass": "voronoi"}
+    Basis(first.evals + 1.0, first.evecs, first.mass).save(tmp_path / files[0], built_from)
     np.testing.assert_array_equal(compute_basis(asym, 12, cache_dir=tmp_path).evals, first.evals + 1.0)
     compute_basis(asym, 13, cache_dir=tmp_path)
     compute_basis(asym, 12, weights="uniform", cache_dir=tmp_path)
