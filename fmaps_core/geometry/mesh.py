@@ -16,6 +16,9 @@ __all__ = ["Mesh", "as_mesh", "triangulate", "weld_duplicates"]
 
 
 WELD_TOLERANCE = 1e-9  # relative to the largest extent of the mesh
+# Squared coordinates (areas, distances) must stay inside float64, with room for sums: 1e100^2 = 1e200.
+_MAX_COORDINATE = 1e100
+_MIN_EXTENT = 1e-100
 
 
 def weld_duplicates(vertices, tolerance: float = WELD_TOLERANCE) -> np.ndarray:
@@ -23,7 +26,9 @@ def weld_duplicates(vertices, tolerance: float = WELD_TOLERANCE) -> np.ndarray:
     v = np.asarray(vertices, float)
     n = len(v)
     extent = float(np.ptp(v, axis=0).max()) if n else 0.0
-    pairs = close_pairs(v, max(tolerance * extent, 0.0)) if n > 1 else np.zeros((0, 2), int)
+    if n > 1 and np.isfinite(extent) and extent > 0:
+        v = (v - v.min(axis=0)) / extent  # unit size: no overflow or underflow at extreme coordinates
+    pairs = close_pairs(v, max(tolerance, 0.0) if extent > 0 else 0.0) if n > 1 else np.zeros((0, 2), int)
     if len(pairs) == 0:
         return np.arange(n)
     graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
@@ -79,7 +84,7 @@ def _as_index_array(faces, name):
 
 def _read_off(path, name):
     """OFF vertices and polygons in file order (colours after the indices are ignored)."""
-    with open(path, "r", errors="replace") as fh:
+    with open(path, "r", encoding="utf-8-sig", errors="replace") as fh:  # (-sig: a BOM is not text)
         lines = [ln.split("#", 1)[0].strip() for ln in fh]
     lines = [ln for ln in lines if ln]
     if not lines or not lines[0].upper().startswith("OFF"):
@@ -111,11 +116,13 @@ def _read_off(path, name):
 def _read_obj(path, name):
     """OBJ vertices and polygons in file order; every 'v' line is kept (trimesh drops trailing unused ones)."""
     vertices, faces = [], []
-    with open(path, "r", errors="replace") as fh:
+    last = None
+    with open(path, "r", encoding="utf-8-sig", errors="replace") as fh:  # (-sig: a BOM is not vertex 1's)
         for line in fh:
             parts = line.split("#", 1)[0].split()
             if not parts:
                 continue
+            last = parts[0]
             if parts[0] == "v":
                 if len(parts) < 4:
                     raise MeshError(f"{name}: vertex {len(vertices) + 1} has {len(parts) - 1} coordinates; OBJ 'v' lines need 3.")
@@ -128,7 +135,44 @@ def _read_obj(path, name):
                         raise MeshError(f"{name}: OBJ face index 0 is not valid (OBJ counts vertices from 1).")
                     idx.append(i - 1 if i > 0 else len(vertices) + i)  # negative: relative to the end
                 faces.append(idx)
+    if last == "f" and len(vertices) >= 8:
+        # Faces last, and most vertices in none: the file was cut short after a whole line.
+        used = np.zeros(len(vertices), bool)
+        used[[i for f in faces for i in f if -len(vertices) <= i < len(vertices)]] = True
+        if used.sum() < 0.5 * len(vertices):  # a warning: such a file can also be whole
+            warnings.warn(f"{name}: only {int(used.sum())} of its {len(vertices)} vertices are in a face and the file "
+                          "ends with faces: it looks truncated; if so, export it again.", stacklevel=3)
     return np.asarray(vertices, float).reshape(-1, 3), faces
+
+
+def _check_ply(path, name):
+    """What a PLY header promises, against the file: a point cloud or a truncated file, said as such."""
+    with open(path, "rb") as fh:
+        head = fh.read(1 << 16)
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        return  # trimesh says what is wrong
+    binary = b"format binary" in head[:end]
+    counts, least = {}, {}  # per element: count, and the fewest bytes one can take
+    element = None
+    for line in head[:end].decode("ascii", "replace").splitlines():
+        w = line.split()
+        if len(w) == 3 and w[0] == "element" and w[2].isdigit():
+            element, counts[w[1]], least[w[1]] = w[1], int(w[2]), 0
+        elif len(w) >= 3 and w[0] == "property" and element is not None:
+            # binary: the property's width (a list: its count byte at least); text: a digit and a space
+            least[element] += (_PLY_WIDTHS.get(w[1], 1) if binary else 2)
+    n_v, n_f = counts.get("vertex", 0), counts.get("face", 0)
+    if n_v and not n_f:
+        raise MeshError(f"{name}: a point cloud ({n_v} vertices, no faces); functional maps need a triangle surface.")
+    body = os.path.getsize(path) - (end + len("end_header"))
+    if sum(counts[e] * least[e] for e in counts) > body:
+        raise MeshError(f"{name}: the PLY header promises {n_v} vertices and {n_f} faces, but only {body} bytes "
+                        "follow it: the file is truncated or its header is wrong.")
+
+
+_PLY_WIDTHS = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+               "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
 
 
 class Mesh:
@@ -157,6 +201,12 @@ class Mesh:
                 f"{self.name}: {int(bad.sum())} vertices have NaN or infinite coordinates "
                 f"(first: vertex {int(np.flatnonzero(bad)[0])}); fix or remove them before matching."
             )
+        size = float(np.abs(v).max())
+        extent = float(np.ptp(v, axis=0).max())
+        if size > _MAX_COORDINATE or 0 < extent < _MIN_EXTENT:
+            raise MeshError(f"{self.name}: coordinates of size {size:.3g} (extent {extent:.3g}) are outside what areas "
+                            f"and distances can be computed with ({_MIN_EXTENT:g}..{_MAX_COORDINATE:g}); rescale the "
+                            "mesh (e.g. to unit size) and retry.")
         f = triangulate(faces, self.name)
         if len(f) == 0:
             raise MeshError(
@@ -179,6 +229,8 @@ class Mesh:
         """Read OBJ, OFF, PLY (anything trimesh reads) keeping every vertex in file order."""
         path = os.fspath(path)
         name = name or os.path.basename(path)
+        if os.path.isdir(path):
+            raise MeshError(f"{name}: {path} is a folder; give a mesh file (OBJ, OFF, PLY).")
         if not os.path.isfile(path):
             raise MeshError(f"{name}: no such file: {path}")
         try:
@@ -188,6 +240,8 @@ class Mesh:
             elif path.lower().endswith(".off"):
                 vertices, faces = _read_off(path, name)
             else:
+                if path.lower().endswith(".ply"):
+                    _check_ply(path, name)
                 import trimesh
 
                 with warnings.catch_warnings():

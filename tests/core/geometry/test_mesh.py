@@ -109,6 +109,8 @@ def test_missing_file(tmp_path):
     with pytest.raises(MeshError, match="nothere.obj"):
         Mesh.load(tmp_path / "nothere.obj")
     with pytest.raises(MeshError, match="no such file"):
+        Mesh.load(tmp_path / "nothere.off")
+    with pytest.raises(MeshError, match="is a folder"):  # not "no such file" (issue 20, case 15)
         Mesh.load(tmp_path)
 
 
