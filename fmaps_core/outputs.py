@@ -62,8 +62,8 @@ def _file_error(path):
     """Why ``path`` cannot be replaced by a new file, or None (it is new, or a writable regular file)."""
     try:
         st = os.stat(path)
-    except FileNotFoundError:
-        return None
+    except (FileNotFoundError, NotADirectoryError):
+        return None  # new, or in a "folder" that is a file: the folder check says which
     except OSError as exc:
         return f"cannot use it ({exc.strerror})"
     if stat.S_ISDIR(st.st_mode):

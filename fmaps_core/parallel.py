@@ -69,6 +69,8 @@ def fork_map(fn, items, n_jobs: int = 1) -> list:
                 r, w = os.pipe()
                 pid = os.fork()
                 if pid == 0:  # the child: compute, send, and leave without running the parent's exit code
+                    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler: just end
+                    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the parent, which stops us
                     os.close(r)
                     status = 0
                     try:
@@ -90,10 +92,11 @@ def fork_map(fn, items, n_jobs: int = 1) -> list:
                 results[i] = fn(items[i])
             error = None
             while children:
-                pid, r, indices = children.pop(0)
+                pid, r, indices = children[0]  # still listed while it is read: a signal now stops it too
                 data = _read_all(r)
-                os.close(r)
                 _, status = os.waitpid(pid, 0)
+                children.pop(0)
+                os.close(r)
                 if not data:
                     error = error or RuntimeError(f"a worker process ended without a result (status {status}).")
                     continue
