@@ -239,6 +239,10 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from .errors import FmapsError
 
+    import warnings
+
+    formatwarning = warnings.formatwarning
+    warnings.formatwarning = lambda message, *_, **__: f"fmaps: warning: {message}\n"  # one line, no source
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:  # not the main thread (an embedding host): SIGTERM keeps its handler
@@ -264,6 +268,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 143
     finally:
+        warnings.formatwarning = formatwarning
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     return 1

@@ -455,9 +455,10 @@ def test_permissions_as_a_user_without_root_rights(case, meshes, tmp_path):
                                         "--jobs", 1]))
     assert rc == 2, text
     assert text.startswith("fmaps: error: ") and text.count("\n") == 1 and str(target) in text, text
-    if case != "read-only-folder":
-        assert target.read_bytes() == b"OLD"
-    assert sorted(os.listdir(target.parent)) == ([] if case == "read-only-folder" else ["m.npz"]) or case != "read-only-folder"
+    if case == "read-only-folder":
+        assert os.listdir(target.parent) == []
+    else:
+        assert target.read_bytes() == b"OLD" and sorted(os.listdir(shared)) == ["a.off", "b.off", "m.npz"]
 
 
 # ------------------------------------------------------------------------------ 13: n_jobs equals serial

@@ -197,6 +197,7 @@ def test_obj_quads_mixed_with_triangles_are_fan_triangulated(tmp_path):
     assert m.n_faces == 2 + 1 + 1 + 1 + 3
 
 
+@pytest.mark.filterwarnings("ignore:.*looks truncated")  # few faces on 12 vertices: the warning is right
 @settings(max_examples=40)
 @given(
     st.lists(st.lists(st.integers(0, 11), min_size=3, max_size=6), min_size=1, max_size=6),
