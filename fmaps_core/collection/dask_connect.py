@@ -42,6 +42,9 @@ def probe_scheduler(address, seconds: float = PROBE_SECONDS) -> None:
     except OSError as exc:
         raise OptionError(f"cannot reach the Dask scheduler {address}: {exc.strerror or exc}; "
                           "is the scheduler running at that address?") from None
+    if address.startswith("tls://"):  # a TLS server waits for the client's hello: only the connection is probed
+        sock.close()
+        return
     data = b""
     try:
         while len(data) < 8:
@@ -61,8 +64,6 @@ def probe_scheduler(address, seconds: float = PROBE_SECONDS) -> None:
         raise OptionError(f"cannot talk to the Dask scheduler {address}: {exc.strerror or exc}.") from None
     finally:
         sock.close()
-    if address.startswith("tls://"):
-        return  # TLS records, not Dask frames
     (size,) = struct.unpack("<Q", data)
     if not 0 < size <= _MAX_HANDSHAKE:
         raise OptionError(f"the peer at {address} does not speak the Dask protocol (its first bytes are "
