@@ -149,8 +149,15 @@ class _LocalRunner:
         if self.n_jobs > 1:
             self._start(bases)  # the next jobs need the bases: new workers receive them once
 
-    def close(self):
+    def close(self, abort=False):
+        """Shut the pool down; with ``abort`` (a signal, an error) stop the workers now, jobs left or not."""
         if self._pool is not None:
+            if abort:
+                workers = list(getattr(self._pool, "_processes", {}).values())  # (no public way before 3.14)
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                for w in workers:
+                    w.kill()
+                    w.join()
             self._pool.shutdown()
             self._pool = None
 
@@ -198,7 +205,7 @@ class _DaskRunner:
         self.basis_futures = [self.client.submit(_first, f, pure=False) for f in futs]
         return results
 
-    def close(self):
+    def close(self, abort=False):
         if self._own:
             self.client.close()
 
@@ -426,6 +433,9 @@ def map_collection(
         result.maps["diffusion"] = collect("diffusion", tasks, icsm_maps, lambda p: {"icsm_path": result.paths[p]})
         result.timings["diffusion"] = time.perf_counter() - t
         return result
+    except BaseException:
+        runner.close(abort=True)  # a signal or an error: no worker runs on
+        raise
     finally:
         runner.close()
         if "result" in locals():

@@ -367,6 +367,34 @@ def test_sigterm_stops_the_forked_worker_and_leaves_nothing(tmp_path):
     assert _listing(out) == []
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc: Linux")
+def test_sigterm_stops_a_collection_and_its_pool_workers(tmp_path):
+    s = icosphere(4)
+    paths = []
+    for i, scale in enumerate(([1, 1, 1], [1, 1.1, 0.9], [0.9, 1, 1.1])):
+        paths.append(tmp_path / f"m{i}.off")
+        fc.Mesh(s.vertices * scale, s.faces).save(paths[-1])
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "fmaps_core", "collection", *paths, "--out", tmp_path / "O",
+                             "--k", "60", "--jobs", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    assert proc.stdout.readline().startswith(b"3 shapes")
+    deadline = time.monotonic() + 60
+    workers = []
+    while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        workers = _forked_children(proc.pid)
+        time.sleep(0.02)
+    assert workers, "no pool worker started"
+    time.sleep(0.3)
+    t = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 143, stderr
+    assert time.monotonic() - t < 10  # the pool's queued jobs are not run first
+    time.sleep(0.2)
+    assert not any(_alive(w) for w in workers)
+    assert sorted(os.listdir(tmp_path)) == ["m0.off", "m1.off", "m2.off"]  # no output, no staging folder
+
+
 def test_sigterm_during_the_write_removes_the_temporary_files(meshes, tmp_path, monkeypatch):
     outdir = tmp_path / "out"
     outdir.mkdir()
@@ -500,3 +528,16 @@ def test_a_bad_option_value_is_one_line_not_a_usage_block(argv, meshes, tmp_path
 def test_a_folder_given_as_the_mesh_says_so(meshes, tmp_path):
     rc, _, stderr = _run(["match", tmp_path, meshes["b"], "--out", tmp_path / "m.npz"])
     _one_error_line(rc, stderr, "is a folder")
+
+
+def test_a_real_scheduler_passes_the_probe():
+    distributed = pytest.importorskip("dask.distributed")
+    from fmaps_core.collection.dask_connect import connect_client
+
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://")
+        client = connect_client(cluster.scheduler_address)
+        try:
+            assert client.submit(abs, -3).result(timeout=30) == 3
+        finally:
+            client.close()
