@@ -235,11 +235,10 @@ def run_collection(args) -> int:
 
 def main(argv=None) -> int:
     import signal
+    import warnings
 
     args = _parser().parse_args(argv)
     from .errors import FmapsError
-
-    import warnings
 
     formatwarning = warnings.formatwarning
     warnings.formatwarning = lambda message, *_, **__: f"fmaps: warning: {message}\n"  # one line, no source

@@ -541,3 +541,17 @@ def test_a_real_scheduler_passes_the_probe():
             assert client.submit(abs, -3).result(timeout=30) == 3
         finally:
             client.close()
+
+
+def test_a_truncated_obj_gets_a_one_line_warning(meshes, tmp_path):
+    a = fc.Mesh.load(meshes["a"])
+    cut = tmp_path / "cut.obj"
+    lines = [f"v {x!r} {y!r} {z!r}\n" for x, y, z in a.vertices.tolist()]
+    lines += [f"f {p + 1} {q + 1} {r + 1}\n" for p, q, r in a.faces.tolist()[: a.n_faces // 5]]
+    cut.write_text("".join(lines))  # cut after a whole line
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, "-m", "fmaps_core", "match", cut, meshes["b"], "--out", tmp_path / "m.npz",
+                           "--k", "100000"], capture_output=True, text=True, env=env, timeout=60)
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 2 and lines[0].startswith("fmaps: warning: cut.obj: only ") and "truncated" in lines[0], proc.stderr
+    assert lines[1].startswith("fmaps: error: --k 100000") and proc.returncode == 2
