@@ -101,6 +101,25 @@ def test_collection_writes_a_new_folder_whole_and_reports_it(meshes, tmp_path):
     assert stat.S_IMODE(os.stat(out / "summary.json").st_mode) == 0o666 & ~mask
 
 
+def test_collection_into_an_existing_folder_replaces_its_maps_and_keeps_the_rest(meshes, tmp_path):
+    shapes = tmp_path / "shapes"
+    shapes.mkdir()
+    for n in ("a", "b"):
+        os.link(meshes[n], shapes / f"{n}.off")
+    out = tmp_path / "O"
+    out.mkdir()
+    (out / "a__to__b.npz").write_text("OLD")
+    os.chmod(out / "a__to__b.npz", 0o640)
+    (out / "notes.txt").write_text("mine")
+    rc, stdout, stderr = _run(["collection", shapes, "--out", out, "--jobs", 1, "--k", 20, "--consistency", "none"])
+    assert rc == 0, stderr
+    assert _listing(out) == ["a__to__b.npz", "b__to__a.npz", "notes.txt", "summary.csv", "summary.json"]
+    assert (out / "notes.txt").read_text() == "mine"
+    assert stat.S_IMODE(os.stat(out / "a__to__b.npz").st_mode) == 0o640
+    assert fc.Match.load(out / "a__to__b.npz").C.shape == (20, 20)
+    assert _listing(tmp_path) == ["O", "shapes"]
+
+
 # ------------------------------------------------------------------------------ 2, 12: inputs and outputs
 @pytest.mark.parametrize("case", ["out-is-source", "out-is-target", "out-is-point-map", "out-empty", "point-map-empty",
                                   "out-is-a-device", "out-in-a-file", "out-is-landmarks"])
