@@ -71,7 +71,7 @@ def main():
 def flip_rounds_vs_loop(data, repeat=5):
     """Intrinsic Delaunay flips in numpy rounds vs the reference one-edge loop: time (median), flips and
     the largest difference of the robust Laplacians they give."""
-    from fmaps_core.spectral import robust
+    from fmaps_core.spectral import delaunay, robust
     rounds = robust.intrinsic_delaunay
     print("\n| mesh | flips (rounds / loop) | intrinsic_delaunay rounds / loop | robust_laplacian rounds / loop "
           "| max abs L difference |")
@@ -85,7 +85,7 @@ def flip_rounds_vs_loop(data, repeat=5):
         tris, twin = robust.tufted_cover(v, f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])])
         length = np.linalg.norm(v[tris[:, [1, 2, 0]]] - v[tris], axis=2).ravel()
         row = {}
-        for name, flip in (("rounds", rounds), ("loop", robust._intrinsic_delaunay_loop)):
+        for name, flip in (("rounds", rounds), ("loop", delaunay.intrinsic_delaunay_loop)):
             robust.intrinsic_delaunay = flip
             try:
                 t_id, t_L = [], []

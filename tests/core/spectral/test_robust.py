@@ -8,7 +8,8 @@ import trimesh
 import fmaps_core as fc
 from fmaps_core.geometry.clean import choose_weights
 from fmaps_core.geometry.mesh import weld_duplicates
-from fmaps_core.spectral import robust
+from fmaps_core.spectral import delaunay, robust
+from fmaps_core.spectral.cotangent import weights_from_cotangents
 from fmaps_core.spectral.robust import intrinsic_delaunay, robust_laplacian, tufted_cover
 from messy_shapes import fin, seam_split, sliver_sphere, sphere_band_evals
 from shapes import grid, icosphere
@@ -192,7 +193,7 @@ def assert_valid_delaunay(tris, length, twin):
     assert np.array_equal(src[twin], dst) and np.array_equal(length[twin], length)
     L = length.reshape(-1, 3)
     assert np.all(L.sum(axis=1) - 2 * L.max(axis=1) > 0)
-    co = robust._side_cots(L).ravel()
+    co = delaunay.side_cotangents(L).ravel()
     flippable = h // 3 != twin // 3
     assert np.all((co + co[twin])[flippable] >= -1e-12)
 
@@ -213,14 +214,14 @@ def test_flip_rounds_give_the_loops_laplacian(name, monkeypatch):
     of independent flips must give the reference loop's operator, and leave every edge Delaunay."""
     v, f = MESSY[name]()
     tris, twin, length = cover_lengths(v, f)
-    n_bad = robust._side_cots(length.reshape(-1, 3)).ravel()
+    n_bad = delaunay.side_cotangents(length.reshape(-1, 3)).ravel()
     n_bad = int(np.sum(n_bad + n_bad[twin] < -1e-12))
     assert name == "fin" or n_bad > 20  # the meshes really need flips
     out = intrinsic_delaunay(tris, twin, length)
     assert out[2] > 0 or name == "fin"
     assert_valid_delaunay(out[0], out[1], out[3])
     L, m = robust_laplacian(v, f)
-    monkeypatch.setattr(robust, "intrinsic_delaunay", robust._intrinsic_delaunay_loop)
+    monkeypatch.setattr(robust, "intrinsic_delaunay", delaunay.intrinsic_delaunay_loop)
     L_ref, m_ref = robust_laplacian(v, f)
     scale = abs(L_ref).max()
     np.testing.assert_allclose(L.toarray(), L_ref.toarray(), rtol=0, atol=1e-11 * scale)
@@ -233,13 +234,13 @@ def test_slow_rounds_hand_the_rest_to_the_loop(monkeypatch):
     v, f = ellipse_fan(60)
     tris, twin, length = cover_lengths(v, f)
     calls = []
-    loop = robust._intrinsic_delaunay_loop
+    loop = delaunay.intrinsic_delaunay_loop
 
     def spy(*args):
         calls.append(len(args[4]))
         return loop(*args)
 
-    monkeypatch.setattr(robust, "_intrinsic_delaunay_loop", spy)
+    monkeypatch.setattr(delaunay, "intrinsic_delaunay_loop", spy)
     mixed = intrinsic_delaunay(tris, twin, length, max_slow_rounds=0)
     assert len(calls) == 1 and calls[0] > 0
     rounds = intrinsic_delaunay(tris, twin, length, max_slow_rounds=10**9)
@@ -247,7 +248,7 @@ def test_slow_rounds_hand_the_rest_to_the_loop(monkeypatch):
     for out in (mixed, rounds):
         assert_valid_delaunay(out[0], out[1], out[3])
     # The cotangent weights of both triangulations, assembled as in robust_laplacian.
-    W = [robust.weights_from_cotangents(o[0], robust._cotangents(*o[1].reshape(-1, 3)[:, [1, 2, 0]].T)[0], len(v))
+    W = [weights_from_cotangents(o[0], delaunay.corner_cotangents(*o[1].reshape(-1, 3)[:, [1, 2, 0]].T)[0], len(v))
          for o in (mixed, rounds)]
     np.testing.assert_allclose(W[0].toarray(), W[1].toarray(), rtol=0, atol=1e-11 * abs(W[1]).max())
     few = intrinsic_delaunay(tris, twin, length, max_flips=7)
