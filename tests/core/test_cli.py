@@ -409,7 +409,7 @@ def test_interrupt_writes_nothing(pair, tmp_path, monkeypatch):
     assert _files(outdir) == []
 
 
-# ------------------------------------------------------------------------------ formerly known defects (fixed)
+# ------------------------------------------------------------------------------ regressions: failures after matching
 @pytest.fixture()
 def canned_match(base_run, monkeypatch):
     """Replace the pipeline by the base run's result, for failures that happen after matching."""

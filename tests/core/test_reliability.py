@@ -1,4 +1,4 @@
-"""Issue 20: no lost files, no tracebacks, no hangs, no trusted garbage; one test (or more) per case.
+"""No lost files, no tracebacks, no hangs, no trusted garbage: the CLI and the cache under hostile input.
 
 Small generated meshes (an icosphere of 162 vertices and a bumped copy) keep each run about a second.
 Real signals, real processes, a real TCP listener that never answers, real file permissions (checked

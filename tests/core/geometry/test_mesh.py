@@ -110,7 +110,7 @@ def test_missing_file(tmp_path):
         Mesh.load(tmp_path / "nothere.obj")
     with pytest.raises(MeshError, match="no such file"):
         Mesh.load(tmp_path / "nothere.off")
-    with pytest.raises(MeshError, match="is a folder"):  # not "no such file" (issue 20, case 15)
+    with pytest.raises(MeshError, match="is a folder"):  # not "no such file"
         Mesh.load(tmp_path)
 
 

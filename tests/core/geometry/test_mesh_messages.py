@@ -1,4 +1,4 @@
-"""Issue 20, case 15: the mesh readers say what is actually wrong (or read the file right)."""
+"""The mesh readers say what is actually wrong (or read the file right)."""
 
 import warnings
 
