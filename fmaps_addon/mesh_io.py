@@ -1,4 +1,5 @@
-"""Blender meshes in and out as numpy arrays, in bulk (foreach_get / foreach_set), world space."""
+"""Blender meshes in and out as numpy arrays, in bulk (foreach_get / foreach_set), in world space or in the
+object's own shape space (see :func:`shape_matrix`)."""
 
 from __future__ import annotations
 
@@ -30,8 +31,33 @@ def _evaluated_coordinates(obj, n):
         evaluated.to_mesh_clear()
 
 
-def object_geometry(obj, evaluated: bool = False):
-    """World-space vertices (n, 3) float64 and triangles (m, 3) int64 of a mesh object's base mesh.
+def shape_matrix(matrix_world):
+    """The part of an object transform that changes the shape: its stretch (scale and shear, with a mirror
+    as one flipped axis) without the rotation, translation or overall size. None when the transform is a
+    similarity (moving, turning or scaling uniformly), so the shape is the object-space mesh itself.
+
+    With L = U S V^T (singular values S), the stretch is V S V^T / |det L|^(1/3): turning the object (R L)
+    leaves it unchanged. Rounded to 6 decimals so that the float noise of the decomposition does not
+    change a geometry key.
+    """
+    L = np.array(matrix_world, dtype=np.float64)[:3, :3]
+    _, s, vt = np.linalg.svd(L)
+    det = float(np.linalg.det(L))
+    if s.min() > 0 and s.max() / s.min() < 1 + 1e-6 and det > 0:
+        return None
+    stretch = vt.T @ np.diag(s) @ vt
+    stretch /= abs(det) ** (1.0 / 3.0) if abs(det) > 1e-30 else max(s.max(), 1e-30)
+    if det < 0:
+        stretch[0] *= -1.0  # a mirror: the mirror image of the shape, up to a turn
+    return np.round(stretch, 6)
+
+
+def object_geometry(obj, evaluated: bool = False, space: str = "world"):
+    """Vertices (n, 3) float64 and triangles (m, 3) int64 of a mesh object's base mesh.
+
+    ``space`` "world" [default]: world coordinates; "shape": object coordinates with only the shape part
+    of the object's transform applied (:func:`shape_matrix`), so moving, turning or uniformly scaling the
+    object gives the same numbers (what stored maps and cached bases are keyed on).
 
     Vertex indices are those of ``obj.data``, so vertex groups and attributes line up; polygons are
     triangulated through Blender's own loop triangles. A mesh in Edit mode is synced first. With
@@ -49,8 +75,16 @@ def object_geometry(obj, evaluated: bool = False):
     me.calc_loop_triangles()
     tris = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
     me.loop_triangles.foreach_get("vertices", tris)
-    mw = np.array(obj.matrix_world, dtype=np.float64)
-    v = co.reshape(-1, 3).astype(np.float64) @ mw[:3, :3].T + mw[:3, 3]
+    v = co.reshape(-1, 3).astype(np.float64)
+    if space == "world":
+        mw = np.array(obj.matrix_world, dtype=np.float64)
+        v = v @ mw[:3, :3].T + mw[:3, 3]
+    elif space == "shape":
+        stretch = shape_matrix(obj.matrix_world)
+        if stretch is not None:
+            v = v @ stretch.T
+    else:
+        raise ValueError(f"space must be 'world' or 'shape', got {space!r}")
     return v, tris.reshape(-1, 3).astype(np.int64)
 
 
@@ -118,12 +152,16 @@ def write_vertex_groups(obj, weights):
 
     Bulk: each column goes into a temporary FLOAT point attribute that Blender converts into a vertex group
     (geometry.attribute_convert), which then takes the old group's place under its name. Groups not named
-    keep their weights; a replaced group moves to the end of the list, the active group stays the same one.
+    keep their weights; a replaced group keeps its place in the list and its lock flag, new groups go at
+    the end, the active group stays the same one.
     """
     import bpy
 
     me = obj.data
-    active = obj.vertex_groups.active.name if obj.vertex_groups.active else None
+    groups = obj.vertex_groups
+    active = groups.active.name if groups.active else None
+    order = [g.name for g in groups]  # existing groups where they are, new ones appended
+    locks = {g.name: g.lock_weight for g in groups}
     for name, w in weights.items():
         attr = me.attributes.new(_TEMP, "FLOAT", "POINT")
         attr.data.foreach_set("value", np.ascontiguousarray(w, dtype=np.float32))
@@ -133,12 +171,38 @@ def write_vertex_groups(obj, weights):
         if _TEMP in me.attributes:  # the conversion did not happen: leave no trace and say so
             me.attributes.remove(me.attributes[_TEMP])
             raise RuntimeError(f"{obj.name}: Blender did not convert the weights of {name!r} into a vertex group.")
-        old = obj.vertex_groups.get(name)
+        old = groups.get(name)
         if old is not None:
-            obj.vertex_groups.remove(old)
-        obj.vertex_groups[_TEMP].name = name
-    if active is not None and active in obj.vertex_groups:
-        obj.vertex_groups.active_index = obj.vertex_groups[active].index
+            groups.remove(old)
+        new = groups[_TEMP]
+        new.name = name
+        new.lock_weight = locks.get(name, False)
+        if name not in order:
+            order.append(name)
+    if [g.name for g in groups] != order:
+        _reorder_vertex_groups(obj, order)
+    if active is not None and active in groups:
+        groups.active_index = groups[active].index
+
+
+def _reorder_vertex_groups(obj, order):
+    """Put the vertex groups in the order of the names ``order``: Blender can only sort them by name, so
+    each is renamed after its wanted place, sorted (object.vertex_group_sort, which remaps the weights),
+    then given its name back. Modifiers name their groups by string and renaming does not touch them; the
+    names come back unchanged."""
+    import bpy
+
+    groups = obj.vertex_groups
+    current = [g.name for g in groups]
+    rank = {name: r for r, name in enumerate(order)}
+    for i, g in enumerate(groups):  # two passes, so no temporary name meets a real one
+        g.name = f"{_TEMP}_a{i:06d}"
+    for g, name in zip(groups, current):
+        g.name = f"{_TEMP}_b{rank[name]:06d}"
+    with bpy.context.temp_override(object=obj, active_object=obj):
+        bpy.ops.object.vertex_group_sort(sort_type="NAME")
+    for g in groups:
+        g.name = order[int(g.name[len(_TEMP) + 2:])]
 
 
 def new_mesh_object(name, vertices, faces, location=(0.0, 0.0, 0.0)):
