@@ -37,7 +37,9 @@ def check_mesh_object(obj):
 
 def _as_core_mesh(obj, evaluated=False):
     check_mesh_object(obj)
-    v, f = mesh_io.object_geometry(obj, evaluated)
+    # Object space with only the stretch of the transform (mesh_io.shape_matrix): moving, turning or scaling
+    # an object keeps its geometry key, so its stored map and its cached bases.
+    v, f = mesh_io.object_geometry(obj, evaluated, space="shape")
     return fc.Mesh(v, f, name=obj.name)
 
 
@@ -70,7 +72,8 @@ def _match_bases(src, tgt, k, proxy_vertices, proxy_shared):
     if key in _MATCH_BASES:
         return _MATCH_BASES[key]
     return _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, k, proxy_vertices=int(proxy_vertices),
-                                                   proxy_shared=bool(proxy_shared), **_cached_bases(src, tgt, k)))
+                                                   proxy_shared=bool(proxy_shared), cache_dir=basis_cache_dir(),
+                                                   **_cached_bases(src, tgt, k)))
 
 
 def _cached_bases(src, tgt, k):
@@ -84,6 +87,115 @@ def _remember(src, tgt, result, k, proxy_vertices):
     if "parts" not in result.info and "proxy" not in result.info:
         _keep(_BASES, (_geometry_key(src), int(k)), result.source_basis)
         _keep(_BASES, (_geometry_key(tgt), int(k)), result.target_basis)
+
+
+BASES_CACHE_ENV = "FMAPS_BASES_CACHE"  # a folder for the bases on disk; "off" for none
+BASES_CACHE_BYTES = 500 * 2**20  # the oldest cached bases are deleted beyond this
+_bases_cache_folder = []  # the folder found on the first call (bpy is asked once, on the main thread)
+
+
+def basis_cache_dir():
+    """The folder the Laplace-Beltrami bases are cached in on disk (fmaps_core's ``cache_dir``), keyed by
+    geometry, so a reopened file or a new session does not pay the eigensolve again; None for no cache.
+
+    The extension's user directory (``bpy.utils.extension_path_user(..., path="bases")``) when installed as
+    an extension, else (running from source, tests) ``fmaps_bases`` in the temporary folder; the
+    environment variable FMAPS_BASES_CACHE names another folder, or "off". Files beyond BASES_CACHE_BYTES,
+    oldest first, are deleted on each call.
+    """
+    import os
+
+    env = os.environ.get(BASES_CACHE_ENV)
+    if env is not None:
+        folder = None if env.strip().lower() in ("", "off", "none", "0") else env
+    else:
+        if not _bases_cache_folder:
+            _bases_cache_folder.append(_default_cache_folder())
+        folder = _bases_cache_folder[0]
+    if folder is not None:
+        prune_basis_cache(folder)
+    return folder
+
+
+def _default_cache_folder():
+    import os
+    import tempfile
+
+    try:
+        import bpy
+
+        return bpy.utils.extension_path_user(__package__, path="bases", create=True)
+    except (ImportError, ValueError, AttributeError, OSError):  # not an installed extension
+        return os.path.join(tempfile.gettempdir(), "fmaps_bases")
+
+
+def prune_basis_cache(folder, limit_bytes=None):
+    """Delete the oldest cached bases (.npz, by modification time) in ``folder`` until the rest fit in
+    ``limit_bytes`` [BASES_CACHE_BYTES]. Returns the names deleted."""
+    import os
+
+    limit = BASES_CACHE_BYTES if limit_bytes is None else int(limit_bytes)
+    try:
+        entries = [e for e in os.scandir(folder) if e.is_file() and e.name.endswith(".npz")]
+        files = sorted(((e.stat().st_mtime, e.stat().st_size, e.path) for e in entries), reverse=True)
+    except OSError:
+        return []
+    deleted, total = [], 0
+    for _, size, path in files:  # newest first: keep while they fit
+        total += size
+        if total > limit:
+            try:
+                os.remove(path)
+                deleted.append(os.path.basename(path))
+            except OSError:
+                pass
+    return deleted
+
+
+def check_distinct(source, target):
+    """Raise AddonError when ``target`` is the source or shares its mesh data (a linked duplicate, Alt+D):
+    writing to it would change the source."""
+    if target is source:
+        raise AddonError(f"{target.name}: the source cannot be its own target.")
+    if target.data is source.data:
+        raise AddonError(f"{target.name}: shares its mesh data with the source {source.name} (a linked duplicate); "
+                         "results written to it would change the source. Make it single-user first "
+                         "(Object > Relations > Make Single User).")
+
+
+def map_status(source, target, evaluated: bool = False, meshes=None, hints=None):
+    """(record, None) if the target's stored map from ``source`` can be used (the record as
+    :func:`stored_record` gives it), else (None, why): the sentence a report gives for computing a new map.
+
+    Checked in order: a stored map at all, its source object, the source's and the target's geometry
+    (object space: moving, turning or scaling either keeps the map), the Shape Keys & Modifiers setting and
+    the ``fmaps:`` hint groups. ``meshes``: the two fmaps_core meshes if already read; ``hints``:
+    :func:`hint_constraints` if already read.
+    """
+    raw = target.get(MAP_KEY)
+    if raw is None:
+        return None, "no map was stored"
+    if POINT_MAP_ATTRIBUTE not in target.data.attributes:
+        return None, "the stored point map is missing"
+    try:
+        record = json.loads(raw)
+    except (TypeError, ValueError):
+        return None, "the stored map cannot be read"
+    src, tgt = meshes or (_as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated))
+    if record.get("source") != source.name:
+        return None, f"the source changed (the stored map is from {record.get('source')})"
+    if record.get("source_geometry") != _geometry_key(src):
+        return None, f"the source's geometry changed ({source.name})"
+    if record.get("target_geometry") != _geometry_key(tgt):
+        return None, f"the target's geometry changed ({target.name})"
+    if bool(record.get("evaluated", False)) != bool(evaluated):
+        return None, ("the settings changed (Shape Keys & Modifiers " + ("on" if evaluated else "off") + ")")
+    if hints is None:
+        hints = hint_constraints(source, target, src.vertices, tgt.vertices)
+    if record.get("hint_key") != _hint_key(*hints):
+        return None, "the fmaps: hint groups changed"
+    record["C"] = np.array(record["C"], dtype=np.float64).reshape(record["shape"])
+    return record, None
 
 
 def _medoid(vertices, members):
@@ -109,9 +221,9 @@ def hint_constraints(source, target, source_vertices=None, target_vertices=None)
     if empty:
         raise AddonError(f"hint group {', '.join(empty)} is empty on {source.name} or {target.name}; paint it on both.")
     if source_vertices is None:
-        source_vertices = mesh_io.object_geometry(source)[0]
+        source_vertices = mesh_io.object_geometry(source, space="shape")[0]
     if target_vertices is None:
-        target_vertices = mesh_io.object_geometry(target)[0]
+        target_vertices = mesh_io.object_geometry(target, space="shape")[0]
     regions, landmarks = [], []
     for j in range(len(names)):
         s, t = np.flatnonzero(ws[:, j]), np.flatnonzero(wt[:, j])
@@ -154,7 +266,8 @@ def compute_map(source, target, *, k: int = 100, orientation: str = "preserving"
     src, tgt = meshes or (_as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated))
     hints, regions, landmarks = hint_constraints(source, target, src.vertices, tgt.vertices)
     result = fc.match(src, tgt, k=k, orientation=orientation, regions=regions or None, proxy_vertices=int(proxy_vertices),
-                      landmarks=landmarks if len(landmarks) else None, **_cached_bases(src, tgt, k))
+                      landmarks=landmarks if len(landmarks) else None, cache_dir=basis_cache_dir(),
+                      **_cached_bases(src, tgt, k))
     _remember(src, tgt, result, k, proxy_vertices)
     record = {
         "source": source.name,
