@@ -54,6 +54,15 @@ class FMAPS_PG_settings(bpy.types.PropertyGroup):
         default="icp",
     )
     preview_image: bpy.props.PointerProperty(type=bpy.types.Image, name="C Matrix")
+    # Defaults of the Transfer Vertex Groups operator's filters and locks (issue 19).
+    lock_handling: bpy.props.EnumProperty(name="Locked Groups", items=operators.LOCK_ITEMS, default="skip")
+    deform_only: bpy.props.BoolProperty(
+        name="Deform Bones Only", default=False,
+        description="Only groups named after a deform bone of the source's armature (Armature modifier)")
+    mask_group: bpy.props.StringProperty(
+        name="Target Mask", default="",
+        description="A target vertex group: weights are written only where it is painted; elsewhere the old "
+                    "weights stay. Empty: everywhere")
 
 
 class FMAPS_PT_main(bpy.types.Panel):
@@ -81,12 +90,19 @@ class FMAPS_PT_main(bpy.types.Panel):
             box.prop(settings, "mix_factor")
         box.prop(settings, "max_influences")
         box.prop(settings, "normalize")
+        box.prop(settings, "deform_only")
+        target = next((o for o in context.selected_objects if o is not context.active_object and o.type == "MESH"), None)
+        if target is not None:
+            box.prop_search(settings, "mask_group", target, "vertex_groups")
+        else:
+            box.prop(settings, "mask_group")
+        box.prop(settings, "lock_handling")
         box.operator("object.fmaps_transfer_vertex_groups")
         layout.operator("object.fmaps_transfer_coordinates")
         layout.operator("object.fmaps_transfer_segmentation")
         box = layout.box()
         box.operator("object.fmaps_preview_map")
-        img = settings.preview_image
+        img = operators.preview_image(target) or operators.preview_image(context.active_object) or settings.preview_image
         if img is not None:
             box.template_icon(icon_value=img.preview_ensure().icon_id, scale=8.0)
 

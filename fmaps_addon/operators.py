@@ -1,19 +1,55 @@
-"""Operators: active object = source, the other selected meshes = targets (as Data Transfer does)."""
+"""Operators: active object = source, the other selected meshes = targets (as Data Transfer does).
+
+Each operator has its own properties (the redo panel, scripts: ``bpy.ops.object.fmaps_transfer_vertex_groups(
+k=60, group_pattern="*.L")``); a property the caller did not set takes the panel's value (``scene.fmaps``).
+In the UI, Compute and the transfers solve in a worker thread (tasks.py) under a modal operator with a
+timer: Blender stays usable, the status bar shows the stage, Esc cancels and writes nothing. Headless
+(``bpy.app.background``) and from scripts they run synchronously in ``execute()``.
+"""
 
 from __future__ import annotations
 
+import threading
 import time
 import warnings
 
 import bpy
+from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
-from . import api
+from . import api, tasks
 from ._core import fc
+
+TIMER_SECONDS = 0.1
+
+ORIENTATION_ITEMS = [("preserving", "Keep Left/Right", "Orientation-preserving map (characters)"),
+                     ("reversing", "Mirror", "Orientation-reversing map"),
+                     ("any", "Any", "No orientation criterion")]
+METHOD_ITEMS = [("barycentric", "Barycentric", "Source weights at each target vertex's point on a source triangle: "
+                 "stays in [0, 1], keeps borders sharp (default)"),
+                ("nearest", "Nearest", "Weights of the matched source vertex (point map only, fastest)"),
+                ("spectral", "Spectral", "Weights through C, clipped to [0, 1]: smooth, blurs borders")]
+BLEND_ITEMS = [("replace", "Replace", "Overwrite the transferred groups"),
+               ("mix", "Mix", "Blend: (1 - factor) existing + factor transferred"),
+               ("add", "Add", "Existing + factor transferred, clipped to 1")]
+LOCK_ITEMS = [("skip", "Skip Locked", "Locked target vertex groups keep their weights (default)"),
+              ("overwrite", "Overwrite", "Locked target vertex groups are replaced too (they stay locked)")]
+REFINE_ITEMS = [("icp", "ICP", "Spectral ICP on the stored map (§6.2)"),
+                ("zoomout", "ZoomOut", "ZoomOut from the leading 20x20 block back to full size")]
+
+
+def _interactive():
+    """True in Blender's UI, where a long solve must not block the window (tests patch this)."""
+    return not bpy.app.background
 
 
 def _targets(context):
     src = context.active_object
     return [o for o in context.selected_objects if o is not src and o.type == "MESH"]
+
+
+def _not_meshes(context):
+    src = context.active_object
+    return [o.name for o in context.selected_objects if o is not src and o.type != "MESH"]
 
 
 def _poll(cls, context):
@@ -30,115 +66,299 @@ def _poll(cls, context):
     return True
 
 
-class _FmapsOperator:
+class _MapProperties:
+    k: IntProperty(name="Eigenfunctions", default=100, min=20, max=300,
+                   description="Laplace-Beltrami eigenfunctions per mesh, for a new map (a stored one keeps its own)")
+    orientation: EnumProperty(name="Orientation", items=ORIENTATION_ITEMS, default="preserving",
+                              description="Which maps are wanted, for a new map")
+    evaluated: BoolProperty(name="Shape Keys & Modifiers", default=False,
+                            description="Use the meshes as shown (shape keys, deform modifiers)")
+    proxy_vertices: IntProperty(name="Proxy Size", default=fc.matching.proxy.DEFAULT_VERTICES, min=2000, max=200000,
+                                description="Meshes above 50,000 vertices are matched on proxies of about this many "
+                                            "vertices, for a new map")
+
+
+class _Settings:
+    """Operator properties with the panel's values as defaults."""
+
+    _options = ("k", "orientation", "evaluated", "proxy_vertices")
+
+    def _fill_from_scene(self, context):
+        """Properties the caller did not set take the panel's values; set on the operator, so the redo
+        panel shows (and repeats) what was used."""
+        settings = getattr(context.scene, "fmaps", None)
+        for name in self._options:
+            if settings is not None and not self.properties.is_property_set(name) and hasattr(settings, name):
+                setattr(self, name, getattr(settings, name))
+
+    def _option_values(self):
+        return {name: getattr(self, name) for name in self._options}
+
+
+class _SolveOperator(_Settings):
+    """read (main thread) -> solve (here, or in a worker thread in the UI) -> write (main thread)."""
+
     bl_options = {"REGISTER", "UNDO"}
+    _kind = None
+
+    @classmethod
+    def poll(cls, context):
+        return _poll(cls, context)
+
+    def _read(self, context):
+        """tasks.read on the selection, with AddonWarnings (e.g. modifiers ignored) kept for the report."""
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", api.AddonWarning)
+            work = tasks.read(self._kind, context.active_object, _targets(context), self._option_values())
+        skipped = _not_meshes(context)
+        if skipped:
+            work.notes.insert(0, ("WARNING", f"not meshes, left out: {', '.join(skipped)}"))
+        work.notes.extend(("WARNING", str(w.message)) for w in caught if issubclass(w.category, api.AddonWarning))
+        return work
+
+    def _finish(self, work, results, seconds, verify):
+        try:
+            lines = tasks.write(work, results, verify=verify)
+        except fc.FmapsError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        for level, text in lines:
+            if level != "INFO":
+                self.report({level}, text)
+        self.report({"INFO"}, f"{self.bl_label}: {'; '.join(t for lv, t in lines if lv == 'INFO')} ({seconds:.1f} s)")
+        return {"FINISHED"}
+
+    def execute(self, context):
+        self._fill_from_scene(context)
+        t = time.perf_counter()
+        wm = context.window_manager
+        try:
+            work = self._read(context)
+            wm.progress_begin(0, len(work.jobs))
+            try:
+                with warnings.catch_warnings(record=True) as caught:
+                    warnings.simplefilter("always", api.AddonWarning)
+                    progress = tasks.Progress(len(work.jobs), on_change=lambda p: wm.progress_update(p.value))
+                    results = tasks.solve(work, progress)
+            finally:
+                wm.progress_end()
+        except fc.FmapsError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        work.notes.extend(("WARNING", str(w.message)) for w in caught if issubclass(w.category, api.AddonWarning))
+        return self._finish(work, results, time.perf_counter() - t, verify=False)
+
+    # The UI: a worker thread polled by a window-manager timer.
+
+    def invoke(self, context, event):
+        self._fill_from_scene(context)
+        if not _interactive():
+            return self.execute(context)
+        self._t0 = time.perf_counter()
+        try:
+            work = self._read(context)  # bpy is read here, on the main thread, and never in the worker
+        except fc.FmapsError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self._work, self._outcome = work, {}
+        self._progress = tasks.Progress(len(work.jobs))
+        self._thread = threading.Thread(target=_solve_in_worker, args=(work, self._progress, self._outcome),
+                                        name=f"fmaps {self._kind}", daemon=True)
+        wm = context.window_manager
+        wm.progress_begin(0, self._progress.n)
+        self._show(context)
+        self._timer = wm.event_timer_add(TIMER_SECONDS, window=getattr(context, "window", None))
+        wm.modal_handler_add(self)
+        self._thread.start()
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._progress.cancel.set()  # the worker stops at its next stage and its result is dropped
+            self._end(context)
+            self.report({"WARNING"}, f"{self.bl_label}: cancelled; nothing was written.")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        if self._thread.is_alive():
+            self._show(context)
+            return {"PASS_THROUGH"}
+        self._end(context)
+        outcome = self._outcome
+        if "error" in outcome:
+            self.report({"ERROR"}, outcome["error"])
+            return {"CANCELLED"}
+        if "results" not in outcome:  # cancelled from elsewhere
+            return {"CANCELLED"}
+        self._work.notes.extend(outcome.get("notes", []))
+        return self._finish(self._work, outcome["results"], time.perf_counter() - self._t0, verify=True)
+
+    def cancel(self, context):
+        """Blender ends the modal operator (the window closes): stop the worker, write nothing."""
+        self._progress.cancel.set()
+        self._end(context)
+
+    def _show(self, context):
+        text = self._progress.text(self._work.target_names) + "  (Esc to cancel)"
+        context.window_manager.progress_update(self._progress.value)
+        if getattr(context, "workspace", None) is not None:
+            context.workspace.status_text_set(text)
+        if getattr(context, "area", None) is not None:
+            context.area.tag_redraw()
+
+    def _end(self, context):
+        wm = context.window_manager
+        if getattr(self, "_timer", None) is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        if getattr(context, "workspace", None) is not None:
+            context.workspace.status_text_set(None)
+        if getattr(context, "area", None) is not None:
+            context.area.tag_redraw()
+
+
+def _solve_in_worker(work, progress, outcome):
+    """The worker thread's body: numpy and fmaps_core only; the outcome is read by the modal operator."""
+    try:
+        outcome["results"] = tasks.solve(work, progress)
+    except tasks.Cancelled:
+        outcome["cancelled"] = True
+    except fc.FmapsError as exc:
+        outcome["error"] = str(exc)
+    except Exception as exc:  # noqa: BLE001  (reported, not lost in a thread)
+        import traceback
+
+        traceback.print_exc()
+        outcome["error"] = f"the solve failed: {type(exc).__name__}: {exc}"
+
+
+class FMAPS_OT_compute_map(_MapProperties, _SolveOperator, bpy.types.Operator):
+    """Compute the functional map from the active mesh to each selected mesh and store it on the target"""
+
+    bl_idname = "object.fmaps_compute_map"
+    bl_label = "Compute Functional Map"
+    _kind = "compute"
+
+
+class FMAPS_OT_transfer_vertex_groups(_MapProperties, _SolveOperator, bpy.types.Operator):
+    """Transfer the active mesh's vertex groups to each selected mesh through the functional map"""
+
+    bl_idname = "object.fmaps_transfer_vertex_groups"
+    bl_label = "Transfer Vertex Groups"
+    _kind = "vertex_groups"
+    _options = _SolveOperator._options + ("group_pattern", "transfer_method", "max_influences", "normalize",
+                                          "blend_mode", "mix_factor", "lock_handling", "deform_only", "mask_group")
+
+    group_pattern: StringProperty(name="Groups", default="*", description="Vertex groups to transfer (glob pattern, e.g. *.L)")
+    deform_only: BoolProperty(name="Deform Bones Only", default=False,
+                              description="Only groups named after a deform bone of the source's armature (Armature modifier)")
+    transfer_method: EnumProperty(name="Method", items=METHOD_ITEMS, default="barycentric")
+    max_influences: IntProperty(name="Max Influences", default=4, min=0, max=32,
+                                description="Largest weights kept per vertex (0: all)")
+    normalize: BoolProperty(name="Normalize", default=True, description="Scale each vertex's transferred weights to sum 1")
+    blend_mode: EnumProperty(name="Mode", items=BLEND_ITEMS, default="replace")
+    mix_factor: bpy.props.FloatProperty(name="Factor", default=0.5, min=0.0, max=1.0,
+                                        description="Share of the transferred weights in Mix and Add")
+    lock_handling: EnumProperty(name="Locked Groups", items=LOCK_ITEMS, default="skip")
+    mask_group: StringProperty(name="Target Mask", default="",
+                               description="A target vertex group: weights are written only where it is painted "
+                                           "(blended by its weight); elsewhere the old weights stay. Empty: everywhere")
+
+
+class FMAPS_OT_transfer_coordinates(_MapProperties, _SolveOperator, bpy.types.Operator):
+    """Colour the meshes by the source's XYZ moved through the functional map alone (no point map)"""
+
+    bl_idname = "object.fmaps_transfer_coordinates"
+    bl_label = "Transfer Coordinates as Colours"
+    _kind = "coordinates"
+
+
+class FMAPS_OT_transfer_segmentation(_MapProperties, _SolveOperator, bpy.types.Operator):
+    """Transfer the source's segments (strongest vertex group per vertex) through the functional map"""
+
+    bl_idname = "object.fmaps_transfer_segmentation"
+    bl_label = "Transfer Segmentation"
+    _kind = "segmentation"
+    _options = _SolveOperator._options + ("group_pattern",)
+
+    group_pattern: StringProperty(name="Groups", default="*", description="Vertex groups that are the segments (glob pattern)")
+
+
+class _EachTarget(_Settings):
+    """Quick operators, synchronous everywhere: every target checked, then each one run."""
+
+    bl_options = {"REGISTER", "UNDO"}
+    _options = ()
 
     @classmethod
     def poll(cls, context):
         return _poll(cls, context)
 
     def execute(self, context):
-        settings = context.scene.fmaps
+        self._fill_from_scene(context)
         src = context.active_object
         done = []
         t = time.perf_counter()
-        wm = context.window_manager
         targets = _targets(context)
-        wm.progress_begin(0, len(targets))
         try:
             for obj in (src, *targets):  # every object checked before any is written
                 api.check_mesh_object(obj)
+            for tgt in targets:
+                api.check_distinct(src, tgt)
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", api.AddonWarning)
-                for i, tgt in enumerate(targets):
-                    done.append(self.run(src, tgt, settings))
-                    wm.progress_update(i + 1)
+                for tgt in targets:
+                    done.append(self.run(context, src, tgt))
         except fc.FmapsError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        finally:
-            wm.progress_end()
         for w in caught:
             if issubclass(w.category, api.AddonWarning):
                 self.report({"WARNING"}, str(w.message))
+        skipped = _not_meshes(context)
+        if skipped:
+            self.report({"WARNING"}, f"not meshes, left out: {', '.join(skipped)}")
         self.report({"INFO"}, f"{self.bl_label}: {', '.join(done)} ({time.perf_counter() - t:.1f} s)")
         return {"FINISHED"}
 
 
-class FMAPS_OT_compute_map(_FmapsOperator, bpy.types.Operator):
-    """Compute the functional map from the active mesh to each selected mesh and store it on the target"""
-
-    bl_idname = "object.fmaps_compute_map"
-    bl_label = "Compute Functional Map"
-
-    def run(self, src, tgt, settings):
-        m = api.compute_map(src, tgt, k=settings.k, orientation=settings.orientation, evaluated=settings.evaluated,
-                            proxy_vertices=settings.proxy_vertices)
-        return f"{tgt.name} ({len(m.target_to_source)} vertices)"
-
-
-class FMAPS_OT_transfer_vertex_groups(_FmapsOperator, bpy.types.Operator):
-    """Transfer the active mesh's vertex groups to each selected mesh through the functional map"""
-
-    bl_idname = "object.fmaps_transfer_vertex_groups"
-    bl_label = "Transfer Vertex Groups"
-
-    def run(self, src, tgt, settings):
-        names = api.transfer_vertex_groups(
-            src, tgt, pattern=settings.group_pattern or "*", k=settings.k, orientation=settings.orientation,
-            max_influences=settings.max_influences, normalize=settings.normalize, method=settings.transfer_method,
-            mode=settings.blend_mode, factor=settings.mix_factor, evaluated=settings.evaluated,
-            proxy_vertices=settings.proxy_vertices,
-        )
-        return f"{tgt.name}: {len(names)} groups"
-
-
-class FMAPS_OT_transfer_coordinates(_FmapsOperator, bpy.types.Operator):
-    """Colour the meshes by the source's XYZ moved through the functional map alone (no point map)"""
-
-    bl_idname = "object.fmaps_transfer_coordinates"
-    bl_label = "Transfer Coordinates as Colours"
-
-    def run(self, src, tgt, settings):
-        api.transfer_coordinates(src, tgt, k=settings.k, orientation=settings.orientation, evaluated=settings.evaluated,
-                                 proxy_vertices=settings.proxy_vertices)
-        return f"{tgt.name}: colour attribute {api.COORDINATES_ATTRIBUTE}"
-
-
-class FMAPS_OT_transfer_segmentation(_FmapsOperator, bpy.types.Operator):
-    """Transfer the source's segments (strongest vertex group per vertex) through the functional map"""
-
-    bl_idname = "object.fmaps_transfer_segmentation"
-    bl_label = "Transfer Segmentation"
-
-    def run(self, src, tgt, settings):
-        labels = api.transfer_segmentation(src, tgt, groups_pattern=settings.group_pattern or "*",
-                                           k=settings.k, orientation=settings.orientation,
-                                           evaluated=settings.evaluated, proxy_vertices=settings.proxy_vertices)
-        return f"{tgt.name}: {len(set(labels.tolist()))} segments"
-
-
-class FMAPS_OT_refine_map(_FmapsOperator, bpy.types.Operator):
+class FMAPS_OT_refine_map(_EachTarget, bpy.types.Operator):
     """Refine the map stored on each selected mesh (ICP or ZoomOut); updates C and the point map"""
 
     bl_idname = "object.fmaps_refine_map"
     bl_label = "Refine Map"
+    _options = ("refine_method", "evaluated")
 
-    def run(self, src, tgt, settings):
-        C, _ = api.refine_map(src, tgt, method=settings.refine_method, evaluated=settings.evaluated)
-        return f"{tgt.name} ({settings.refine_method}, C {C.shape[0]}x{C.shape[1]})"
+    refine_method: EnumProperty(name="Refine", items=REFINE_ITEMS, default="icp")
+    evaluated: BoolProperty(name="Shape Keys & Modifiers", default=False,
+                            description="The stored map was made from the meshes as shown")
+
+    def run(self, context, src, tgt):
+        C, _ = api.refine_map(src, tgt, method=self.refine_method, evaluated=self.evaluated)
+        return f"{tgt.name} ({self.refine_method}, C {C.shape[0]}x{C.shape[1]})"
 
 
-class FMAPS_OT_preview_map(_FmapsOperator, bpy.types.Operator):
-    """Show the C matrix stored on each selected mesh as a heat-map image (|C|)"""
+PREVIEW_KEY = "fmaps_preview"  # custom property on the target: its own C image (an ID pointer: saved with it)
+
+
+def preview_image(obj):
+    """The C image stored on ``obj`` by Preview C Matrix, or None."""
+    img = obj.get(PREVIEW_KEY) if obj is not None else None
+    return img if isinstance(img, bpy.types.Image) else None
+
+
+class FMAPS_OT_preview_map(_EachTarget, bpy.types.Operator):
+    """Show the C matrix stored on each selected mesh as a heat-map image (|C|), one image per target"""
 
     bl_idname = "object.fmaps_preview_map"
     bl_label = "Preview C Matrix"
     bl_options = {"REGISTER"}
 
-    def run(self, src, tgt, settings):
+    def run(self, context, src, tgt):
         img = api.preview_map(tgt)
-        settings.preview_image = img
+        tgt[PREVIEW_KEY] = img  # each target keeps its own image (a user of it, so it is saved)
+        context.scene.fmaps.preview_image = img
         return f"image {img.name!r} ({img.size[0]}x{img.size[1]})"
 
 

@@ -299,6 +299,9 @@ class _Layout:
         assert name in data.bl_rna.properties, name
         self.log.append(("prop", name))
 
+    def prop_search(self, data, name, search_data, search_name, **kw):
+        self.log.append(("prop", name))
+
     def operator(self, idname, **kw):
         self.log.append(("operator", idname))
 

@@ -1,0 +1,334 @@
+"""The operators' work in three steps, so that in the UI the slow middle one can run off the main thread.
+
+1. :func:`read` (main thread): every Blender value the work needs, as numpy arrays and plain values.
+2. :func:`solve` (any thread; numpy and fmaps_core only, no bpy): the maps and what moves through them.
+3. :func:`write` (main thread): the results into the objects, every target only after all are solved.
+
+A :class:`Progress` carries the stage from the solve to whoever shows it and a cancel flag the solve checks
+between stages: a cancelled solve raises :class:`Cancelled` and nothing is written.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import threading
+import time
+
+import numpy as np
+
+from . import api, mesh_io, weights
+from ._core import fc
+
+KINDS = ("compute", "vertex_groups", "coordinates", "segmentation")
+LOCK_HANDLING = ("skip", "overwrite")
+
+
+class Cancelled(Exception):
+    """The solve was cancelled (Esc); its result is discarded."""
+
+
+class Progress:
+    """The stage a solve is at, for a status bar and a progress bar; ``cancel`` stops it at the next stage."""
+
+    def __init__(self, n_targets, on_change=None):
+        self.n = max(1, int(n_targets))
+        self.cancel = threading.Event()
+        self._lock = threading.Lock()
+        self._state = (0, "reading", 0.0)
+        self._on_change = on_change
+
+    def stage(self, index, text, fraction=0.0):
+        """Enter a stage of target ``index`` (0-based); raises Cancelled if the solve was cancelled."""
+        if self.cancel.is_set():
+            raise Cancelled()
+        with self._lock:
+            self._state = (int(index), str(text), float(fraction))
+        if self._on_change is not None:
+            self._on_change(self)
+
+    @property
+    def value(self):
+        """Targets done, with the current one's fraction: for ``window_manager.progress_update``."""
+        with self._lock:
+            i, _, f = self._state
+        return min(self.n, i + f)
+
+    def text(self, target_names=()):
+        with self._lock:
+            i, text, _ = self._state
+        name = f" {target_names[i]}" if i < len(target_names) else ""
+        return f"fmaps: {text}, target{name} {min(i + 1, self.n)} of {self.n}"
+
+
+class Job:
+    """One target's inputs: read on the main thread, then only numpy for the solve."""
+
+    def __init__(self, target, mesh, hints, record, reason, point_map):
+        self.target, self.name = target, target.name  # the object: for write() only
+        self.mesh, self.hints = mesh, hints
+        self.record, self.reason, self.point_map = record, reason, point_map
+        self.inputs = {}
+
+
+class Work:
+    """What read() found: the source, the jobs, the options and the report lines so far."""
+
+    def __init__(self, kind, source, mesh, options, jobs, inputs, notes, cache_dir):
+        self.kind, self.source, self.source_name, self.mesh = kind, source, source.name, mesh
+        self.options, self.jobs, self.inputs, self.notes, self.cache_dir = options, jobs, inputs, notes, cache_dir
+
+    @property
+    def target_names(self):
+        return [j.name for j in self.jobs]
+
+
+def deform_bone_names(source):
+    """Names of the deform bones (``use_deform``) of the armatures the source's Armature modifiers use."""
+    arms = [m.object for m in source.modifiers if m.type == "ARMATURE" and m.object is not None
+            and m.object.type == "ARMATURE"]
+    if not arms:
+        raise api.AddonError(f"{source.name}: no Armature modifier with an armature; 'Deform Bones Only' needs one.")
+    return {b.name for a in arms for b in a.data.bones if b.use_deform}
+
+
+def transfer_names(source, options):
+    """The source groups to transfer: matching the pattern, and named after a deform bone with deform_only."""
+    names = api.select_groups(source, None, options.get("group_pattern") or "*")
+    pattern = options.get("group_pattern") or "*"
+    if not names:
+        raise api.AddonError(f"{source.name}: no vertex groups to transfer" + (f" match '{pattern}'." if pattern != "*" else "."))
+    if options.get("deform_only"):
+        bones = deform_bone_names(source)
+        names = [n for n in names if n in bones]
+        if not names:
+            raise api.AddonError(f"{source.name}: no vertex group matching '{pattern}' is named after a deform bone.")
+    return names
+
+
+def _check_options(kind, options):
+    if kind not in KINDS:
+        raise api.AddonError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}.")
+    if kind == "vertex_groups":
+        if options.get("transfer_method", "barycentric") not in weights.TRANSFER_METHODS:
+            raise api.AddonError(f"transfer method must be one of {', '.join(weights.TRANSFER_METHODS)}, "
+                                 f"got {options.get('transfer_method')!r}.")
+        mode, factor = options.get("blend_mode", "replace"), float(options.get("mix_factor", 1.0))
+        if mode not in weights.BLEND_MODES or not 0.0 <= factor <= 1.0:
+            raise api.AddonError(f"mode must be one of {', '.join(weights.BLEND_MODES)} and factor in [0, 1], "
+                                 f"got {mode!r}, {factor}.")
+        if options.get("lock_handling", "skip") not in LOCK_HANDLING:
+            raise api.AddonError(f"lock handling must be one of {', '.join(LOCK_HANDLING)}, "
+                                 f"got {options.get('lock_handling')!r}.")
+
+
+def read(kind, source, targets, options):
+    """Everything the solve needs, from Blender (main thread). Raises AddonError (or another FmapsError) on
+    bad input before anything is computed; nothing is written here."""
+    _check_options(kind, options)
+    evaluated = bool(options.get("evaluated", False))
+    for obj in (source, *targets):
+        api.check_mesh_object(obj)
+    for tgt in targets:
+        api.check_distinct(source, tgt)
+    if not targets:
+        raise api.AddonError("no target meshes: select the targets, then the source last (active).")
+    cache_dir = api.basis_cache_dir()  # asked here: bpy only on the main thread
+    src = api._as_core_mesh(source, evaluated)
+    inputs, notes = {}, []
+    if kind == "vertex_groups":
+        names = transfer_names(source, options)
+        inputs["names"] = names
+        inputs["weights"] = mesh_io.read_vertex_groups(source, names)
+    elif kind == "segmentation":
+        inputs["labels"] = api._segment_labels(source, None, options.get("group_pattern") or "*")
+    jobs = []
+    for obj in targets:
+        tgt = api._as_core_mesh(obj, evaluated)
+        hints = api.hint_constraints(source, obj, src.vertices, tgt.vertices)
+        if kind == "compute":
+            record, reason = None, None
+        else:
+            record, reason = api.map_status(source, obj, evaluated, (src, tgt), hints)
+        job = Job(obj, tgt, hints, record, reason, api._read_point_map(obj) if record is not None else None)
+        if kind == "vertex_groups":
+            job.inputs = _read_target_groups(source, obj, inputs["names"], options, notes)
+        jobs.append(job)
+    return Work(kind, source, src, dict(options), jobs, inputs, notes, cache_dir)
+
+
+def _read_target_groups(source, obj, names, options, notes):
+    """The target's side of a vertex-group transfer: which groups are written, and the old weights the
+    blend, the mask and the locked groups need."""
+    locked = [n for n in names if n in obj.vertex_groups and obj.vertex_groups[n].lock_weight]
+    skip = locked if options.get("lock_handling", "skip") == "skip" else []
+    if skip:
+        notes.append(("WARNING", f"{obj.name}: locked vertex group{'s' if len(skip) > 1 else ''} "
+                                 f"{', '.join(skip)} left as {'they were' if len(skip) > 1 else 'it was'} "
+                                 "(Lock Handling: Overwrite to replace locked groups)."))
+    write = [n for n in names if n not in skip]
+    if not write:
+        raise api.AddonError(f"{obj.name}: every group to transfer is locked ({', '.join(skip)}); unlock them or "
+                             "set Lock Handling to Overwrite.")
+    mask_name = options.get("mask_group") or ""
+    out = {"write": write, "skip": skip, "mask": None, "old": None, "locked_old": None}
+    if mask_name:
+        if mask_name not in obj.vertex_groups:
+            raise api.AddonError(f"{obj.name}: no vertex group named {mask_name!r} to use as the mask.")
+        out["mask"] = mesh_io.read_vertex_groups(obj, [mask_name])[:, 0]
+    if options.get("blend_mode", "replace") != "replace" or mask_name:
+        old = np.zeros((len(obj.data.vertices), len(write)))
+        present = [n for n in write if n in obj.vertex_groups]
+        if present:
+            old[:, [write.index(n) for n in present]] = mesh_io.read_vertex_groups(obj, present)
+        out["old"] = old
+    if skip and options.get("normalize", True):
+        out["locked_old"] = mesh_io.read_vertex_groups(obj, skip)
+    return out
+
+
+def _new_map(work, job, progress, i):
+    """A fresh match for one job, as api.compute_map makes it: (the _Map, (C, T, record) to store)."""
+    o = work.options
+    k, orientation = int(o.get("k", 100)), o.get("orientation", "preserving")
+    proxy_vertices = int(o.get("proxy_vertices", fc.matching.proxy.DEFAULT_VERTICES))
+    names, regions, landmarks = job.hints
+    t = time.perf_counter()
+    progress.stage(i, "matching" + (f" ({job.reason})" if job.reason else ""), 0.1)
+    src, tgt = work.mesh, job.mesh
+    result = fc.match(src, tgt, k=k, orientation=orientation, regions=regions or None, proxy_vertices=proxy_vertices,
+                      landmarks=landmarks if len(landmarks) else None, cache_dir=work.cache_dir,
+                      **api._cached_bases(src, tgt, k))
+    api._remember(src, tgt, result, k, proxy_vertices)
+    record = {  # the record api.compute_map stores (tests/addon/test_operators_modal.py checks they agree)
+        "source": work.source_name,
+        "k": k,
+        "orientation": orientation,
+        "evaluated": bool(o.get("evaluated", False)),
+        "proxy_vertices": proxy_vertices,
+        "proxy_shared": True,
+        "source_geometry": api._geometry_key(src),
+        "target_geometry": api._geometry_key(tgt),
+        "version": fc.__version__,
+        "chosen": result.info.get("chosen", ""),
+        "hints": names,
+        "landmarks": landmarks.tolist(),
+        "hint_key": api._hint_key(names, regions, landmarks),
+        "refined": [],
+        "seconds": time.perf_counter() - t,
+    }
+    m = api._Map(result.C, result.target_to_source, src, tgt, (result.source_basis, result.target_basis),
+                 proxy_vertices=proxy_vertices)
+    return m, (result.C, result.target_to_source, record)
+
+
+def _moved_groups(work, job, m):
+    """The new weights (n_t, len(write)) of one target's written groups."""
+    names, data = work.inputs["names"], job.inputs
+    o = work.options
+    new = api.limit_and_normalize(api.moved_weights(m, work.inputs["weights"], o.get("transfer_method", "barycentric")),
+                                  int(o.get("max_influences", 4)), bool(o.get("normalize", True)))
+    keep = [names.index(n) for n in data["write"]]
+    new = new[:, keep]
+    if data["locked_old"] is not None:
+        # Locked groups kept: the written groups share what the locked ones leave of each vertex's 1.
+        room = np.clip(1.0 - data["locked_old"].sum(axis=1), 0.0, 1.0)
+        total = new.sum(axis=1)
+        new = new * np.divide(room, total, out=np.zeros_like(total), where=total > 0)[:, None]
+    mode = o.get("blend_mode", "replace")
+    if mode != "replace":
+        new = weights.blend(data["old"], new, mode, float(o.get("mix_factor", 1.0)))
+    if data["mask"] is not None:
+        mask = np.clip(data["mask"], 0.0, 1.0)[:, None]  # outside the mask (weight 0) the old weights stay
+        new = data["old"] + mask * (new - data["old"])
+    return new
+
+
+def solve(work, progress=None):
+    """The maps and the transferred values of every job (numpy and fmaps_core only; any thread). Returns
+    one dict per job: "map" ((C, T, record) to store, or None when the stored one was used) and the outputs.
+    Raises Cancelled when ``progress.cancel`` is set at a stage boundary."""
+    progress = progress or Progress(len(work.jobs))
+    results = []
+    for i, job in enumerate(work.jobs):
+        progress.stage(i, "reading the stored map" if job.record is not None else "starting", 0.0)
+        if job.record is None:
+            m, new_map = _new_map(work, job, progress, i)
+        else:
+            m, new_map = api._Map.stored(job.record, job.point_map, work.mesh, job.mesh), None
+        out = {"map": new_map}
+        needs_bases = work.kind in ("coordinates", "segmentation") or (
+            work.kind == "vertex_groups" and work.options.get("transfer_method", "barycentric") != "nearest")
+        if needs_bases and new_map is None:
+            progress.stage(i, "bases of the stored map", 0.5)
+            m.bases  # noqa: B018  (the eigensolve, or the cache on disk)
+        progress.stage(i, "transferring", 0.85)
+        if work.kind == "vertex_groups":
+            out["weights"] = _moved_groups(work, job, m)
+        elif work.kind == "coordinates":
+            out["colours"], out["moved"] = fc.transfer_coordinates(m.C, *m.bases, m.src.vertices)
+        elif work.kind == "segmentation":
+            out["labels"] = fc.transfer_segmentation(m.C, *m.bases, work.inputs["labels"]).labels
+        out["vertices"] = len(m.T) if m.T is not None else job.mesh.n_vertices
+        results.append(out)
+    progress.stage(len(work.jobs) - 1, "solved", 1.0)
+    return results
+
+
+def _unchanged(work):
+    """The objects still exist with the geometry they were read with (the UI stays usable during a solve)."""
+    evaluated = bool(work.options.get("evaluated", False))
+    for obj, mesh in ((work.source, work.mesh), *((j.target, j.mesh) for j in work.jobs)):
+        try:
+            name = obj.name
+        except ReferenceError:
+            raise api.AddonError("an object was deleted during the solve; nothing was written.") from None
+        try:
+            now = api._as_core_mesh(obj, evaluated)
+        except fc.FmapsError:
+            now = None
+        if now is None or api._geometry_key(now) != api._geometry_key(mesh):
+            raise api.AddonError(f"{name}: its mesh changed during the solve; nothing was written. Run it again.")
+
+
+def write(work, results, verify=True):
+    """Write every job's results (main thread); returns report lines as (level, text), the notes of read()
+    first. With ``verify`` the objects are checked first to be as they were read (a background solve)."""
+    if verify:
+        _unchanged(work)
+    lines = list(work.notes)
+    source = work.source
+    for job, out in zip(work.jobs, results):
+        tgt = job.target
+        if out["map"] is not None:
+            api._write_map(source, tgt, *out["map"])
+        if work.kind == "compute":
+            what = f"{job.name} ({out['vertices']} vertices)"
+        elif work.kind == "vertex_groups":
+            write_names = job.inputs["write"]
+            mesh_io.write_vertex_groups(tgt, {n: out["weights"][:, j] for j, n in enumerate(write_names)})
+            what = f"{job.name}: {len(write_names)} groups"
+        elif work.kind == "coordinates":
+            mesh_io.write_color_attribute(source.data, api.COORDINATES_ATTRIBUTE, out["colours"])
+            mesh_io.write_color_attribute(tgt.data, api.COORDINATES_ATTRIBUTE, out["moved"])
+            what = f"{job.name}: colour attribute {api.COORDINATES_ATTRIBUTE}"
+        else:
+            labels = work.inputs["labels"]
+            for obj, lab in ((source, labels), (tgt, out["labels"])):
+                mesh_io.write_int_attribute(obj.data, api.SEGMENT_ATTRIBUTE, lab)
+                mesh_io.write_color_attribute(obj.data, api.SEGMENT_COLOR_ATTRIBUTE, api._palette(lab))
+            what = f"{job.name}: {len(set(out['labels'].tolist()))} segments"
+        if work.kind != "compute":
+            if out["map"] is None:
+                what += f" (stored map, k {max(job.record['shape'])})"
+            elif job.reason and job.reason != "no map was stored":
+                what += f" (map recomputed: {job.reason})"
+            else:
+                what += " (new map)"
+        lines.append(("INFO", what))
+    return lines
+
+
+def run(kind, source, targets, options):
+    """read, solve and write in this thread (headless, scripts); returns the report lines."""
+    work = read(kind, source, targets, options)
+    return write(work, solve(work), verify=False)
