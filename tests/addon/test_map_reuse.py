@@ -1,0 +1,205 @@
+"""Stored maps that last and bases on disk (issue 19, parts 2 and 3): a moved, turned or scaled object keeps
+its map; the report says why a map was recomputed; a new session does not pay the eigensolve again."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bpy
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "sample_scenes"))
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bpy_helpers import new_object, paint, select  # noqa: E402
+from fake_ui import FakeOperator, fake_context  # noqa: E402
+from make_pair import make_pair  # noqa: E402
+
+import fmaps_addon  # noqa: E402
+from fmaps_addon import api, mesh_io, operators  # noqa: E402
+
+K = 30
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("bases")
+    os.environ[api.BASES_CACHE_ENV] = str(cache)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    fmaps_addon.register()
+    source, target, _ = make_pair(400, 450, bend=0.2)
+    src, tgt = new_object("Source", source), new_object("Target", target)
+    paint(src, "head", np.clip(source.vertices[:, 2], 0, 1))
+    api.compute_map(src, tgt, k=K)
+    yield {"src": src, "tgt": tgt, "cache": cache}
+    fmaps_addon.unregister()
+    del os.environ[api.BASES_CACHE_ENV]
+
+
+def _copy(obj, name):
+    """A new target with the same mesh data (copied: its own) and stored map."""
+    new = obj.copy()
+    new.data = obj.data.copy()
+    new.name = name
+    bpy.context.scene.collection.objects.link(new)
+    return new
+
+
+def _transfer(src, tgt, **props):
+    op = FakeOperator(operators.FMAPS_OT_transfer_vertex_groups, k=K, **props)
+    assert op.execute(fake_context(src, tgt)) == {"FINISHED"}, op.reports
+    return op.texts("INFO")[0]
+
+
+def test_shape_matrix_ignores_moves_turns_and_uniform_scale():
+    from mathutils import Euler, Matrix
+
+    turn = Euler((0.3, -1.2, 2.0)).to_matrix().to_4x4()
+    assert mesh_io.shape_matrix(Matrix.Translation((1, 2, 3)) @ turn @ Matrix.Scale(2.5, 4)) is None
+    stretch = Matrix.Diagonal((1.0, 2.0, 1.0, 1.0))
+    a, b = mesh_io.shape_matrix(stretch), mesh_io.shape_matrix(Matrix.Translation((4, 0, 0)) @ turn @ stretch @ Matrix.Scale(3, 4))
+    np.testing.assert_allclose(a, b, atol=2e-6)
+    assert abs(np.linalg.det(a) - 1.0) < 1e-5  # the overall size is left out
+    mirror = mesh_io.shape_matrix(Matrix.Diagonal((-1.0, 1.0, 1.0, 1.0)))
+    assert mirror is not None and np.linalg.det(mirror) < 0
+
+
+def test_moved_turned_and_scaled_objects_keep_their_map(scene):
+    src, tgt = scene["src"], _copy(scene["tgt"], "Moved")
+    record = json.loads(tgt[api.MAP_KEY])
+    tgt.location, tgt.rotation_euler, tgt.scale = (5.0, -2.0, 1.0), (0.4, 1.2, -0.7), (1.7, 1.7, 1.7)
+    src.location, src.rotation_euler = (-3.0, 0.0, 0.0), (0.0, 0.0, 2.0)
+    bpy.context.view_layer.update()
+    try:
+        found, reason = api.map_status(src, tgt)
+        assert reason is None and np.allclose(found["C"], np.reshape(record["C"], record["shape"]))
+        assert api.stored_record(src, tgt) is not None
+        assert "Moved: 1 groups (stored map, k 30)" in _transfer(src, tgt)
+        assert json.loads(tgt[api.MAP_KEY])["seconds"] == record["seconds"]  # not recomputed
+    finally:
+        src.location, src.rotation_euler = (0, 0, 0), (0, 0, 0)
+        bpy.context.view_layer.update()
+
+
+def test_the_report_says_why_a_map_was_recomputed(scene):
+    src = scene["src"]
+    stretched = _copy(scene["tgt"], "Stretched")
+    stretched.scale = (1.0, 1.0, 1.6)  # a new shape, not a move
+    bpy.context.view_layer.update()
+    assert api.map_status(src, stretched)[1] == "the target's geometry changed (Stretched)"
+    assert "Stretched: 1 groups (map recomputed: the target's geometry changed (Stretched))" in _transfer(src, stretched)
+    assert api.map_status(src, stretched)[1] is None  # the new map is stored
+
+    mirrored = _copy(scene["tgt"], "Mirrored")
+    mirrored.scale = (-1.0, 1.0, 1.0)
+    bpy.context.view_layer.update()
+    assert api.map_status(src, mirrored)[1] == "the target's geometry changed (Mirrored)"
+
+    edited = _copy(scene["tgt"], "Edited")
+    edited.data.vertices[0].co.z += 0.3
+    assert api.map_status(src, edited)[1] == "the target's geometry changed (Edited)"
+
+    other = _copy(src, "OtherSource")
+    assert api.map_status(other, _copy(scene["tgt"], "FromOther"))[1] == "the source changed (the stored map is from Source)"
+
+    settings = _copy(scene["tgt"], "Evaluated")
+    assert api.map_status(src, settings, evaluated=True)[1] == "the settings changed (Shape Keys & Modifiers on)"
+
+    hinted = _copy(scene["tgt"], "Hinted")
+    for obj in (src, hinted):
+        obj.vertex_groups.new(name="fmaps:top").add(list(range(40)), 1.0, "REPLACE")
+    try:
+        assert api.map_status(src, hinted)[1] == "the fmaps: hint groups changed"
+    finally:
+        src.vertex_groups.remove(src.vertex_groups["fmaps:top"])
+
+    bare = new_object("Bare", make_pair(400, 450)[1])
+    assert api.map_status(src, bare)[1] == "no map was stored"
+    assert "Bare: 1 groups (new map)" in _transfer(src, bare)
+    # map_status and stored_record agree on what is usable.
+    for obj in (stretched, mirrored, edited, bare):
+        assert (api.map_status(src, obj)[0] is None) == (api.stored_record(src, obj) is None)
+
+
+def _count_eigensolves(monkeypatch):
+    from fmaps_core.spectral import basis
+
+    calls = []
+    real = basis._eigs
+
+    def counted(*args, **kwargs):
+        calls.append(args[2])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(basis, "_eigs", counted)
+    return calls
+
+
+def test_bases_cached_on_disk_spare_the_eigensolve(scene, monkeypatch):
+    src = scene["src"]
+    assert api.basis_cache_dir() == str(scene["cache"]) and list(scene["cache"].glob("*.npz"))
+    calls = _count_eigensolves(monkeypatch)
+    api._BASES.clear(), api._MATCH_BASES.clear()  # this session's memory cache gone
+    fresh = new_object("Fresh", make_pair(400, 450)[1])
+    select(src, fresh)
+    assert bpy.ops.object.fmaps_compute_map(k=K) == {"FINISHED"}
+    assert calls == []  # both bases came from the disk
+    api._BASES.clear(), api._MATCH_BASES.clear()
+    select(src, fresh)
+    assert bpy.ops.object.fmaps_transfer_coordinates(k=K) == {"FINISHED"}  # the stored map, bases from disk
+    assert calls == []
+    other = new_object("Other", make_pair(400, 380)[1])  # new geometry: one new eigensolve, for it alone
+    select(src, other)
+    assert bpy.ops.object.fmaps_compute_map(k=K) == {"FINISHED"}
+    assert len(calls) == 1
+
+
+def test_a_new_session_does_not_pay_the_eigensolve_again(scene, tmp_path):
+    blend = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
+    check = f"""
+import json, sys
+import bpy
+sys.path.insert(0, {str(ROOT)!r})
+import fmaps_addon
+from fmaps_core.spectral import basis
+calls = []
+real = basis._eigs
+basis._eigs = lambda *a, **kw: (calls.append(1), real(*a, **kw))[1]
+bpy.ops.wm.open_mainfile(filepath={str(blend)!r})
+fmaps_addon.register()
+src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
+for o in bpy.context.view_layer.objects:
+    o.select_set(o in (src, tgt))
+bpy.context.view_layer.objects.active = src
+result = bpy.ops.object.fmaps_transfer_vertex_groups(k={K}, transfer_method="barycentric")
+print(json.dumps({{"result": sorted(result), "eigensolves": len(calls)}}))
+"""
+    env = {**os.environ, api.BASES_CACHE_ENV: str(scene["cache"]), "OPENBLAS_NUM_THREADS": "1"}
+    r = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, cwd=ROOT, env=env)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got == {"result": ["FINISHED"], "eigensolves": 0}
+
+
+def test_cache_folder_and_size_cap(tmp_path, monkeypatch):
+    monkeypatch.delenv(api.BASES_CACHE_ENV, raising=False)
+    monkeypatch.setattr(api, "_bases_cache_folder", [])
+    import tempfile
+
+    # Not an installed extension (tests, running from source): the temporary folder.
+    assert api.basis_cache_dir() == os.path.join(tempfile.gettempdir(), "fmaps_bases")
+    monkeypatch.setenv(api.BASES_CACHE_ENV, "off")
+    assert api.basis_cache_dir() is None
+    for i in range(5):
+        p = tmp_path / f"b{i}.npz"
+        p.write_bytes(b"x" * 1000)
+        os.utime(p, (1000 + i, 1000 + i))
+    (tmp_path / "keep.txt").write_bytes(b"x" * 5000)  # not a basis: never deleted
+    assert sorted(api.prune_basis_cache(tmp_path, limit_bytes=2500)) == ["b0.npz", "b1.npz", "b2.npz"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b3.npz", "b4.npz", "keep.txt"]
