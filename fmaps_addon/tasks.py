@@ -10,7 +10,6 @@ between stages: a cancelled solve raises :class:`Cancelled` and nothing is writt
 
 from __future__ import annotations
 
-import fnmatch
 import threading
 import time
 
