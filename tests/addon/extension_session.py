@@ -91,6 +91,9 @@ results.update(
     record=json.loads(tgt[api.MAP_KEY]),
     target_to_source=T.tolist(),
     weights=weights.tolist(),
+    bases_cache=api.basis_cache_dir(),
+    extension_user_dir=bpy.utils.extension_path_user(package),
 )
+results["bases_cached"] = sorted(p.name for p in Path(results["bases_cache"]).glob("*.npz"))
 with open(out_path, "w") as fh:
     json.dump(results, fh)

@@ -99,7 +99,7 @@ def test_installed_extension_runs_its_operators(extension_zip, tmp_path):
              target_f=target.faces, group_names=np.array(names), weights=np.column_stack(list(weights.values())),
              k=100)
     home = tmp_path / "home"  # Blender's user resources (extensions, config) go here, never into the real home
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "BLENDER_USER_CONFIG", "BLENDER_USER_SCRIPTS",
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "FMAPS_BASES_CACHE", "BLENDER_USER_CONFIG", "BLENDER_USER_SCRIPTS",
                                                            "BLENDER_USER_EXTENSIONS", "BLENDER_USER_DATAFILES")}
     env.update(HOME=str(home), BLENDER_USER_RESOURCES=str(home / "blender"), OPENBLAS_NUM_THREADS="1")
     session = Path(__file__).with_name("extension_session.py")
@@ -135,6 +135,9 @@ def test_installed_extension_runs_its_operators(extension_zip, tmp_path):
     assert np.mean(np.abs(have - want), axis=0).max() < 0.05
     sums = have.sum(axis=1)
     assert np.allclose(sums[sums > 0], 1.0, atol=1e-5)
+    # The bases went into the extension's own user directory, in the session's home.
+    assert Path(got["bases_cache"]) == Path(got["extension_user_dir"]) / "bases"
+    assert Path(got["bases_cache"]).is_relative_to(home) and len(got["bases_cached"]) == 2
 
 
 def test_add_on_uses_the_standalone_core_in_development():
