@@ -148,28 +148,26 @@ class _SolveOperator(_Settings):
         work.notes.extend(("WARNING", str(w.message)) for w in caught if issubclass(w.category, api.AddonWarning))
         return self._finish(work, results, time.perf_counter() - t, verify=False)
 
-    # The UI: a worker thread polled by a window-manager timer.
+    # The UI: a window-manager timer drives reading (main thread), the solve (a worker thread) and writing
+    # (main thread), one stage per tick so that the status bar shows each.
 
     def invoke(self, context, event):
         self._fill_from_scene(context)
         if not _interactive():
             return self.execute(context)
-        self._t0 = time.perf_counter()
-        try:
-            work = self._read(context)  # bpy is read here, on the main thread, and never in the worker
+        try:  # the cheap checks at once: a wrong selection or pattern is refused before anything starts
+            tasks.check(self._kind, context.active_object, _targets(context), self._option_values())
         except fc.FmapsError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        self._work, self._outcome = work, {}
-        self._progress = tasks.Progress(len(work.jobs))
-        self._thread = threading.Thread(target=_solve_in_worker, args=(work, self._progress, self._outcome),
-                                        name=f"fmaps {self._kind}", daemon=True)
+        self._t0 = time.perf_counter()
+        self._phase, self._work, self._outcome, self._thread = "read", None, {}, None
+        self._progress = tasks.Progress(len(_targets(context)))
         wm = context.window_manager
         wm.progress_begin(0, self._progress.n)
-        self._show(context)
+        self._status(context, f"fmaps: reading {self._progress.n} target{'s' if self._progress.n > 1 else ''}")
         self._timer = wm.event_timer_add(TIMER_SECONDS, window=getattr(context, "window", None))
         wm.modal_handler_add(self)
-        self._thread.start()
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
@@ -180,18 +178,34 @@ class _SolveOperator(_Settings):
             return {"CANCELLED"}
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        if self._thread.is_alive():
+        if self._phase == "read":
+            try:
+                self._work = self._read(context)  # bpy is read here, on the main thread, never in the worker
+            except fc.FmapsError as exc:
+                self._end(context)
+                self.report({"ERROR"}, str(exc))
+                return {"CANCELLED"}
+            self._thread = threading.Thread(target=_solve_in_worker, args=(self._work, self._progress, self._outcome),
+                                            name=f"fmaps {self._kind}", daemon=True)
+            self._thread.start()
+            self._phase = "solve"
             self._show(context)
             return {"PASS_THROUGH"}
+        if self._phase == "solve":
+            if self._thread.is_alive():
+                self._show(context)
+                return {"PASS_THROUGH"}
+            if "results" not in self._outcome:
+                self._end(context)
+                if "error" in self._outcome:
+                    self.report({"ERROR"}, self._outcome["error"])
+                return {"CANCELLED"}
+            self._phase = "write"
+            context.window_manager.progress_update(self._progress.n)
+            self._status(context, f"fmaps: writing {', '.join(self._work.target_names)}")
+            return {"PASS_THROUGH"}
         self._end(context)
-        outcome = self._outcome
-        if "error" in outcome:
-            self.report({"ERROR"}, outcome["error"])
-            return {"CANCELLED"}
-        if "results" not in outcome:  # cancelled from elsewhere
-            return {"CANCELLED"}
-        self._work.notes.extend(outcome.get("notes", []))
-        return self._finish(self._work, outcome["results"], time.perf_counter() - self._t0, verify=True)
+        return self._finish(self._work, self._outcome["results"], time.perf_counter() - self._t0, verify=True)
 
     def cancel(self, context):
         """Blender ends the modal operator (the window closes): stop the worker, write nothing."""
@@ -199,8 +213,11 @@ class _SolveOperator(_Settings):
         self._end(context)
 
     def _show(self, context):
-        text = self._progress.text(self._work.target_names) + "  (Esc to cancel)"
         context.window_manager.progress_update(self._progress.value)
+        self._status(context, self._progress.text(self._work.target_names) + "  (Esc to cancel)")
+
+    @staticmethod
+    def _status(context, text):
         if getattr(context, "workspace", None) is not None:
             context.workspace.status_text_set(text)
         if getattr(context, "area", None) is not None:
@@ -212,10 +229,7 @@ class _SolveOperator(_Settings):
             wm.event_timer_remove(self._timer)
             self._timer = None
         wm.progress_end()
-        if getattr(context, "workspace", None) is not None:
-            context.workspace.status_text_set(None)
-        if getattr(context, "area", None) is not None:
-            context.area.tag_redraw()
+        self._status(context, None)
 
 
 def _solve_in_worker(work, progress, outcome):

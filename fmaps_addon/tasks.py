@@ -120,22 +120,34 @@ def _check_options(kind, options):
                                  f"got {options.get('lock_handling')!r}.")
 
 
-def read(kind, source, targets, options):
-    """Everything the solve needs, from Blender (main thread). Raises AddonError (or another FmapsError) on
-    bad input before anything is computed; nothing is written here."""
+def check(kind, source, targets, options):
+    """The cheap checks of read() (no geometry read): options, objects, group names. Raises AddonError."""
     _check_options(kind, options)
-    evaluated = bool(options.get("evaluated", False))
     for obj in (source, *targets):
         api.check_mesh_object(obj)
     for tgt in targets:
         api.check_distinct(source, tgt)
     if not targets:
         raise api.AddonError("no target meshes: select the targets, then the source last (active).")
+    if kind == "vertex_groups":
+        names = transfer_names(source, options)
+        for tgt in targets:
+            mask = options.get("mask_group") or ""
+            if mask and mask not in tgt.vertex_groups:
+                raise api.AddonError(f"{tgt.name}: no vertex group named {mask!r} to use as the mask.")
+        return names
+    return None
+
+
+def read(kind, source, targets, options):
+    """Everything the solve needs, from Blender (main thread). Raises AddonError (or another FmapsError) on
+    bad input before anything is computed; nothing is written here."""
+    names = check(kind, source, targets, options)
+    evaluated = bool(options.get("evaluated", False))
     cache_dir = api.basis_cache_dir()  # asked here: bpy only on the main thread
     src = api._as_core_mesh(source, evaluated)
     inputs, notes = {}, []
     if kind == "vertex_groups":
-        names = transfer_names(source, options)
         inputs["names"] = names
         inputs["weights"] = mesh_io.read_vertex_groups(source, names)
     elif kind == "segmentation":
@@ -170,9 +182,7 @@ def _read_target_groups(source, obj, names, options, notes):
                              "set Lock Handling to Overwrite.")
     mask_name = options.get("mask_group") or ""
     out = {"write": write, "skip": skip, "mask": None, "old": None, "locked_old": None}
-    if mask_name:
-        if mask_name not in obj.vertex_groups:
-            raise api.AddonError(f"{obj.name}: no vertex group named {mask_name!r} to use as the mask.")
+    if mask_name:  # check() made sure the target has it
         out["mask"] = mesh_io.read_vertex_groups(obj, [mask_name])[:, 0]
     if options.get("blend_mode", "replace") != "replace" or mask_name:
         old = np.zeros((len(obj.data.vertices), len(write)))

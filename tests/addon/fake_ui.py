@@ -1,6 +1,7 @@
 """Stand-ins for what a Blender window gives an operator (context, events, the operator instance itself), so
 that invoke() and modal() can be driven headless: plain objects with the attributes the operators use."""
 
+import inspect
 import time
 from types import SimpleNamespace
 
@@ -28,6 +29,8 @@ class FakeOperator:
 
     def __getattr__(self, name):  # what the instance does not hold: the class's, bound to this object
         value = getattr(self._cls, name)
+        if isinstance(inspect.getattr_static(self._cls, name), (staticmethod, classmethod)):
+            return value
         if callable(value) and not isinstance(value, type) and hasattr(value, "__get__"):
             return value.__get__(self)
         return value

@@ -77,12 +77,16 @@ def test_completed_background_solve_equals_the_synchronous_one(pair, interactive
     op = FakeOperator(operators.FMAPS_OT_transfer_vertex_groups, k=K)
     assert op.invoke(ctx, event("NONE")) == {"RUNNING_MODAL"}
     wm = ctx.window_manager
-    assert wm.handlers == [op] and len(wm.timers) == 1
+    assert wm.handlers == [op] and len(wm.timers) == 1 and op._thread is None  # reading starts on the first tick
     assert run_modal(op, ctx) == {"FINISHED"}
-    assert not wm.timers and wm.progress[0][0] == "begin" and wm.progress[-1] == ("end",)
+    assert not wm.timers and wm.progress[0] == ("begin", 0, 1) and wm.progress[-1] == ("end",)
+    assert ("update", 1) in wm.progress
+    # One stage per timer tick, so the status bar shows each: reading, solving the target, writing; then cleared.
     status = ctx.workspace.status
-    assert status[-1] is None  # cleared
-    assert any("target BackgroundTarget 1 of 1" in s and "Esc" in s for s in status[:-1]), status
+    assert status[0] == "fmaps: reading 1 target" and status[-2] == "fmaps: writing BackgroundTarget"
+    assert status[-1] is None
+    assert any(s.startswith("fmaps: matching") and "target BackgroundTarget 1 of 1  (Esc to cancel)" in s
+               for s in status[1:-2]), status
     assert op._thread is not threading.current_thread() and not op._thread.is_alive()
     (info,) = op.texts("INFO")
     assert "BackgroundTarget: 3 groups (new map)" in info, info
@@ -118,6 +122,7 @@ def test_cancelled_background_solve_writes_nothing(pair, interactive, monkeypatc
     ctx = fake_context(src, tgt)
     op = FakeOperator(operators.FMAPS_OT_transfer_vertex_groups, k=K)
     assert op.invoke(ctx, event("NONE")) == {"RUNNING_MODAL"}
+    assert op.modal(ctx, event("TIMER")) == {"PASS_THROUGH"}  # read, the worker started
     assert entered.wait(60)
     assert op.modal(ctx, event("TIMER")) == {"PASS_THROUGH"}  # still solving: the UI gets its events
     assert op.modal(ctx, event("MOUSEMOVE")) == {"PASS_THROUGH"}
@@ -137,6 +142,7 @@ def test_geometry_changed_during_the_solve_writes_nothing(pair, interactive, mon
     ctx = fake_context(src, tgt)
     op = FakeOperator(operators.FMAPS_OT_compute_map, k=K)
     assert op.invoke(ctx, event("NONE")) == {"RUNNING_MODAL"}
+    assert op.modal(ctx, event("TIMER")) == {"PASS_THROUGH"}
     assert entered.wait(60)
     tgt.data.vertices[0].co.z += 0.1  # the artist keeps working while the solve runs
     release.set()
@@ -167,6 +173,16 @@ def test_bad_input_is_refused_in_invoke_before_any_thread(pair, interactive):
     assert op.invoke(ctx, event("NONE")) == {"CANCELLED"}
     assert op.texts("ERROR") == ["Source: no vertex groups to transfer match 'arm.*'."]
     assert not ctx.window_manager.timers and not ctx.window_manager.handlers and _untouched(tgt)
+
+
+def test_esc_before_reading_cancels_with_no_thread(pair, interactive):
+    src, tgt = pair["src"], pair["target"]("EarlyTarget")
+    ctx = fake_context(src, tgt)
+    op = FakeOperator(operators.FMAPS_OT_transfer_segmentation, k=K)
+    assert op.invoke(ctx, event("NONE")) == {"RUNNING_MODAL"}
+    assert op.modal(ctx, event("ESC", "PRESS")) == {"CANCELLED"}
+    assert op._thread is None and not ctx.window_manager.timers and ctx.workspace.status[-1] is None
+    assert api.SEGMENT_ATTRIBUTE not in tgt.data.attributes and api.SEGMENT_ATTRIBUTE not in src.data.attributes
 
 
 def test_headless_invoke_is_synchronous(pair):
