@@ -163,6 +163,11 @@ def check_distinct(source, target):
                          "(Object > Relations > Make Single User).")
 
 
+def _world_key(obj, evaluated):
+    """The geometry key of maps stored before keys were taken in shape space (world coordinates)."""
+    return _geometry_key(fc.Mesh(*mesh_io.object_geometry(obj, evaluated, space="world")))
+
+
 def map_status(source, target, evaluated: bool = False, meshes=None, hints=None):
     """(record, None) if the target's stored map from ``source`` can be used (the record as
     :func:`stored_record` gives it), else (None, why): the sentence a report gives for computing a new map.
@@ -184,6 +189,9 @@ def map_status(source, target, evaluated: bool = False, meshes=None, hints=None)
     src, tgt = meshes or (_as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated))
     if record.get("source") != source.name:
         return None, f"the source changed (the stored map is from {record.get('source')})"
+    keys = (record.get("source_geometry"), record.get("target_geometry"))
+    if keys != (_geometry_key(src), _geometry_key(tgt)) and keys == (_world_key(source, evaluated), _world_key(target, evaluated)):
+        return None, "the stored map was keyed on world-space geometry (an earlier version of the add-on)"
     if record.get("source_geometry") != _geometry_key(src):
         return None, f"the source's geometry changed ({source.name})"
     if record.get("target_geometry") != _geometry_key(tgt):

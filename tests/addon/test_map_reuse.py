@@ -118,6 +118,14 @@ def test_the_report_says_why_a_map_was_recomputed(scene):
     finally:
         src.vertex_groups.remove(src.vertex_groups["fmaps:top"])
 
+    legacy = _copy(scene["tgt"], "Legacy")  # a map stored by an earlier version: keys of world coordinates
+    legacy.location = (2.0, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    record = json.loads(legacy[api.MAP_KEY])
+    record["source_geometry"], record["target_geometry"] = api._world_key(src, False), api._world_key(legacy, False)
+    legacy[api.MAP_KEY] = json.dumps(record)
+    assert api.map_status(src, legacy)[1] == "the stored map was keyed on world-space geometry (an earlier version of the add-on)"
+
     bare = new_object("Bare", make_pair(400, 450)[1])
     assert api.map_status(src, bare)[1] == "no map was stored"
     assert "Bare: 1 groups (new map)" in _transfer(src, bare)
