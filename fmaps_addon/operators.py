@@ -279,6 +279,25 @@ class FMAPS_OT_transfer_vertex_groups(_MapProperties, _SolveOperator, bpy.types.
                                description="A target vertex group: weights are written only where it is painted "
                                            "(blended by its weight); elsewhere the old weights stay. Empty: everywhere")
 
+    def draw(self, context):
+        """The redo panel: the transfer's settings, the mask picked among the first target's groups, then
+        the settings of a new map."""
+        layout = self.layout
+        for name in ("group_pattern", "deform_only", "transfer_method", "blend_mode"):
+            layout.prop(self, name)
+        if self.blend_mode != "replace":
+            layout.prop(self, "mix_factor")
+        for name in ("max_influences", "normalize", "lock_handling"):
+            layout.prop(self, name)
+        target = next(iter(_targets(context)), None)
+        if target is not None:
+            layout.prop_search(self, "mask_group", target, "vertex_groups")
+        else:
+            layout.prop(self, "mask_group")
+        layout.label(text="New map:")
+        for name in ("k", "orientation", "proxy_vertices", "evaluated"):
+            layout.prop(self, name)
+
 
 class FMAPS_OT_transfer_coordinates(_MapProperties, _SolveOperator, bpy.types.Operator):
     """Colour the meshes by the source's XYZ moved through the functional map alone (no point map)"""

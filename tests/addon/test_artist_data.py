@@ -251,3 +251,28 @@ def test_target_mask_limits_where_weights_are_written(scene):
     np.testing.assert_allclose(group_weights(masked, "upper"), inside.astype(float), atol=1e-6)  # the mask itself too
     op = _transfer(src, masked, mask_group="nope", expect="CANCELLED", **opts)
     assert op.texts("ERROR") == ["Masked: no vertex group named 'nope' to use as the mask."]
+
+
+class _Layout:
+    def __init__(self):
+        self.log = []
+
+    def prop(self, data, name, **kw):
+        self.log.append(name)
+
+    def prop_search(self, data, name, search_data, search_name, **kw):
+        self.log.append((name, search_data.name, search_name))
+
+    def label(self, text=""):
+        pass
+
+
+def test_redo_panel_draws_the_operator_settings(scene):
+    src, tgt = scene["src"], scene["base"]
+    op = FakeOperator(TRANSFER, blend_mode="mix")
+    op.layout = _Layout()
+    op._fill_from_scene(fake_context(src, tgt))
+    op.draw(fake_context(src, tgt))
+    assert op.layout.log == ["group_pattern", "deform_only", "transfer_method", "blend_mode", "mix_factor",
+                             "max_influences", "normalize", "lock_handling", ("mask_group", "Base", "vertex_groups"),
+                             "k", "orientation", "proxy_vertices", "evaluated"]
