@@ -284,19 +284,29 @@ def solve(work, progress=None):
 
 
 def _unchanged(work):
-    """The objects still exist with the geometry they were read with (the UI stays usable during a solve)."""
+    """The objects, found again by name (a reference kept across an undo is not safe), still have the geometry
+    they were read with: the UI stays usable during a background solve."""
+    import bpy
+
     evaluated = bool(work.options.get("evaluated", False))
+    work.source = _again(bpy, work.source_name)
+    for job in work.jobs:
+        job.target = _again(bpy, job.name)
     for obj, mesh in ((work.source, work.mesh), *((j.target, j.mesh) for j in work.jobs)):
-        try:
-            name = obj.name
-        except ReferenceError:
-            raise api.AddonError("an object was deleted during the solve; nothing was written.") from None
+        name = obj.name
         try:
             now = api._as_core_mesh(obj, evaluated)
         except fc.FmapsError:
             now = None
         if now is None or api._geometry_key(now) != api._geometry_key(mesh):
             raise api.AddonError(f"{name}: its mesh changed during the solve; nothing was written. Run it again.")
+
+
+def _again(bpy, name):
+    obj = bpy.data.objects.get(name)
+    if obj is None or obj.type != "MESH":
+        raise api.AddonError(f"{name} was deleted or renamed during the solve; nothing was written.")
+    return obj
 
 
 def write(work, results, verify=True):

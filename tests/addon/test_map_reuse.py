@@ -30,6 +30,7 @@ K = 30
 def scene(tmp_path_factory):
     cache = tmp_path_factory.mktemp("bases")
     os.environ[api.BASES_CACHE_ENV] = str(cache)
+    api._BASES.clear(), api._MATCH_BASES.clear()  # bases other modules left in memory would not reach the disk
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
     source, target, _ = make_pair(400, 450, bend=0.2)

@@ -151,6 +151,22 @@ def test_geometry_changed_during_the_solve_writes_nothing(pair, interactive, mon
     assert _untouched(tgt)
 
 
+def test_target_deleted_during_the_solve_writes_nothing(pair, interactive, monkeypatch):
+    src, tgt = pair["src"], pair["target"]("DeletedTarget")
+    other = pair["target"]("KeptTarget")
+    release, entered = _blocked_match(monkeypatch)
+    ctx = fake_context(src, other, tgt)
+    op = FakeOperator(operators.FMAPS_OT_compute_map, k=K)
+    assert op.invoke(ctx, event("NONE")) == {"RUNNING_MODAL"}
+    assert op.modal(ctx, event("TIMER")) == {"PASS_THROUGH"}
+    assert entered.wait(60)
+    bpy.data.objects.remove(tgt)
+    release.set()
+    assert run_modal(op, ctx) == {"CANCELLED"}
+    assert op.texts("ERROR") == ["DeletedTarget was deleted or renamed during the solve; nothing was written."]
+    assert _untouched(other)
+
+
 def test_error_in_the_worker_is_reported_and_writes_nothing(pair, interactive, monkeypatch):
     src, tgt = pair["src"], pair["target"]("FailTarget")
 
