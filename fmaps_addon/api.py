@@ -3,24 +3,23 @@ coordinates and segments through it."""
 
 from __future__ import annotations
 
-import json
-import time
-
 import numpy as np
 
-from . import mesh_io, preview, weights
+from . import cache, maps, mesh_io, preview, store
 from ._core import fc
 
+weights = fc.maps.weights  # the weight maths (points on triangles, limits, blending) is the core's
 HINT_PREFIX = "fmaps:"  # vertex groups named alike on both meshes become region or landmark constraints
 LANDMARK_MAX_VERTICES = 3  # a hint group this small on both meshes is a point (landmark), not a region
-MAP_KEY = "fmaps_map"  # custom property on the target: C, its shape and what produced it
-POINT_MAP_ATTRIBUTE = "fmaps_target_to_source"
+MAP_KEY = store.MAP_KEY  # custom property on the target: the Match in fmaps_core's stored format
+POINT_MAP_ATTRIBUTE = store.POINT_MAP_ATTRIBUTE
+AddonError = mesh_io.AddonError
 AddonWarning = mesh_io.AddonWarning
 limit_and_normalize = weights.limit_and_normalize
-
-
-class AddonError(fc.FmapsError):
-    """A selection or object that the add-on cannot work on."""
+BASES_CACHE_ENV = cache.BASES_CACHE_ENV  # a folder for the bases on disk; "off" for none
+basis_cache_dir = cache.basis_cache_dir  # where bases are cached on disk (fmaps_core's cache_dir), or None
+prune_basis_cache = cache.prune_basis_cache
+forget_bases = maps.forget_bases  # the bases kept in memory dropped, as in a new session
 
 
 def check_mesh_object(obj):
@@ -35,121 +34,13 @@ def check_mesh_object(obj):
         raise AddonError(f"{obj.name}: the mesh has no faces; functional maps need a surface.")
 
 
-def _as_core_mesh(obj, evaluated=False):
+def as_core_mesh(obj, evaluated=False):
+    """The object's mesh as an fmaps_core Mesh, in object space with only the stretch of the transform
+    (mesh_io.shape_matrix): moving, turning or scaling an object keeps its geometry key, so its stored map
+    and its cached bases."""
     check_mesh_object(obj)
-    # Object space with only the stretch of the transform (mesh_io.shape_matrix): moving, turning or scaling
-    # an object keeps its geometry key, so its stored map and its cached bases.
     v, f = mesh_io.object_geometry(obj, evaluated, space="shape")
     return fc.Mesh(v, f, name=obj.name)
-
-
-def _geometry_key(mesh):
-    return mesh.geometry_hash()[:16]
-
-
-_BASES = {}  # (geometry key, k) -> unit-area Basis of a whole mesh, for this session: the eigenproblem is the slow part
-_MATCH_BASES = {}  # (source key, target key, k, proxy size, proxy shared) -> the bases a map's C is expressed in (fmaps_core.match_bases)
-_BASES_KEPT = 8
-
-
-def _keep(cache, key, value):
-    if key not in cache:
-        if len(cache) >= _BASES_KEPT:
-            cache.pop(next(iter(cache)))
-        cache[key] = value
-    return cache[key]
-
-
-def _pair_key(src, tgt, k, proxy_vertices, proxy_shared):
-    return (_geometry_key(src), _geometry_key(tgt), int(k), int(proxy_vertices), bool(proxy_shared))
-
-
-def _match_bases(src, tgt, k, proxy_vertices, proxy_shared):
-    """The bases C lives in: the meshes' own, or their main parts' or proxies' (meshes in several parts or
-    above 50k vertices), rebuilt deterministically when the map was stored in an earlier session; with the
-    proxy size and sharing the map was made with, or C would be read in other bases."""
-    key = _pair_key(src, tgt, k, proxy_vertices, proxy_shared)
-    if key in _MATCH_BASES:
-        return _MATCH_BASES[key]
-    return _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, k, proxy_vertices=int(proxy_vertices),
-                                                   proxy_shared=bool(proxy_shared), cache_dir=basis_cache_dir(),
-                                                   **_cached_bases(src, tgt, k)))
-
-
-def _cached_bases(src, tgt, k):
-    """The whole-mesh bases this session already has, as match()'s source_basis / target_basis."""
-    return {nm: _BASES.get((_geometry_key(m), int(k))) for nm, m in (("source_basis", src), ("target_basis", tgt))}
-
-
-def _remember(src, tgt, result, k, proxy_vertices):
-    """Keep the bases of a fresh match: per pair, and per mesh where they are the whole mesh's own."""
-    _keep(_MATCH_BASES, _pair_key(src, tgt, k, proxy_vertices, True), (result.source_basis, result.target_basis))
-    if "parts" not in result.info and "proxy" not in result.info:
-        _keep(_BASES, (_geometry_key(src), int(k)), result.source_basis)
-        _keep(_BASES, (_geometry_key(tgt), int(k)), result.target_basis)
-
-
-BASES_CACHE_ENV = "FMAPS_BASES_CACHE"  # a folder for the bases on disk; "off" for none
-BASES_CACHE_BYTES = 500 * 2**20  # the oldest cached bases are deleted beyond this
-_bases_cache_folder = []  # the folder found on the first call (bpy is asked once, on the main thread)
-
-
-def basis_cache_dir():
-    """The folder the Laplace-Beltrami bases are cached in on disk (fmaps_core's ``cache_dir``), keyed by
-    geometry, so a reopened file or a new session does not pay the eigensolve again; None for no cache.
-
-    The extension's user directory (``bpy.utils.extension_path_user(..., path="bases")``) when installed as
-    an extension, else (running from source, tests) ``fmaps_bases`` in the temporary folder; the
-    environment variable FMAPS_BASES_CACHE names another folder, or "off". Files beyond BASES_CACHE_BYTES,
-    oldest first, are deleted on each call.
-    """
-    import os
-
-    env = os.environ.get(BASES_CACHE_ENV)
-    if env is not None:
-        folder = None if env.strip().lower() in ("", "off", "none", "0") else env
-    else:
-        if not _bases_cache_folder:
-            _bases_cache_folder.append(_default_cache_folder())
-        folder = _bases_cache_folder[0]
-    if folder is not None:
-        prune_basis_cache(folder)
-    return folder
-
-
-def _default_cache_folder():
-    import os
-    import tempfile
-
-    try:
-        import bpy
-
-        return bpy.utils.extension_path_user(__package__, path="bases", create=True)
-    except (ImportError, ValueError, AttributeError, OSError):  # not an installed extension
-        return os.path.join(tempfile.gettempdir(), "fmaps_bases")
-
-
-def prune_basis_cache(folder, limit_bytes=None):
-    """Delete the oldest cached bases (.npz, by modification time) in ``folder`` until the rest fit in
-    ``limit_bytes`` [BASES_CACHE_BYTES]. Returns the names deleted."""
-    import os
-
-    limit = BASES_CACHE_BYTES if limit_bytes is None else int(limit_bytes)
-    try:
-        entries = [e for e in os.scandir(folder) if e.is_file() and e.name.endswith(".npz")]
-        files = sorted(((e.stat().st_mtime, e.stat().st_size, e.path) for e in entries), reverse=True)
-    except OSError:
-        return []
-    deleted, total = [], 0
-    for _, size, path in files:  # newest first: keep while they fit
-        total += size
-        if total > limit:
-            try:
-                os.remove(path)
-                deleted.append(os.path.basename(path))
-            except OSError:
-                pass
-    return deleted
 
 
 def check_distinct(source, target):
@@ -163,47 +54,36 @@ def check_distinct(source, target):
                          "(Object > Relations > Make Single User).")
 
 
-def _world_key(obj, evaluated):
-    """The geometry key of maps stored before keys were taken in shape space (world coordinates)."""
-    return _geometry_key(fc.Mesh(*mesh_io.object_geometry(obj, evaluated, space="world")))
+def _world_keys(source, target, evaluated):
+    """The geometry keys of maps stored before keys were taken in shape space (world coordinates)."""
+    return tuple(maps.geometry_key(fc.Mesh(*mesh_io.object_geometry(obj, evaluated, space="world")))
+                 for obj in (source, target))
 
 
 def map_status(source, target, evaluated: bool = False, meshes=None, hints=None):
-    """(record, None) if the target's stored map from ``source`` can be used (the record as
-    :func:`stored_record` gives it), else (None, why): the sentence a report gives for computing a new map.
+    """(Match, None) if the target's stored map from ``source`` can be used (the Match as
+    :func:`stored_match` gives it), else (None, why): the sentence a report gives for computing a new map.
 
-    Checked in order: a stored map at all, its source object, the source's and the target's geometry
-    (object space: moving, turning or scaling either keeps the map), the Shape Keys & Modifiers setting and
-    the ``fmaps:`` hint groups. ``meshes``: the two fmaps_core meshes if already read; ``hints``:
-    :func:`hint_constraints` if already read.
+    Checked in order: a stored map at all, that it can be read (a record of an earlier format too), its
+    source object, the source's and the target's geometry (object space: moving, turning or scaling either
+    keeps the map; a map keyed on world space by an earlier version says so), the Shape Keys & Modifiers
+    setting and the ``fmaps:`` hint groups. ``meshes``: the two fmaps_core meshes if already read;
+    ``hints``: :func:`hint_constraints` if already read.
     """
-    raw = target.get(MAP_KEY)
-    if raw is None:
+    if target.get(MAP_KEY) is None:
         return None, "no map was stored"
     if POINT_MAP_ATTRIBUTE not in target.data.attributes:
         return None, "the stored point map is missing"
     try:
-        record = json.loads(raw)
-    except (TypeError, ValueError):
+        m = store.read_match(target)
+    except AddonError:
         return None, "the stored map cannot be read"
-    src, tgt = meshes or (_as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated))
-    if record.get("source") != source.name:
-        return None, f"the source changed (the stored map is from {record.get('source')})"
-    keys = (record.get("source_geometry"), record.get("target_geometry"))
-    if keys != (_geometry_key(src), _geometry_key(tgt)) and keys == (_world_key(source, evaluated), _world_key(target, evaluated)):
-        return None, "the stored map was keyed on world-space geometry (an earlier version of the add-on)"
-    if record.get("source_geometry") != _geometry_key(src):
-        return None, f"the source's geometry changed ({source.name})"
-    if record.get("target_geometry") != _geometry_key(tgt):
-        return None, f"the target's geometry changed ({target.name})"
-    if bool(record.get("evaluated", False)) != bool(evaluated):
-        return None, ("the settings changed (Shape Keys & Modifiers " + ("on" if evaluated else "off") + ")")
+    src, tgt = meshes or (as_core_mesh(source, evaluated), as_core_mesh(target, evaluated))
     if hints is None:
         hints = hint_constraints(source, target, src.vertices, tgt.vertices)
-    if record.get("hint_key") != _hint_key(*hints):
-        return None, "the fmaps: hint groups changed"
-    record["C"] = np.array(record["C"], dtype=np.float64).reshape(record["shape"])
-    return record, None
+    why = maps.mismatch(m.info.get("blender", {}), source.name, src, tgt, evaluated, hints,
+                        lambda: _world_keys(source, target, evaluated))
+    return (None, why) if why else (m, None)
 
 
 def _medoid(vertices, members):
@@ -242,24 +122,8 @@ def hint_constraints(source, target, source_vertices=None, target_vertices=None)
     return names, regions, np.array(landmarks, dtype=np.int64).reshape(-1, 2)
 
 
-def _hint_key(names, regions, landmarks):
-    import hashlib
-
-    h = hashlib.sha1(json.dumps(names).encode())
-    for a, b in regions:
-        h.update(np.packbits(a).tobytes())
-        h.update(np.packbits(b).tobytes())
-    h.update(np.ascontiguousarray(landmarks, dtype=np.int64).tobytes())
-    return h.hexdigest()[:16]
-
-
-def _write_map(source, target, C, T, record):
-    target[MAP_KEY] = json.dumps({**record, "C": np.asarray(C).ravel().tolist(), "shape": list(np.shape(C))})
-    mesh_io.write_int_attribute(target.data, POINT_MAP_ATTRIBUTE, T)
-
-
-def compute_map(source, target, *, k: int = 100, orientation: str = "preserving", evaluated: bool = False, meshes=None,
-                proxy_vertices: int = fc.matching.proxy.DEFAULT_VERTICES):
+def compute_map(source, target, *, k: int = fc.BasisOptions.k, orientation: str = fc.MatchOptions.orientation,
+                evaluated: bool = False, meshes=None, proxy_vertices: int = fc.ProxyOptions.proxy_vertices):
     """Functional map source -> target, stored on the target (custom data + INT point attribute).
 
     Vertex groups named ``fmaps:...`` on both meshes are constraints the map must keep: regions (e.g.
@@ -270,97 +134,39 @@ def compute_map(source, target, *, k: int = 100, orientation: str = "preserving"
     computed before anything is written, so a failure leaves the target as it was. ``meshes``: the two
     fmaps_core meshes if already read. Returns the Match.
     """
-    t = time.perf_counter()
-    src, tgt = meshes or (_as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated))
-    hints, regions, landmarks = hint_constraints(source, target, src.vertices, tgt.vertices)
-    result = fc.match(src, tgt, k=k, orientation=orientation, regions=regions or None, proxy_vertices=int(proxy_vertices),
-                      landmarks=landmarks if len(landmarks) else None, cache_dir=basis_cache_dir(),
-                      **_cached_bases(src, tgt, k))
-    _remember(src, tgt, result, k, proxy_vertices)
-    record = {
-        "source": source.name,
-        "k": int(k),
-        "orientation": orientation,
-        "evaluated": bool(evaluated),
-        "proxy_vertices": int(proxy_vertices),
-        "proxy_shared": True,
-        "source_geometry": _geometry_key(src),
-        "target_geometry": _geometry_key(tgt),
-        "version": fc.__version__,
-        "chosen": result.info.get("chosen", ""),
-        "hints": hints,
-        "landmarks": landmarks.tolist(),
-        "hint_key": _hint_key(hints, regions, landmarks),
-        "refined": [],
-        "seconds": time.perf_counter() - t,
-    }
-    _write_map(source, target, result.C, result.target_to_source, record)
+    src, tgt = meshes or (as_core_mesh(source, evaluated), as_core_mesh(target, evaluated))
+    hints = hint_constraints(source, target, src.vertices, tgt.vertices)
+    result = maps.new_match(src, tgt, source.name, hints, k=k, orientation=orientation, evaluated=evaluated,
+                            proxy_vertices=proxy_vertices, cache_dir=basis_cache_dir())
+    store.write_match(target, result)
     return result
 
 
-def stored_record(source, target, evaluated: bool = False, meshes=None):
-    """The stored map's record (with ``C`` as an array) if it was made from this source, with both
-    geometries, the evaluation setting and the hint groups unchanged; None otherwise. ``meshes``: the two
-    fmaps_core meshes if already read."""
-    raw = target.get(MAP_KEY)
-    if raw is None or POINT_MAP_ATTRIBUTE not in target.data.attributes:
+def stored_match(source, target, evaluated: bool = False, meshes=None):
+    """The stored map as a ``fmaps_core.Match`` (C, point map, info; bases not set) if it was made from this
+    source, with both geometries, the evaluation setting and the hint groups unchanged (see
+    :func:`map_status`); None otherwise. ``meshes``: the two fmaps_core meshes if already read. A stored map
+    that cannot be read raises AddonError (compute the map again)."""
+    if store.read_match(target) is None:
         return None
-    record = json.loads(raw)
-    src, tgt = meshes or (_as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated))
-    if (record.get("source") != source.name or record.get("source_geometry") != _geometry_key(src)
-            or record.get("target_geometry") != _geometry_key(tgt)
-            or bool(record.get("evaluated", False)) != bool(evaluated)
-            or record.get("hint_key") != _hint_key(*hint_constraints(source, target, src.vertices, tgt.vertices))):
-        return None
-    record["C"] = np.array(record["C"], dtype=np.float64).reshape(record["shape"])
-    return record
-
-
-def _read_point_map(target):
-    return mesh_io.read_int_attribute(target.data, POINT_MAP_ATTRIBUTE)
+    return map_status(source, target, evaluated, meshes)[0]
 
 
 def stored_point_map(source, target, evaluated: bool = False):
-    """The stored target_to_source map if still valid (see :func:`stored_record`); None otherwise."""
-    return None if stored_record(source, target, evaluated) is None else _read_point_map(target)
-
-
-class _Map:
-    """What a transfer needs: C, the point map, the meshes and (on demand) their bases."""
-
-    def __init__(self, C, T, src, tgt, bases=None, *, proxy_vertices, proxy_shared=True):
-        self.C, self.T, self.src, self.tgt = C, T, src, tgt
-        self._bases = bases
-        self.proxy_vertices, self.proxy_shared = proxy_vertices, proxy_shared
-
-    @classmethod
-    def stored(cls, record, T, src, tgt):
-        """The map of a stored record, its bases rebuilt on demand with the record's proxy size and sharing."""
-        # Maps stored before the record held the proxy size were made with fc.matching.proxy.LEGACY_VERTICES, and those
-        # stored before it held the sharing with a proxy of each mesh.
-        return cls(record["C"], T, src, tgt, proxy_vertices=record.get("proxy_vertices", fc.matching.proxy.LEGACY_VERTICES),
-                   proxy_shared=bool(record.get("proxy_shared", False)))
-
-    @property
-    def bases(self):
-        if self._bases is None:
-            self._bases = _match_bases(self.src, self.tgt, max(self.C.shape), self.proxy_vertices, self.proxy_shared)
-        return self._bases
-
-    def transfer(self, functions):
-        """Source vertex functions moved to the target through C alone (§8.3), no point map."""
-        return fc.transfer_function(self.C, *self.bases, functions)
+    """The stored target_to_source map (n_t,) if still valid (see :func:`stored_match`); None otherwise."""
+    m = stored_match(source, target, evaluated)
+    return None if m is None else m.target_to_source
 
 
 def _current_map(source, target, k, orientation, evaluated, proxy_vertices):
-    """The stored map if still valid, a freshly computed (and stored) one otherwise."""
-    src, tgt = _as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated)
-    record = stored_record(source, target, evaluated, (src, tgt))
-    if record is not None:
-        return _Map.stored(record, _read_point_map(target), src, tgt)
-    m = compute_map(source, target, k=k, orientation=orientation, evaluated=evaluated, meshes=(src, tgt),
-                    proxy_vertices=proxy_vertices)
-    return _Map(m.C, m.target_to_source, src, tgt, (m.source_basis, m.target_basis), proxy_vertices=proxy_vertices)
+    """(Match, source mesh, target mesh): the stored map if still valid, a freshly computed (and stored) one
+    otherwise. A stored map's bases are set when first needed (:func:`maps.bases`)."""
+    src, tgt = as_core_mesh(source, evaluated), as_core_mesh(target, evaluated)
+    m = stored_match(source, target, evaluated, (src, tgt))
+    if m is None:
+        m = compute_map(source, target, k=k, orientation=orientation, evaluated=evaluated, meshes=(src, tgt),
+                        proxy_vertices=proxy_vertices)
+    return m, src, tgt
 
 
 def select_groups(obj, names=None, pattern=None):
@@ -374,30 +180,31 @@ def select_groups(obj, names=None, pattern=None):
     return [n for n in all_names if fnmatch.fnmatchcase(n, pattern)] if pattern else all_names
 
 
-def moved_weights(m, source_weights, method: str = "barycentric"):
-    """Source weights (n_s, d) moved onto the target by one of weights.TRANSFER_METHODS (see
-    :func:`transfer_vertex_groups`)."""
+def moved_weights(m, src, tgt, source_weights, method: str = "barycentric", cache_dir=None):
+    """Source weights (n_s, d) moved onto the target (n_t, d) through the Match ``m`` between the core meshes
+    ``src`` and ``tgt``, by one of weights.TRANSFER_METHODS (see :func:`transfer_vertex_groups`). Bases not
+    set on ``m`` are rebuilt (:func:`maps.bases`, ``cache_dir`` the bases on disk); no bpy involved."""
     if method == "nearest":
-        return np.asarray(source_weights, float)[m.T]
-    bs, bt = m.bases
+        return m.pull_back(np.asarray(source_weights, float))
+    bs, bt = maps.bases(m, src, tgt, cache_dir)
     if method == "barycentric":
-        corners, bary = weights.barycentric_points(m.C, bs, bt, m.T, m.src.faces)
+        corners, bary = weights.barycentric_points(m.C, bs, bt, m.target_to_source, src.faces)
         return weights.pull_back_barycentric(source_weights, corners, bary)
     if method == "spectral":
         return weights.clip_unit(m.transfer(source_weights))
     raise AddonError(f"transfer method must be one of {', '.join(weights.TRANSFER_METHODS)}, got {method!r}.")
 
 
-def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int = 100, orientation: str = "preserving",
-                           max_influences: int = 4, normalize: bool = True, method: str = "barycentric",
-                           mode: str = "replace", factor: float = 1.0, evaluated: bool = False,
-                           proxy_vertices: int = fc.matching.proxy.DEFAULT_VERTICES):
+def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int = fc.BasisOptions.k,
+                           orientation: str = fc.MatchOptions.orientation, max_influences: int = 4, normalize: bool = True,
+                           method: str = "barycentric", mode: str = "replace", factor: float = 1.0, evaluated: bool = False,
+                           proxy_vertices: int = fc.ProxyOptions.proxy_vertices):
     """Move the source's vertex groups onto the target; returns the names written.
 
     Groups: ``names``, or those matching the glob ``pattern`` (e.g. "*.L"), or all; matched by name, so
     ``hand.L`` lands in ``hand.L`` and the orientation-preserving map keeps it on the left side.
     ``method``: "barycentric" [default] evaluates the source weights at each target vertex's point on a
-    source triangle (its matched vertex's neighbourhood, see weights.barycentric_points); "nearest" copies
+    source triangle (its matched vertex's neighbourhood, see fmaps_core.maps.weights.barycentric_points); "nearest" copies
     the matched vertex's weights; "spectral" moves them through C and clips to [0, 1]. Barycentric is the
     default because it is a convex combination of source weights: values stay in [0, 1], weights that sum
     to 1 still do, borders stay as sharp as on the source, and a target denser than the source gets smooth
@@ -419,9 +226,9 @@ def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int =
         raise AddonError(f"{source.name}: no vertex group named {', '.join(missing)}.")
     if not names:
         raise AddonError(f"{source.name}: no vertex groups to transfer" + (f" match '{pattern}'." if pattern else "."))
-    m = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
-    new = limit_and_normalize(moved_weights(m, mesh_io.read_vertex_groups(source, names), method),
-                              max_influences, normalize)
+    m, src, tgt = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
+    new = limit_and_normalize(moved_weights(m, src, tgt, mesh_io.read_vertex_groups(source, names), method,
+                                            basis_cache_dir()), max_influences, normalize)
     if mode != "replace":
         present = [n for n in names if n in target.vertex_groups]
         old = np.zeros_like(new)
@@ -441,47 +248,46 @@ def refine_map(source, target, *, method: str = "icp", k_start: int = 20, icp_it
     """
     if method not in ("icp", "zoomout"):
         raise AddonError(f"refine method must be 'icp' or 'zoomout', got {method!r}.")
-    src, tgt = _as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated)
-    record = stored_record(source, target, evaluated, (src, tgt))
-    if record is None:
+    src, tgt = as_core_mesh(source, evaluated), as_core_mesh(target, evaluated)
+    m = stored_match(source, target, evaluated, (src, tgt))
+    if m is None:
         raise AddonError(f"{target.name}: no valid stored map from {source.name}; compute the map first.")
-    m = _Map.stored(record, None, src, tgt)
-    bs, bt = m.bases
+    bs, bt = maps.bases(m, src, tgt, basis_cache_dir())
     if method == "icp":
         C, T = fc.icp(m.C, bs, bt, n_iter=icp_iterations)
     else:
         k = min(m.C.shape)
         k0 = max(2, min(int(k_start), k - 1))
         C, T = fc.zoomout(m.C[:k0, :k0], bs, bt, k_final=k)
-    record["refined"] = list(record.get("refined", [])) + [method]
-    _write_map(source, target, C, T, {kk: v for kk, v in record.items() if kk not in ("C", "shape")})
+    made = m.info.get("blender", {})
+    info = dict(m.info, blender=dict(made, refined=list(made.get("refined", [])) + [method]))
+    # The bases stay those the map was made in, whatever shape ZoomOut gives C.
+    store.write_match(target, fc.Match(C, T, bs, bt, timings=m.timings, info=info, basis_options=m.basis_options()))
     return C, T
 
 
 def preview_map(target):
     """The stored C as a heat map of |C| (like the paper's figures): an image datablock ``fmaps C <target>``,
     one pixel per entry, row 0 of C at the top. Returns the image."""
-    raw = target.get(MAP_KEY)
-    if raw is None:
+    m = store.read_match(target)
+    if m is None:
         raise AddonError(f"{target.name}: no stored map; compute the map first.")
-    record = json.loads(raw)
-    C = np.array(record["C"], dtype=np.float64).reshape(record["shape"])
-    return preview.c_matrix_image(C, f"fmaps C {target.name}")
+    return preview.c_matrix_image(m.C, f"fmaps C {target.name}")
 
 
 COORDINATES_ATTRIBUTE = "fmaps_coordinates"
 
 
-def transfer_coordinates(source, target, *, k: int = 100, orientation: str = "preserving", evaluated: bool = False,
-                         proxy_vertices: int = fc.matching.proxy.DEFAULT_VERTICES):
+def transfer_coordinates(source, target, *, k: int = fc.BasisOptions.k, orientation: str = fc.MatchOptions.orientation,
+                         evaluated: bool = False, proxy_vertices: int = fc.ProxyOptions.proxy_vertices):
     """The paper's Figure 7: source XYZ as colours, and their image on the target through C alone.
 
     Writes the FLOAT_COLOR point attribute ``fmaps_coordinates`` on both objects (source: its own
     coordinates scaled to [0, 1]; target: the same functions moved by C, no point map involved, clipped
     to [0, 1]; ``fmaps_core.transfer_coordinates``).
     """
-    m = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
-    colours, moved = fc.transfer_coordinates(m.C, *m.bases, m.src.vertices)
+    m, src, tgt = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
+    colours, moved = fc.transfer_coordinates(m.C, *maps.bases(m, src, tgt, basis_cache_dir()), src.vertices)
     mesh_io.write_color_attribute(source.data, COORDINATES_ATTRIBUTE, colours)
     mesh_io.write_color_attribute(target.data, COORDINATES_ATTRIBUTE, moved)
     return moved
@@ -491,7 +297,7 @@ SEGMENT_ATTRIBUTE = "fmaps_segment"
 SEGMENT_COLOR_ATTRIBUTE = "fmaps_segment_color"
 
 
-def _segment_labels(obj, attribute=None, groups_pattern=None):
+def segment_labels(obj, attribute=None, groups_pattern=None):
     """Per-vertex segment ids of the source: an INT point attribute, or the strongest vertex group."""
     n = len(obj.data.vertices)
     if attribute:
@@ -506,7 +312,7 @@ def _segment_labels(obj, attribute=None, groups_pattern=None):
     return np.where(w.max(axis=1) > 0, w.argmax(axis=1), -1)
 
 
-def _palette(labels):
+def palette(labels):
     """A distinct colour per segment id (golden-ratio hues), grey for -1."""
     import colorsys
 
@@ -516,20 +322,20 @@ def _palette(labels):
     return out
 
 
-def transfer_segmentation(source, target, *, attribute=None, groups_pattern=None, k: int = 100,
-                          orientation: str = "preserving", evaluated: bool = False,
-                          proxy_vertices: int = fc.matching.proxy.DEFAULT_VERTICES):
+def transfer_segmentation(source, target, *, attribute=None, groups_pattern=None, k: int = fc.BasisOptions.k,
+                          orientation: str = fc.MatchOptions.orientation, evaluated: bool = False,
+                          proxy_vertices: int = fc.ProxyOptions.proxy_vertices):
     """The paper's Figure 12: source segments as indicator functions through C, argmax on the target.
 
     Segments come from an INT point attribute of the source or, by default, from its vertex groups (the
     strongest group per vertex; -1 where a vertex is in none). Writes ``fmaps_segment`` (INT) and ``fmaps_segment_color`` (FLOAT_COLOR)
     on both objects. Returns the target labels.
     """
-    labels = _segment_labels(source, attribute, groups_pattern)
-    m = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
+    labels = segment_labels(source, attribute, groups_pattern)
+    m, src, tgt = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
     # -1 (in no group) is a segment of its own; no point map involved.
-    target_labels = fc.transfer_segmentation(m.C, *m.bases, labels).labels
+    target_labels = fc.transfer_segmentation(m.C, *maps.bases(m, src, tgt, basis_cache_dir()), labels).labels
     for obj, lab in ((source, labels), (target, target_labels)):
         mesh_io.write_int_attribute(obj.data, SEGMENT_ATTRIBUTE, lab)
-        mesh_io.write_color_attribute(obj.data, SEGMENT_COLOR_ATTRIBUTE, _palette(lab))
+        mesh_io.write_color_attribute(obj.data, SEGMENT_COLOR_ATTRIBUTE, palette(lab))
     return target_labels

@@ -21,9 +21,10 @@ from ._core import fc
 
 TIMER_SECONDS = 0.1
 
-ORIENTATION_ITEMS = [("preserving", "Keep Left/Right", "Orientation-preserving map (characters)"),
-                     ("reversing", "Mirror", "Orientation-reversing map"),
-                     ("any", "Any", "No orientation criterion")]
+_DECLARED = fc.matching.options.declared  # the defaults, ranges and choices of fmaps_core's options
+_K, _PROXY, _ORIENTATION = _DECLARED("k"), _DECLARED("proxy_vertices"), _DECLARED("orientation")
+_LABELS = {"preserving": "Keep Left/Right", "reversing": "Mirror", "any": "Any"}  # the panel's names
+ORIENTATION_ITEMS = [(v, _LABELS.get(v, v.title()), doc[:1].upper() + doc[1:]) for v, doc in _ORIENTATION.choices.items()]
 METHOD_ITEMS = [("barycentric", "Barycentric", "Source weights at each target vertex's point on a source triangle: "
                  "stays in [0, 1], keeps borders sharp (default)"),
                 ("nearest", "Nearest", "Weights of the matched source vertex (point map only, fastest)"),
@@ -67,15 +68,15 @@ def _poll(cls, context):
 
 
 class _MapProperties:
-    k: IntProperty(name="Eigenfunctions", default=100, min=20, max=300,
+    k: IntProperty(name="Eigenfunctions", default=_K.default, min=_K.ui[0], max=_K.ui[1],
                    description="Laplace-Beltrami eigenfunctions per mesh, for a new map (a stored one keeps its own)")
-    orientation: EnumProperty(name="Orientation", items=ORIENTATION_ITEMS, default="preserving",
+    orientation: EnumProperty(name="Orientation", items=ORIENTATION_ITEMS, default=_ORIENTATION.default,
                               description="Which maps are wanted, for a new map")
     evaluated: BoolProperty(name="Shape Keys & Modifiers", default=False,
                             description="Use the meshes as shown (shape keys, deform modifiers)")
-    proxy_vertices: IntProperty(name="Proxy Size", default=fc.matching.proxy.DEFAULT_VERTICES, min=2000, max=200000,
-                                description="Meshes above 50,000 vertices are matched on proxies of about this many "
-                                            "vertices, for a new map")
+    proxy_vertices: IntProperty(name="Proxy Size", default=_PROXY.default, min=_PROXY.ui[0], max=_PROXY.ui[1],
+                                description=f"Meshes above {_DECLARED('proxy_above').default:,} vertices are matched "
+                                            "on proxies of about this many vertices, for a new map")
 
 
 class _Settings:

@@ -11,12 +11,13 @@ between stages: a cancelled solve raises :class:`Cancelled` and nothing is writt
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 
-from . import api, mesh_io, weights
+from . import api, maps, mesh_io, store
 from ._core import fc
+
+weights = fc.maps.weights
 
 KINDS = ("compute", "vertex_groups", "coordinates", "segmentation")
 LOCK_HANDLING = ("skip", "overwrite")
@@ -62,10 +63,10 @@ class Progress:
 class Job:
     """One target's inputs: read on the main thread, then only numpy for the solve."""
 
-    def __init__(self, target, mesh, hints, record, reason, point_map):
+    def __init__(self, target, mesh, hints, match, reason):
         self.target, self.name = target, target.name  # the object: for write() only
         self.mesh, self.hints = mesh, hints
-        self.record, self.reason, self.point_map = record, reason, point_map
+        self.match, self.reason = match, reason  # the stored Match (no bases) if usable, else why not
         self.inputs = {}
 
 
@@ -145,22 +146,22 @@ def read(kind, source, targets, options):
     names = check(kind, source, targets, options)
     evaluated = bool(options.get("evaluated", False))
     cache_dir = api.basis_cache_dir()  # asked here: bpy only on the main thread
-    src = api._as_core_mesh(source, evaluated)
+    src = api.as_core_mesh(source, evaluated)
     inputs, notes = {}, []
     if kind == "vertex_groups":
         inputs["names"] = names
         inputs["weights"] = mesh_io.read_vertex_groups(source, names)
     elif kind == "segmentation":
-        inputs["labels"] = api._segment_labels(source, None, options.get("group_pattern") or "*")
+        inputs["labels"] = api.segment_labels(source, None, options.get("group_pattern") or "*")
     jobs = []
     for obj in targets:
-        tgt = api._as_core_mesh(obj, evaluated)
+        tgt = api.as_core_mesh(obj, evaluated)
         hints = api.hint_constraints(source, obj, src.vertices, tgt.vertices)
         if kind == "compute":
-            record, reason = None, None
+            match, reason = None, None
         else:
-            record, reason = api.map_status(source, obj, evaluated, (src, tgt), hints)
-        job = Job(obj, tgt, hints, record, reason, api._read_point_map(obj) if record is not None else None)
+            match, reason = api.map_status(source, obj, evaluated, (src, tgt), hints)
+        job = Job(obj, tgt, hints, match, reason)
         if kind == "vertex_groups":
             job.inputs = _read_target_groups(source, obj, inputs["names"], options, notes)
         jobs.append(job)
@@ -196,46 +197,22 @@ def _read_target_groups(source, obj, names, options, notes):
 
 
 def _new_map(work, job, progress, i):
-    """A fresh match for one job, as api.compute_map makes it: (the _Map, (C, T, record) to store)."""
+    """A fresh Match for one job (bases set), made as api.compute_map makes it: by maps.new_match."""
     o = work.options
-    k, orientation = int(o.get("k", 100)), o.get("orientation", "preserving")
-    proxy_vertices = int(o.get("proxy_vertices", fc.matching.proxy.DEFAULT_VERTICES))
-    names, regions, landmarks = job.hints
-    t = time.perf_counter()
     progress.stage(i, "matching" + (f" ({job.reason})" if job.reason else ""), 0.1)
-    src, tgt = work.mesh, job.mesh
-    result = fc.match(src, tgt, k=k, orientation=orientation, regions=regions or None, proxy_vertices=proxy_vertices,
-                      landmarks=landmarks if len(landmarks) else None, cache_dir=work.cache_dir,
-                      **api._cached_bases(src, tgt, k))
-    api._remember(src, tgt, result, k, proxy_vertices)
-    record = {  # the record api.compute_map stores (tests/addon/test_operators_modal.py checks they agree)
-        "source": work.source_name,
-        "k": k,
-        "orientation": orientation,
-        "evaluated": bool(o.get("evaluated", False)),
-        "proxy_vertices": proxy_vertices,
-        "proxy_shared": True,
-        "source_geometry": api._geometry_key(src),
-        "target_geometry": api._geometry_key(tgt),
-        "version": fc.__version__,
-        "chosen": result.info.get("chosen", ""),
-        "hints": names,
-        "landmarks": landmarks.tolist(),
-        "hint_key": api._hint_key(names, regions, landmarks),
-        "refined": [],
-        "seconds": time.perf_counter() - t,
-    }
-    m = api._Map(result.C, result.target_to_source, src, tgt, (result.source_basis, result.target_basis),
-                 proxy_vertices=proxy_vertices)
-    return m, (result.C, result.target_to_source, record)
+    return maps.new_match(work.mesh, job.mesh, work.source_name, job.hints, k=int(o.get("k", fc.BasisOptions.k)),
+                          orientation=o.get("orientation", fc.MatchOptions.orientation),
+                          evaluated=bool(o.get("evaluated", False)), cache_dir=work.cache_dir,
+                          proxy_vertices=int(o.get("proxy_vertices", fc.ProxyOptions.proxy_vertices)))
 
 
 def _moved_groups(work, job, m):
     """The new weights (n_t, len(write)) of one target's written groups."""
     names, data = work.inputs["names"], job.inputs
     o = work.options
-    new = api.limit_and_normalize(api.moved_weights(m, work.inputs["weights"], o.get("transfer_method", "barycentric")),
-                                  int(o.get("max_influences", 4)), bool(o.get("normalize", True)))
+    moved = api.moved_weights(m, work.mesh, job.mesh, work.inputs["weights"], o.get("transfer_method", "barycentric"),
+                              work.cache_dir)
+    new = api.limit_and_normalize(moved, int(o.get("max_influences", 4)), bool(o.get("normalize", True)))
     keep = [names.index(n) for n in data["write"]]
     new = new[:, keep]
     if data["locked_old"] is not None:
@@ -254,30 +231,32 @@ def _moved_groups(work, job, m):
 
 def solve(work, progress=None):
     """The maps and the transferred values of every job (numpy and fmaps_core only; any thread). Returns
-    one dict per job: "map" ((C, T, record) to store, or None when the stored one was used) and the outputs.
+    one dict per job: "map" (the new Match to store, or None when the stored one was used) and the outputs.
     Raises Cancelled when ``progress.cancel`` is set at a stage boundary."""
     progress = progress or Progress(len(work.jobs))
     results = []
     for i, job in enumerate(work.jobs):
-        progress.stage(i, "reading the stored map" if job.record is not None else "starting", 0.0)
-        if job.record is None:
-            m, new_map = _new_map(work, job, progress, i)
+        progress.stage(i, "reading the stored map" if job.match is not None else "starting", 0.0)
+        if job.match is None:
+            m = new_map = _new_map(work, job, progress, i)
         else:
-            m, new_map = api._Map.stored(job.record, job.point_map, work.mesh, job.mesh), None
+            m, new_map = job.match, None
         out = {"map": new_map}
         needs_bases = work.kind in ("coordinates", "segmentation") or (
             work.kind == "vertex_groups" and work.options.get("transfer_method", "barycentric") != "nearest")
         if needs_bases and new_map is None:
             progress.stage(i, "bases of the stored map", 0.5)
-            m.bases  # noqa: B018  (the eigensolve, or the cache on disk)
+            maps.bases(m, work.mesh, job.mesh, work.cache_dir)  # the eigensolve, or the cache on disk
         progress.stage(i, "transferring", 0.85)
         if work.kind == "vertex_groups":
             out["weights"] = _moved_groups(work, job, m)
         elif work.kind == "coordinates":
-            out["colours"], out["moved"] = fc.transfer_coordinates(m.C, *m.bases, m.src.vertices)
+            out["colours"], out["moved"] = fc.transfer_coordinates(m.C, *maps.bases(m, work.mesh, job.mesh, work.cache_dir),
+                                                                   work.mesh.vertices)
         elif work.kind == "segmentation":
-            out["labels"] = fc.transfer_segmentation(m.C, *m.bases, work.inputs["labels"]).labels
-        out["vertices"] = len(m.T) if m.T is not None else job.mesh.n_vertices
+            out["labels"] = fc.transfer_segmentation(m.C, *maps.bases(m, work.mesh, job.mesh, work.cache_dir),
+                                                     work.inputs["labels"]).labels
+        out["vertices"] = len(m.target_to_source)
         results.append(out)
     progress.stage(len(work.jobs) - 1, "solved", 1.0)
     return results
@@ -295,10 +274,10 @@ def _unchanged(work):
     for obj, mesh in ((work.source, work.mesh), *((j.target, j.mesh) for j in work.jobs)):
         name = obj.name
         try:
-            now = api._as_core_mesh(obj, evaluated)
+            now = api.as_core_mesh(obj, evaluated)
         except fc.FmapsError:
             now = None
-        if now is None or api._geometry_key(now) != api._geometry_key(mesh):
+        if now is None or maps.geometry_key(now) != maps.geometry_key(mesh):
             raise api.AddonError(f"{name}: its mesh changed during the solve; nothing was written. Run it again.")
 
 
@@ -319,7 +298,7 @@ def write(work, results, verify=True):
     for job, out in zip(work.jobs, results):
         tgt = job.target
         if out["map"] is not None:
-            api._write_map(source, tgt, *out["map"])
+            store.write_match(tgt, out["map"])
         if work.kind == "compute":
             what = f"{job.name} ({out['vertices']} vertices)"
         elif work.kind == "vertex_groups":
@@ -334,11 +313,11 @@ def write(work, results, verify=True):
             labels = work.inputs["labels"]
             for obj, lab in ((source, labels), (tgt, out["labels"])):
                 mesh_io.write_int_attribute(obj.data, api.SEGMENT_ATTRIBUTE, lab)
-                mesh_io.write_color_attribute(obj.data, api.SEGMENT_COLOR_ATTRIBUTE, api._palette(lab))
+                mesh_io.write_color_attribute(obj.data, api.SEGMENT_COLOR_ATTRIBUTE, api.palette(lab))
             what = f"{job.name}: {len(set(out['labels'].tolist()))} segments"
         if work.kind != "compute":
             if out["map"] is None:
-                what += f" (stored map, k {max(job.record['shape'])})"
+                what += f" (stored map, k {max(job.match.C.shape)})"
             elif job.reason and job.reason != "no map was stored":
                 what += f" (map recomputed: {job.reason})"
             else:

@@ -17,19 +17,20 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..spectral.basis import Basis
-from ..errors import MeshError, OptionError
+from ..errors import MeshError
 from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
+from ..geometry.triangles import closest_on_triangles
+from .options import ProxyOptions
 
 __all__ = ["DEFAULT_ABOVE", "DEFAULT_VERTICES", "LEGACY_VERTICES", "Proxy", "check_proxy", "cluster_proxy", "lift_basis",
            "lift_point_map", "proxies", "same_connectivity", "shared_proxy"]
 
-# Proxy size of match() and match_bases(). A proxy match records the size it used in info["proxy"]["proxy_vertices"];
-# earlier builds used LEGACY_VERTICES and did not record it.
-DEFAULT_VERTICES = 24000
+# Proxy size and threshold of match() and match_bases() (declared in options.py). A proxy match records the size it
+# used in info["proxy"]["proxy_vertices"]; earlier builds used LEGACY_VERTICES and did not record it.
+DEFAULT_VERTICES = ProxyOptions.proxy_vertices
 LEGACY_VERTICES = 12000
-# Meshes above this many vertices go through a proxy (match()'s proxy_above; the same in every build so far).
-DEFAULT_ABOVE = 50000
+DEFAULT_ABOVE = ProxyOptions.proxy_above
 
 _BLOCK = 16384  # full-resolution vertices located on the proxy at once
 
@@ -145,8 +146,7 @@ def proxies(src: Mesh, tgt: Mesh, size: int, above: int, shared: bool = True):
     """(source proxy or None, target proxy or None, whether they are one proxy): a proxy for each mesh above
     ``above`` vertices; with ``shared``, two meshes of the same connectivity get one, moved to each."""
     # Two proxies built apart are two samplings of the surfaces, and their discrete bases differ by more than
-    # the pose does; one proxy leaves the pose as the only difference, as between the full meshes. FAUST pairs
-    # subdivided to 110k vertices: 003->017 mean error 2.69 with a proxy each, 2.18 with one (direct 2.11).
+    # the pose does; one proxy leaves the pose as the only difference, as between the full meshes.
     ps = cluster_proxy(src, size) if src.n_vertices > above else None
     if shared and ps is not None and same_connectivity(src, tgt):
         return ps, shared_proxy(ps, tgt), True
@@ -154,7 +154,7 @@ def proxies(src: Mesh, tgt: Mesh, size: int, above: int, shared: bool = True):
 
 
 def _locate(points, cluster, pv, pf):
-    """Barycentric location of each point on the proxy face nearest to it among those around its cluster."""
+    """Barycentric location of each point at its closest point on the proxy faces around its cluster."""
     n, n_p = len(points), len(pv)
     inc = sp.csr_matrix((np.ones(3 * len(pf)), (pf.ravel(), np.repeat(np.arange(len(pf)), 3))), shape=(n_p, len(pf)))
     inc.sort_indices()
@@ -170,31 +170,14 @@ def _locate(points, cluster, pv, pf):
         cand = pad[cluster[s : s + _BLOCK]]  # (b, width)
         valid = cand >= 0
         tri = pv[pf[np.where(valid, cand, 0)]]  # (b, width, 3, 3)
-        w = _barycentric(p[:, None, :], tri)
-        closest = np.einsum("bwc,bwcd->bwd", w, tri)
-        d = np.where(valid, np.linalg.norm(closest - p[:, None, :], axis=2), np.inf)
+        w, d2 = closest_on_triangles(p[:, None, :], tri[:, :, 0], tri[:, :, 1], tri[:, :, 2])
+        d = np.where(valid, d2, np.inf)
         best = np.argmin(d, axis=1)
         has = valid.any(axis=1)
         rows = np.flatnonzero(has)
         corners[s + rows] = pf[cand[rows, best[rows]]]
         weights[s + rows] = w[rows, best[rows]]
     return corners, weights
-
-
-def _barycentric(p, tri):
-    """Barycentric weights of the projection of p onto each triangle, clamped into it (approximate nearest point)."""
-    a, b, c = tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]
-    v0, v1, v2 = b - a, c - a, p - a
-    d00, d01, d11 = (v0 * v0).sum(-1), (v0 * v1).sum(-1), (v1 * v1).sum(-1)
-    d20, d21 = (v2 * v0).sum(-1), (v2 * v1).sum(-1)
-    den = d00 * d11 - d01 * d01
-    safe = np.where(np.abs(den) > 1e-300, den, 1.0)
-    v = (d11 * d20 - d01 * d21) / safe
-    w = (d00 * d21 - d01 * d20) / safe
-    bary = np.stack([1.0 - v - w, v, w], axis=-1)
-    bary = np.where((np.abs(den) > 1e-300)[..., None], bary, 1.0 / 3.0)
-    bary = np.clip(bary, 0.0, None)
-    return bary / np.maximum(bary.sum(-1, keepdims=True), 1e-300)
 
 
 def lift_basis(basis: Basis, proxy: Proxy | None, mesh: Mesh) -> Basis:
@@ -240,14 +223,5 @@ def lift_point_map(T_proxy, src: Mesh, ps: Proxy | None, tgt: Mesh, pt: Proxy | 
 
 
 def check_proxy(proxy_vertices, proxy_above, proxy_shared):
-    """One clear error for a proxy size, threshold or sharing that cannot work (a proxy needs some vertices)."""
-    def whole(value, low):
-        return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and value >= low
-
-    if not whole(proxy_vertices, 100):
-        raise OptionError(f"proxy_vertices must be a whole number of at least 100, got {proxy_vertices!r}.")
-    if proxy_above is not None and not whole(proxy_above, 0):
-        raise OptionError("proxy_above must be a whole number of at least 0 (or None: never use a proxy), "
-                          f"got {proxy_above!r}.")
-    if not isinstance(proxy_shared, (bool, np.bool_)):
-        raise OptionError(f"proxy_shared must be True or False, got {proxy_shared!r}.")
+    """One clear error for a proxy size, threshold or sharing that cannot work (see :class:`ProxyOptions`)."""
+    ProxyOptions(proxy_vertices, proxy_above, proxy_shared)

@@ -1,4 +1,4 @@
-"""Stored maps that last and bases on disk (issue 19, parts 2 and 3): a moved, turned or scaled object keeps
+"""Stored maps that last and bases on disk: a moved, turned or scaled object keeps
 its map; the report says why a map was recomputed; a new session does not pay the eigensolve again."""
 
 import json
@@ -21,7 +21,8 @@ from fake_ui import FakeOperator, fake_context  # noqa: E402
 from make_pair import make_pair  # noqa: E402
 
 import fmaps_addon  # noqa: E402
-from fmaps_addon import api, mesh_io, operators  # noqa: E402
+from fmaps_addon import api, cache, maps, mesh_io, operators  # noqa: E402
+from fmaps_core import Mesh  # noqa: E402
 
 K = 30
 
@@ -30,7 +31,7 @@ K = 30
 def scene(tmp_path_factory):
     cache = tmp_path_factory.mktemp("bases")
     os.environ[api.BASES_CACHE_ENV] = str(cache)
-    api._BASES.clear(), api._MATCH_BASES.clear()  # bases other modules left in memory would not reach the disk
+    api.forget_bases()  # bases other modules left in memory would not reach the disk
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
     source, target, _ = make_pair(400, 450, bend=0.2)
@@ -49,6 +50,11 @@ def _copy(obj, name):
     new.name = name
     bpy.context.scene.collection.objects.link(new)
     return new
+
+
+def _world_key(obj):
+    """The geometry key an earlier version stored: of the world-space coordinates."""
+    return maps.geometry_key(Mesh(*mesh_io.object_geometry(obj, space="world")))
 
 
 def _transfer(src, tgt, **props):
@@ -78,10 +84,11 @@ def test_moved_turned_and_scaled_objects_keep_their_map(scene):
     bpy.context.view_layer.update()
     try:
         found, reason = api.map_status(src, tgt)
-        assert reason is None and np.allclose(found["C"], np.reshape(record["C"], record["shape"]))
-        assert api.stored_record(src, tgt) is not None
+        assert reason is None and np.allclose(found.C, record["C"])
+        assert api.stored_match(src, tgt) is not None
         assert "Moved: 1 groups (stored map, k 30)" in _transfer(src, tgt)
-        assert json.loads(tgt[api.MAP_KEY])["seconds"] == record["seconds"]  # not recomputed
+        made = json.loads(tgt[api.MAP_KEY])["info"]["blender"]
+        assert made["seconds"] == record["info"]["blender"]["seconds"]  # not recomputed
     finally:
         src.location, src.rotation_euler = (0, 0, 0), (0, 0, 0)
         bpy.context.view_layer.update()
@@ -123,16 +130,16 @@ def test_the_report_says_why_a_map_was_recomputed(scene):
     legacy.location = (2.0, 0.0, 0.0)
     bpy.context.view_layer.update()
     record = json.loads(legacy[api.MAP_KEY])
-    record["source_geometry"], record["target_geometry"] = api._world_key(src, False), api._world_key(legacy, False)
+    record["info"]["blender"]["source_geometry"], record["info"]["blender"]["target_geometry"] = _world_key(src), _world_key(legacy)
     legacy[api.MAP_KEY] = json.dumps(record)
     assert api.map_status(src, legacy)[1] == "the stored map was keyed on world-space geometry (an earlier version of the add-on)"
 
     bare = new_object("Bare", make_pair(400, 450)[1])
     assert api.map_status(src, bare)[1] == "no map was stored"
     assert "Bare: 1 groups (new map)" in _transfer(src, bare)
-    # map_status and stored_record agree on what is usable.
-    for obj in (stretched, mirrored, edited, bare):
-        assert (api.map_status(src, obj)[0] is None) == (api.stored_record(src, obj) is None)
+    # map_status and stored_match agree on what is usable.
+    for obj in (stretched, mirrored, edited, bare, legacy):
+        assert (api.map_status(src, obj)[0] is None) == (api.stored_match(src, obj) is None)
 
 
 def _count_eigensolves(monkeypatch):
@@ -153,12 +160,12 @@ def test_bases_cached_on_disk_spare_the_eigensolve(scene, monkeypatch):
     src = scene["src"]
     assert api.basis_cache_dir() == str(scene["cache"]) and list(scene["cache"].glob("*.npz"))
     calls = _count_eigensolves(monkeypatch)
-    api._BASES.clear(), api._MATCH_BASES.clear()  # this session's memory cache gone
+    api.forget_bases()  # this session's memory cache gone
     fresh = new_object("Fresh", make_pair(400, 450)[1])
     select(src, fresh)
     assert bpy.ops.object.fmaps_compute_map(k=K) == {"FINISHED"}
     assert calls == []  # both bases came from the disk
-    api._BASES.clear(), api._MATCH_BASES.clear()
+    api.forget_bases()
     select(src, fresh)
     assert bpy.ops.object.fmaps_transfer_coordinates(k=K) == {"FINISHED"}  # the stored map, bases from disk
     assert calls == []
@@ -198,7 +205,7 @@ print(json.dumps({{"result": sorted(result), "eigensolves": len(calls)}}))
 
 def test_cache_folder_and_size_cap(tmp_path, monkeypatch):
     monkeypatch.delenv(api.BASES_CACHE_ENV, raising=False)
-    monkeypatch.setattr(api, "_bases_cache_folder", [])
+    monkeypatch.setattr(cache, "_bases_cache_folder", [])
     import tempfile
 
     # Not an installed extension (tests, running from source): the temporary folder.

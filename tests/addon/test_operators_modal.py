@@ -22,7 +22,7 @@ from make_pair import make_pair  # noqa: E402
 
 import fmaps_core as fc  # noqa: E402
 import fmaps_addon  # noqa: E402
-from fmaps_addon import api, operators  # noqa: E402
+from fmaps_addon import api, operators, store  # noqa: E402
 
 K = 30
 NAMES = ["head", "side.L", "side.R"]
@@ -94,7 +94,7 @@ def test_completed_background_solve_equals_the_synchronous_one(pair, interactive
     # The same map and the same weights as the synchronous execute().
     rec_sync, rec_bg = json.loads(sync_tgt[api.MAP_KEY]), json.loads(bg_tgt[api.MAP_KEY])
     np.testing.assert_allclose(rec_bg["C"], rec_sync["C"], atol=1e-9)
-    np.testing.assert_array_equal(api._read_point_map(bg_tgt), api._read_point_map(sync_tgt))
+    np.testing.assert_array_equal(store.read_match(bg_tgt).target_to_source, store.read_match(sync_tgt).target_to_source)
     assert [g.name for g in bg_tgt.vertex_groups] == [g.name for g in sync_tgt.vertex_groups] == NAMES
     for name in NAMES:
         np.testing.assert_allclose(group_weights(bg_tgt, name), group_weights(sync_tgt, name), atol=1e-6)
@@ -210,8 +210,8 @@ def test_headless_invoke_is_synchronous(pair):
 
 
 def test_operator_record_is_the_record_of_api_compute_map(pair):
-    """The operators build the map record themselves (tasks._new_map, to solve off the main thread): it must
-    stay what api.compute_map stores."""
+    """The operators make the map off the main thread (tasks.solve) through the function api.compute_map
+    uses (maps.new_match): what they store is the same."""
     src = pair["src"]
     a, b = pair["target"]("RecordOperator"), pair["target"]("RecordApi")
     select(src, a)
@@ -219,6 +219,8 @@ def test_operator_record_is_the_record_of_api_compute_map(pair):
     api.compute_map(src, b, k=K, orientation="any")
     ra, rb = json.loads(a[api.MAP_KEY]), json.loads(b[api.MAP_KEY])
     for r in (ra, rb):
-        r.pop("seconds")
+        r["info"]["blender"].pop("seconds")
+        r["info"].pop("target")  # the target object's name, the one difference
+        r.pop("timings")
     np.testing.assert_allclose(ra.pop("C"), rb.pop("C"), atol=1e-9)
     assert ra == rb
