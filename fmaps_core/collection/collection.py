@@ -19,6 +19,8 @@ import numpy as np
 
 from ..spectral.basis import compute_basis
 from .consistency import confidences, cycle_scores, diffuse_maps, icsm
+from .dask_connect import connect_client
+from .files import pair_file_names
 from ..errors import FmapsError, MeshError, OptionError
 from ..matching.result import Match
 from ..geometry.mesh import as_mesh
@@ -147,8 +149,15 @@ class _LocalRunner:
         if self.n_jobs > 1:
             self._start(bases)  # the next jobs need the bases: new workers receive them once
 
-    def close(self):
+    def close(self, abort=False):
+        """Shut the pool down; with ``abort`` (a signal, an error) stop the workers now, jobs left or not."""
         if self._pool is not None:
+            if abort:
+                workers = list(getattr(self._pool, "_processes", {}).values())  # (no public way before 3.14)
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                for w in workers:
+                    w.kill()
+                    w.join()
             self._pool.shutdown()
             self._pool = None
 
@@ -165,10 +174,7 @@ class _DaskRunner:
         if isinstance(scheduler, Client):
             self.client, self._own = scheduler, False
         else:
-            try:
-                self.client, self._own = Client(scheduler, timeout="20s"), True
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise OptionError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
+            self.client, self._own = connect_client(str(scheduler)), True
         self.meshes = self.client.scatter(list(meshes))
         self.bases = [None] * len(meshes)
         self.basis_futures = None
@@ -199,7 +205,7 @@ class _DaskRunner:
         self.basis_futures = [self.client.submit(_first, f, pure=False) for f in futs]
         return results
 
-    def close(self):
+    def close(self, abort=False):
         if self._own:
             self.client.close()
 
@@ -275,10 +281,7 @@ class CollectionResult:
         return rows
 
     def _file_names(self):
-        stems = [os.path.splitext(os.path.basename(x))[0] for x in self.names]
-        if len(set(stems)) < len(stems):
-            stems = [f"{s}_{i}" for i, s in enumerate(stems)]
-        return {(i, j): f"{stems[i]}__to__{stems[j]}.npz" for i in range(self.n) for j in range(self.n) if i != j}
+        return pair_file_names(self.names)
 
     def save(self, folder) -> None:
         """One npz per pair (:meth:`Match.save`, final stage) plus summary.json and summary.csv."""
@@ -430,6 +433,9 @@ def map_collection(
         result.maps["diffusion"] = collect("diffusion", tasks, icsm_maps, lambda p: {"icsm_path": result.paths[p]})
         result.timings["diffusion"] = time.perf_counter() - t
         return result
+    except BaseException:
+        runner.close(abort=True)  # a signal or an error: no worker runs on
+        raise
     finally:
         runner.close()
         if "result" in locals():
