@@ -3,12 +3,9 @@ coordinates and segments through it."""
 
 from __future__ import annotations
 
-import json
-import time
-
 import numpy as np
 
-from . import mesh_io, preview, store
+from . import cache, maps, mesh_io, preview, store
 from ._core import fc
 
 weights = fc.maps.weights  # the weight maths (points on triangles, limits, blending) is the core's
@@ -19,6 +16,10 @@ POINT_MAP_ATTRIBUTE = store.POINT_MAP_ATTRIBUTE
 AddonError = mesh_io.AddonError
 AddonWarning = mesh_io.AddonWarning
 limit_and_normalize = weights.limit_and_normalize
+BASES_CACHE_ENV = cache.BASES_CACHE_ENV  # a folder for the bases on disk; "off" for none
+basis_cache_dir = cache.basis_cache_dir  # where bases are cached on disk (fmaps_core's cache_dir), or None
+prune_basis_cache = cache.prune_basis_cache
+forget_bases = maps.forget_bases  # the bases kept in memory dropped, as in a new session
 
 
 def check_mesh_object(obj):
@@ -33,57 +34,56 @@ def check_mesh_object(obj):
         raise AddonError(f"{obj.name}: the mesh has no faces; functional maps need a surface.")
 
 
-def _as_core_mesh(obj, evaluated=False):
+def as_core_mesh(obj, evaluated=False):
+    """The object's mesh as an fmaps_core Mesh, in object space with only the stretch of the transform
+    (mesh_io.shape_matrix): moving, turning or scaling an object keeps its geometry key, so its stored map
+    and its cached bases."""
     check_mesh_object(obj)
-    v, f = mesh_io.object_geometry(obj, evaluated)
+    v, f = mesh_io.object_geometry(obj, evaluated, space="shape")
     return fc.Mesh(v, f, name=obj.name)
 
 
-def _geometry_key(mesh):
-    return mesh.geometry_hash()[:16]
+def check_distinct(source, target):
+    """Raise AddonError when ``target`` is the source or shares its mesh data (a linked duplicate, Alt+D):
+    writing to it would change the source."""
+    if target is source:
+        raise AddonError(f"{target.name}: the source cannot be its own target.")
+    if target.data is source.data:
+        raise AddonError(f"{target.name}: shares its mesh data with the source {source.name} (a linked duplicate); "
+                         "results written to it would change the source. Make it single-user first "
+                         "(Object > Relations > Make Single User).")
 
 
-_BASES = {}  # (geometry key, k) -> unit-area Basis of a whole mesh, for this session: the eigenproblem is the slow part
-_MATCH_BASES = {}  # (source key, target key, basis options) -> the bases a map's C is expressed in (fmaps_core.match_bases)
-_BASES_KEPT = 8
+def _world_keys(source, target, evaluated):
+    """The geometry keys of maps stored before keys were taken in shape space (world coordinates)."""
+    return tuple(maps.geometry_key(fc.Mesh(*mesh_io.object_geometry(obj, evaluated, space="world")))
+                 for obj in (source, target))
 
 
-def _keep(cache, key, value):
-    if key not in cache:
-        if len(cache) >= _BASES_KEPT:
-            cache.pop(next(iter(cache)))
-        cache[key] = value
-    return cache[key]
+def map_status(source, target, evaluated: bool = False, meshes=None, hints=None):
+    """(Match, None) if the target's stored map from ``source`` can be used (the Match as
+    :func:`stored_match` gives it), else (None, why): the sentence a report gives for computing a new map.
 
-
-def _pair_key(src, tgt, m):
-    return (_geometry_key(src), _geometry_key(tgt), tuple(sorted(m.basis_options().items())))
-
-
-def _bases(m, src, tgt):
-    """The bases ``m``'s C lives in, set on ``m``: the meshes' own, or their main parts' or proxies' (meshes in
-    several parts or above 50k vertices), rebuilt deterministically when the map was stored in an earlier
-    session; with the basis options the map was made with, or C would be read in other bases."""
-    if m.source_basis is None or m.target_basis is None:
-        key = _pair_key(src, tgt, m)
-        if key not in _MATCH_BASES:
-            options = m.basis_options()
-            _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, **options, **_cached_bases(src, tgt, options["k"])))
-        m.source_basis, m.target_basis = _MATCH_BASES[key]
-    return m.source_basis, m.target_basis
-
-
-def _cached_bases(src, tgt, k):
-    """The whole-mesh bases this session already has, as match()'s source_basis / target_basis."""
-    return {nm: _BASES.get((_geometry_key(m), int(k))) for nm, m in (("source_basis", src), ("target_basis", tgt))}
-
-
-def _remember(src, tgt, result, k):
-    """Keep the bases of a fresh match: per pair, and per mesh where they are the whole mesh's own."""
-    _keep(_MATCH_BASES, _pair_key(src, tgt, result), (result.source_basis, result.target_basis))
-    if "parts" not in result.info and "proxy" not in result.info:
-        _keep(_BASES, (_geometry_key(src), int(k)), result.source_basis)
-        _keep(_BASES, (_geometry_key(tgt), int(k)), result.target_basis)
+    Checked in order: a stored map at all, that it can be read (a record of an earlier format too), its
+    source object, the source's and the target's geometry (object space: moving, turning or scaling either
+    keeps the map; a map keyed on world space by an earlier version says so), the Shape Keys & Modifiers
+    setting and the ``fmaps:`` hint groups. ``meshes``: the two fmaps_core meshes if already read;
+    ``hints``: :func:`hint_constraints` if already read.
+    """
+    if target.get(MAP_KEY) is None:
+        return None, "no map was stored"
+    if POINT_MAP_ATTRIBUTE not in target.data.attributes:
+        return None, "the stored point map is missing"
+    try:
+        m = store.read_match(target)
+    except AddonError:
+        return None, "the stored map cannot be read"
+    src, tgt = meshes or (as_core_mesh(source, evaluated), as_core_mesh(target, evaluated))
+    if hints is None:
+        hints = hint_constraints(source, target, src.vertices, tgt.vertices)
+    why = maps.mismatch(m.info.get("blender", {}), source.name, src, tgt, evaluated, hints,
+                        lambda: _world_keys(source, target, evaluated))
+    return (None, why) if why else (m, None)
 
 
 def _medoid(vertices, members):
@@ -109,9 +109,9 @@ def hint_constraints(source, target, source_vertices=None, target_vertices=None)
     if empty:
         raise AddonError(f"hint group {', '.join(empty)} is empty on {source.name} or {target.name}; paint it on both.")
     if source_vertices is None:
-        source_vertices = mesh_io.object_geometry(source)[0]
+        source_vertices = mesh_io.object_geometry(source, space="shape")[0]
     if target_vertices is None:
-        target_vertices = mesh_io.object_geometry(target)[0]
+        target_vertices = mesh_io.object_geometry(target, space="shape")[0]
     regions, landmarks = [], []
     for j in range(len(names)):
         s, t = np.flatnonzero(ws[:, j]), np.flatnonzero(wt[:, j])
@@ -120,17 +120,6 @@ def hint_constraints(source, target, source_vertices=None, target_vertices=None)
         else:
             regions.append((ws[:, j], wt[:, j]))
     return names, regions, np.array(landmarks, dtype=np.int64).reshape(-1, 2)
-
-
-def _hint_key(names, regions, landmarks):
-    import hashlib
-
-    h = hashlib.sha1(json.dumps(names).encode())
-    for a, b in regions:
-        h.update(np.packbits(a).tobytes())
-        h.update(np.packbits(b).tobytes())
-    h.update(np.ascontiguousarray(landmarks, dtype=np.int64).tobytes())
-    return h.hexdigest()[:16]
 
 
 def compute_map(source, target, *, k: int = fc.BasisOptions.k, orientation: str = fc.MatchOptions.orientation,
@@ -145,47 +134,22 @@ def compute_map(source, target, *, k: int = fc.BasisOptions.k, orientation: str 
     computed before anything is written, so a failure leaves the target as it was. ``meshes``: the two
     fmaps_core meshes if already read. Returns the Match.
     """
-    t = time.perf_counter()
-    src, tgt = meshes or (_as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated))
-    hints, regions, landmarks = hint_constraints(source, target, src.vertices, tgt.vertices)
-    result = fc.match(src, tgt, k=k, orientation=orientation, regions=regions or None, proxy_vertices=int(proxy_vertices),
-                      landmarks=landmarks if len(landmarks) else None, **_cached_bases(src, tgt, k))
-    _remember(src, tgt, result, k)
-    # What the map was made from, to tell later whether it still fits the objects (see stored_match).
-    result.info["blender"] = {
-        "source": source.name,
-        "orientation": orientation,
-        "evaluated": bool(evaluated),
-        "proxy_vertices": int(proxy_vertices),  # the setting; basis_options has the size a proxy used, if any
-        "source_geometry": _geometry_key(src),
-        "target_geometry": _geometry_key(tgt),
-        "version": fc.__version__,
-        "hints": hints,
-        "landmarks": landmarks.tolist(),
-        "hint_key": _hint_key(hints, regions, landmarks),
-        "refined": [],
-        "seconds": time.perf_counter() - t,
-    }
+    src, tgt = meshes or (as_core_mesh(source, evaluated), as_core_mesh(target, evaluated))
+    hints = hint_constraints(source, target, src.vertices, tgt.vertices)
+    result = maps.new_match(src, tgt, source.name, hints, k=k, orientation=orientation, evaluated=evaluated,
+                            proxy_vertices=proxy_vertices, cache_dir=basis_cache_dir())
     store.write_match(target, result)
     return result
 
 
 def stored_match(source, target, evaluated: bool = False, meshes=None):
     """The stored map as a ``fmaps_core.Match`` (C, point map, info; bases not set) if it was made from this
-    source, with both geometries, the evaluation setting and the hint groups unchanged; None otherwise.
-    ``meshes``: the two fmaps_core meshes if already read. A stored map that cannot be read raises
-    AddonError (compute the map again)."""
-    m = store.read_match(target)
-    if m is None:
+    source, with both geometries, the evaluation setting and the hint groups unchanged (see
+    :func:`map_status`); None otherwise. ``meshes``: the two fmaps_core meshes if already read. A stored map
+    that cannot be read raises AddonError (compute the map again)."""
+    if store.read_match(target) is None:
         return None
-    made = m.info.get("blender", {})
-    src, tgt = meshes or (_as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated))
-    if (made.get("source") != source.name or made.get("source_geometry") != _geometry_key(src)
-            or made.get("target_geometry") != _geometry_key(tgt)
-            or bool(made.get("evaluated", False)) != bool(evaluated)
-            or made.get("hint_key") != _hint_key(*hint_constraints(source, target, src.vertices, tgt.vertices))):
-        return None
-    return m
+    return map_status(source, target, evaluated, meshes)[0]
 
 
 def stored_point_map(source, target, evaluated: bool = False):
@@ -196,8 +160,8 @@ def stored_point_map(source, target, evaluated: bool = False):
 
 def _current_map(source, target, k, orientation, evaluated, proxy_vertices):
     """(Match, source mesh, target mesh): the stored map if still valid, a freshly computed (and stored) one
-    otherwise. A stored map's bases are set when first needed (:func:`_bases`)."""
-    src, tgt = _as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated)
+    otherwise. A stored map's bases are set when first needed (:func:`maps.bases`)."""
+    src, tgt = as_core_mesh(source, evaluated), as_core_mesh(target, evaluated)
     m = stored_match(source, target, evaluated, (src, tgt))
     if m is None:
         m = compute_map(source, target, k=k, orientation=orientation, evaluated=evaluated, meshes=(src, tgt),
@@ -216,12 +180,13 @@ def select_groups(obj, names=None, pattern=None):
     return [n for n in all_names if fnmatch.fnmatchcase(n, pattern)] if pattern else all_names
 
 
-def moved_weights(m, src, tgt, source_weights, method: str = "barycentric"):
+def moved_weights(m, src, tgt, source_weights, method: str = "barycentric", cache_dir=None):
     """Source weights (n_s, d) moved onto the target (n_t, d) through the Match ``m`` between the core meshes
-    ``src`` and ``tgt``, by one of weights.TRANSFER_METHODS (see :func:`transfer_vertex_groups`)."""
+    ``src`` and ``tgt``, by one of weights.TRANSFER_METHODS (see :func:`transfer_vertex_groups`). Bases not
+    set on ``m`` are rebuilt (:func:`maps.bases`, ``cache_dir`` the bases on disk); no bpy involved."""
     if method == "nearest":
         return m.pull_back(np.asarray(source_weights, float))
-    bs, bt = _bases(m, src, tgt)
+    bs, bt = maps.bases(m, src, tgt, cache_dir)
     if method == "barycentric":
         corners, bary = weights.barycentric_points(m.C, bs, bt, m.target_to_source, src.faces)
         return weights.pull_back_barycentric(source_weights, corners, bary)
@@ -262,8 +227,8 @@ def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int =
     if not names:
         raise AddonError(f"{source.name}: no vertex groups to transfer" + (f" match '{pattern}'." if pattern else "."))
     m, src, tgt = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
-    new = limit_and_normalize(moved_weights(m, src, tgt, mesh_io.read_vertex_groups(source, names), method),
-                              max_influences, normalize)
+    new = limit_and_normalize(moved_weights(m, src, tgt, mesh_io.read_vertex_groups(source, names), method,
+                                            basis_cache_dir()), max_influences, normalize)
     if mode != "replace":
         present = [n for n in names if n in target.vertex_groups]
         old = np.zeros_like(new)
@@ -283,11 +248,11 @@ def refine_map(source, target, *, method: str = "icp", k_start: int = 20, icp_it
     """
     if method not in ("icp", "zoomout"):
         raise AddonError(f"refine method must be 'icp' or 'zoomout', got {method!r}.")
-    src, tgt = _as_core_mesh(source, evaluated), _as_core_mesh(target, evaluated)
+    src, tgt = as_core_mesh(source, evaluated), as_core_mesh(target, evaluated)
     m = stored_match(source, target, evaluated, (src, tgt))
     if m is None:
         raise AddonError(f"{target.name}: no valid stored map from {source.name}; compute the map first.")
-    bs, bt = _bases(m, src, tgt)
+    bs, bt = maps.bases(m, src, tgt, basis_cache_dir())
     if method == "icp":
         C, T = fc.icp(m.C, bs, bt, n_iter=icp_iterations)
     else:
@@ -322,7 +287,7 @@ def transfer_coordinates(source, target, *, k: int = fc.BasisOptions.k, orientat
     to [0, 1]; ``fmaps_core.transfer_coordinates``).
     """
     m, src, tgt = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
-    colours, moved = fc.transfer_coordinates(m.C, *_bases(m, src, tgt), src.vertices)
+    colours, moved = fc.transfer_coordinates(m.C, *maps.bases(m, src, tgt, basis_cache_dir()), src.vertices)
     mesh_io.write_color_attribute(source.data, COORDINATES_ATTRIBUTE, colours)
     mesh_io.write_color_attribute(target.data, COORDINATES_ATTRIBUTE, moved)
     return moved
@@ -332,7 +297,7 @@ SEGMENT_ATTRIBUTE = "fmaps_segment"
 SEGMENT_COLOR_ATTRIBUTE = "fmaps_segment_color"
 
 
-def _segment_labels(obj, attribute=None, groups_pattern=None):
+def segment_labels(obj, attribute=None, groups_pattern=None):
     """Per-vertex segment ids of the source: an INT point attribute, or the strongest vertex group."""
     n = len(obj.data.vertices)
     if attribute:
@@ -347,7 +312,7 @@ def _segment_labels(obj, attribute=None, groups_pattern=None):
     return np.where(w.max(axis=1) > 0, w.argmax(axis=1), -1)
 
 
-def _palette(labels):
+def palette(labels):
     """A distinct colour per segment id (golden-ratio hues), grey for -1."""
     import colorsys
 
@@ -366,11 +331,11 @@ def transfer_segmentation(source, target, *, attribute=None, groups_pattern=None
     strongest group per vertex; -1 where a vertex is in none). Writes ``fmaps_segment`` (INT) and ``fmaps_segment_color`` (FLOAT_COLOR)
     on both objects. Returns the target labels.
     """
-    labels = _segment_labels(source, attribute, groups_pattern)
+    labels = segment_labels(source, attribute, groups_pattern)
     m, src, tgt = _current_map(source, target, k, orientation, evaluated, proxy_vertices)
     # -1 (in no group) is a segment of its own; no point map involved.
-    target_labels = fc.transfer_segmentation(m.C, *_bases(m, src, tgt), labels).labels
+    target_labels = fc.transfer_segmentation(m.C, *maps.bases(m, src, tgt, basis_cache_dir()), labels).labels
     for obj, lab in ((source, labels), (target, target_labels)):
         mesh_io.write_int_attribute(obj.data, SEGMENT_ATTRIBUTE, lab)
-        mesh_io.write_color_attribute(obj.data, SEGMENT_COLOR_ATTRIBUTE, _palette(lab))
+        mesh_io.write_color_attribute(obj.data, SEGMENT_COLOR_ATTRIBUTE, palette(lab))
     return target_labels

@@ -65,8 +65,7 @@ def test_parts_map_reused_after_reload_in_a_new_session(tmp_path):
         assert np.corrcoef(before[body, 2], want[body, 2])[0, 1] > 0.9
         path = str(tmp_path / "stored.blend")
         bpy.ops.wm.save_as_mainfile(filepath=path)
-        api._BASES.clear()  # a new session: nothing cached
-        api._MATCH_BASES.clear()
+        api.forget_bases()  # a new session: nothing cached
         bpy.ops.wm.open_mainfile(filepath=path)
         src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
         stored = api.stored_match(src, tgt)
@@ -99,8 +98,7 @@ def test_proxy_map_reused_with_the_proxy_size_it_was_made_with(tmp_path):
         want = fc.transfer_coordinates(m.C, m.source_basis, m.target_basis, source.vertices)[1]
         np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
         bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "proxy.blend"))
-        api._BASES.clear()
-        api._MATCH_BASES.clear()
+        api.forget_bases()
         bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "proxy.blend"))
         src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
         assert api.stored_match(src, tgt).basis_options()["proxy_vertices"] == 2000
@@ -108,13 +106,13 @@ def test_proxy_map_reused_with_the_proxy_size_it_was_made_with(tmp_path):
         # The same map in the add-on's earlier record format: read as the same map, in the same bases.
         full, sizeless = _former_record(tgt), _former_record(tgt, drop=("proxy_vertices",))
         tgt[api.MAP_KEY] = full
-        api._MATCH_BASES.clear()
+        api.forget_bases()
         np.testing.assert_allclose(api.stored_match(src, tgt).C, m.C)
         np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
         # A map stored before the record held the size was made with 12,000-vertex proxies: read in those bases.
         tgt[api.MAP_KEY] = sizeless
-        api._MATCH_BASES.clear()
-        read = api._as_core_mesh(src), api._as_core_mesh(tgt)  # the geometry as the add-on reads it (float32)
+        api.forget_bases()
+        read = api.as_core_mesh(src), api.as_core_mesh(tgt)  # the geometry as the add-on reads it (float32)
         legacy = fc.transfer_coordinates(m.C, *fc.match_bases(*read, 20, proxy_vertices=12000), read[0].vertices)[1]
         assert np.abs(legacy - want).max() > 1e-3  # the bases differ, so the check below can fail
         np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), legacy, atol=1e-5)
@@ -140,15 +138,14 @@ def test_shared_proxy_map_reused_and_an_older_one_read_in_its_own_proxies(tmp_pa
         assert m.info["proxy"]["shared"] is True
         want = fc.transfer_coordinates(m.C, m.source_basis, m.target_basis, source.vertices)[1]
         bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "shared.blend"))
-        api._BASES.clear()
-        api._MATCH_BASES.clear()
+        api.forget_bases()
         bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "shared.blend"))
         src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
         assert api.stored_match(src, tgt).basis_options()["proxy_shared"] is True
         np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
         tgt[api.MAP_KEY] = _former_record(tgt, drop=("proxy_shared",))
-        api._MATCH_BASES.clear()
-        read = api._as_core_mesh(src), api._as_core_mesh(tgt)
+        api.forget_bases()
+        read = api.as_core_mesh(src), api.as_core_mesh(tgt)
         own = fc.transfer_coordinates(m.C, *fc.match_bases(*read, 20, proxy_vertices=2000, proxy_shared=False),
                                       read[0].vertices)[1]
         assert np.abs(own - want).max() > 1e-3  # the bases differ, so the check below can fail

@@ -19,7 +19,7 @@ from make_pair import creature, make_pair, sphere_mesh  # noqa: E402
 
 import fmaps_core as fc  # noqa: E402
 import fmaps_addon  # noqa: E402
-from fmaps_addon import api, mesh_io, preview  # noqa: E402
+from fmaps_addon import api, maps, mesh_io, preview  # noqa: E402
 
 N_SOURCE, N_TARGET = 1500, 1700
 
@@ -266,7 +266,7 @@ def test_evaluated_option_changes_the_stored_map(pair):
     record = json.loads(tgt[api.MAP_KEY])["info"]["blender"]
     assert record["evaluated"] and api.stored_match(src, tgt, evaluated=True) is not None
     assert api.stored_match(src, tgt, evaluated=False) is None
-    assert record["target_geometry"] != api._geometry_key(api._as_core_mesh(tgt))
+    assert record["target_geometry"] != maps.geometry_key(api.as_core_mesh(tgt))
     for o in (src, tgt):
         bpy.data.objects.remove(o)
 
@@ -298,6 +298,9 @@ class _Layout:
 
     def prop(self, data, name, **kw):
         assert name in data.bl_rna.properties, name
+        self.log.append(("prop", name))
+
+    def prop_search(self, data, name, search_data, search_name, **kw):
         self.log.append(("prop", name))
 
     def operator(self, idname, **kw):

@@ -1,0 +1,134 @@
+"""The map's side that needs no Blender (numpy and fmaps_core only, so the background solve can run it off the
+main thread): a new Match with the add-on's record of what it was made from (``info["blender"]``), why a
+stored one no longer fits, the geometry and hint keys, and the bases kept in memory for this session.
+
+api.compute_map and the operators' background solve (tasks.py) both make their map with :func:`new_match`,
+so what they store cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+
+import numpy as np
+
+from ._core import fc
+
+__all__ = ["bases", "cached_bases", "forget_bases", "geometry_key", "hint_key", "mismatch", "new_match", "remember"]
+
+
+def geometry_key(mesh):
+    """What a stored map and the cached bases are keyed on: a hash of the mesh's vertices and faces."""
+    return mesh.geometry_hash()[:16]
+
+
+def hint_key(names, regions, landmarks):
+    """A hash of the ``fmaps:`` hint constraints (api.hint_constraints' names, regions and landmarks)."""
+    h = hashlib.sha1(json.dumps(names).encode())
+    for a, b in regions:
+        h.update(np.packbits(a).tobytes())
+        h.update(np.packbits(b).tobytes())
+    h.update(np.ascontiguousarray(landmarks, dtype=np.int64).tobytes())
+    return h.hexdigest()[:16]
+
+
+_BASES = {}  # (geometry key, k) -> unit-area Basis of a whole mesh, for this session: the eigenproblem is the slow part
+_MATCH_BASES = {}  # (source key, target key, basis options) -> the bases a map's C is expressed in (fmaps_core.match_bases)
+_BASES_KEPT = 8
+
+
+def _keep(cache, key, value):
+    if key not in cache:
+        if len(cache) >= _BASES_KEPT:
+            cache.pop(next(iter(cache)))
+        cache[key] = value
+    return cache[key]
+
+
+def forget_bases():
+    """Drop the bases kept in memory (as in a new session; those cached on disk stay)."""
+    _BASES.clear()
+    _MATCH_BASES.clear()
+
+
+def _pair_key(src, tgt, m):
+    return (geometry_key(src), geometry_key(tgt), tuple(sorted(m.basis_options().items())))
+
+
+def cached_bases(src, tgt, k):
+    """The whole-mesh bases this session already has, as match()'s source_basis / target_basis."""
+    return {nm: _BASES.get((geometry_key(m), int(k))) for nm, m in (("source_basis", src), ("target_basis", tgt))}
+
+
+def remember(src, tgt, result, k):
+    """Keep the bases of a fresh match: per pair, and per mesh where they are the whole mesh's own."""
+    _keep(_MATCH_BASES, _pair_key(src, tgt, result), (result.source_basis, result.target_basis))
+    if "parts" not in result.info and "proxy" not in result.info:
+        _keep(_BASES, (geometry_key(src), int(k)), result.source_basis)
+        _keep(_BASES, (geometry_key(tgt), int(k)), result.target_basis)
+
+
+def bases(m, src, tgt, cache_dir=None):
+    """The bases ``m``'s C lives in, set on ``m``: the meshes' own, or their main parts' or proxies' (meshes in
+    several parts or above 50k vertices), rebuilt deterministically (or read from ``cache_dir``) when the map
+    was stored in an earlier session; with the basis options the map was made with, or C would be read in
+    other bases."""
+    if m.source_basis is None or m.target_basis is None:
+        key = _pair_key(src, tgt, m)
+        if key not in _MATCH_BASES:
+            options = m.basis_options()
+            _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, **options, cache_dir=cache_dir,
+                                                    **cached_bases(src, tgt, options["k"])))
+        m.source_basis, m.target_basis = _MATCH_BASES[key]
+    return m.source_basis, m.target_basis
+
+
+def new_match(src, tgt, source_name, hints, *, k, orientation, evaluated, proxy_vertices, cache_dir=None):
+    """A fresh Match of the fmaps_core meshes ``src`` -> ``tgt`` with the hint constraints ``hints`` (names,
+    regions, landmarks), its bases set and ``info["blender"]`` saying what it was made from (to tell later
+    whether it still fits the objects, see :func:`mismatch`). Nothing is written."""
+    t = time.perf_counter()
+    names, regions, landmarks = hints
+    result = fc.match(src, tgt, k=k, orientation=orientation, regions=regions or None,
+                      proxy_vertices=int(proxy_vertices), landmarks=landmarks if len(landmarks) else None,
+                      cache_dir=cache_dir, **cached_bases(src, tgt, k))
+    remember(src, tgt, result, k)
+    result.info["blender"] = {
+        "source": source_name,
+        "orientation": orientation,
+        "evaluated": bool(evaluated),
+        "proxy_vertices": int(proxy_vertices),  # the setting; basis_options has the size a proxy used, if any
+        "source_geometry": geometry_key(src),
+        "target_geometry": geometry_key(tgt),
+        "version": fc.__version__,
+        "hints": list(names),
+        "landmarks": np.asarray(landmarks).tolist(),
+        "hint_key": hint_key(names, regions, landmarks),
+        "refined": [],
+        "seconds": time.perf_counter() - t,
+    }
+    return result
+
+
+def mismatch(made, source_name, src, tgt, evaluated, hints, world_keys=None):
+    """None if a stored map whose ``info["blender"]`` is ``made`` fits the source ``source_name`` and the
+    meshes ``src``, ``tgt`` (read as api reads them), the evaluation setting and the hint constraints
+    ``hints``; else the sentence a report gives for computing a new map. ``world_keys``: a function giving the
+    two meshes' keys in world space, asked only when the keys differ (maps stored by earlier versions)."""
+    if made.get("source") != source_name:
+        return f"the source changed (the stored map is from {made.get('source')})"
+    keys = (made.get("source_geometry"), made.get("target_geometry"))
+    now = (geometry_key(src), geometry_key(tgt))
+    if keys != now and world_keys is not None and keys == tuple(world_keys()):
+        return "the stored map was keyed on world-space geometry (an earlier version of the add-on)"
+    if keys[0] != now[0]:
+        return f"the source's geometry changed ({source_name})"
+    if keys[1] != now[1]:
+        return f"the target's geometry changed ({tgt.name})"
+    if bool(made.get("evaluated", False)) != bool(evaluated):
+        return "the settings changed (Shape Keys & Modifiers " + ("on" if evaluated else "off") + ")"
+    if made.get("hint_key") != hint_key(*hints):
+        return "the fmaps: hint groups changed"
+    return None
