@@ -1,0 +1,228 @@
+"""How far to trust a map: a verdict ("good", "doubtful", "failed") with its reasons and figures, and a
+confidence in [0, 1] per target vertex.
+
+Everything is measured on the main surface of each mesh (the connected parts of at least MAIN_PART_SHARE
+of the largest part's area, by the bases' lumped masses), in units of the square root of that area, so
+loose vertices, eyes and buttons neither count nor change the scale, and rigid motion and scale change
+nothing. The figures:
+
+- height misfit: how badly the point map preserves local extrinsic surface heights (integral invariants,
+  :func:`height_functions`), relative to their variance: a body turned front to back, a cat on a man;
+- descriptor misfit: the same for the wave kernel signature (intrinsic);
+- orthonormality error of C (on its first ORTHO_K modes): a functional map between near-isometric
+  shapes is near orthonormal;
+- coverage: the share of the source's main area within COVER_RADIUS of an image point (a map that folds
+  the target onto part of the source leaves the rest uncovered);
+- tear: the share of the target's edge length whose two ends land more than TEAR_RADIUS apart;
+- orientation: the area-weighted balance (+1 all, -1 none) of image triangles that keep their side
+  (outward normals), i.e. whether left and right are kept: a mirrored map of a body scores near -1.
+
+The confidence of a target vertex falls with the tearing, the stretch or collapse of the map and the
+descriptor and height misfit around it, smoothed over about SMOOTH_RADIUS by heat diffusion in the target
+basis. Vertices off the main surface take the confidence of their nearest main-surface vertex.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from ..geometry.mesh import Mesh
+from ..spectral.basis import Basis
+from ..spectral.descriptors import height_functions, vertex_normals, wks
+
+__all__ = ["assess", "attach", "verdict", "THRESHOLDS"]
+
+MAIN_PART_SHARE = 0.1  # parts smaller than this share of the largest are eyes, buttons, props: not judged
+ORTHO_K = 30  # orthonormality is judged on the coarse modes, which any sound map must carry over
+COVER_RADIUS = 0.05  # of sqrt(area): a source point this close to an image is covered
+TEAR_RADIUS = 0.1  # of sqrt(area): an edge whose ends land further apart is torn (the selection's seam radius)
+SMOOTH_RADIUS = 0.05  # of sqrt(area): confidence is a local figure at about a hand's size on a body
+N_WKS = 30  # energies of the wave kernel signature compared
+# Heights in balls of these radii (of sqrt(area)): small enough not to change with the pose (at 0.16 an arm
+# held near the body changes them: truth misfit 1.7 on FAUST 027 -> 015), fitted in the first HEIGHT_K
+# eigenfunctions from HEIGHT_QUERIES balls over HEIGHT_PROBES points: truth 0.2, a body turned 1.4.
+HEIGHT_RADII = (0.03, 0.05)
+HEIGHT_K = 30
+HEIGHT_QUERIES = 800
+HEIGHT_PROBES = 1600
+
+# The verdict. Each figure has a "doubtful" and a "failed" bar; the worst one decides. Calibrated on
+# benchmarks/damage.py (FAUST / FAUST-LPS pairs, damaged and not, and pairs without correspondence);
+# see docs/benchmarks.md for the confusion table.
+THRESHOLDS = {
+    # good pairs 0.1-0.4 (noise and inflation raise it); turned bodies and other shapes 0.8-2
+    "height_misfit": (0.6, 1.2),
+    # WKS is intrinsic, hence blind to turns and mirrors; unrelated shapes misfit 1 or more
+    "descriptor_misfit": (0.5, 1.0),
+    # a refined map of near-isometric shapes stays near orthonormal; the cat -> man map was 0.43
+    "ortho_error": (0.45, 0.8),
+    # right maps tear at fingers and toes only: a few percent of the edge length
+    "tear": (0.06, 0.15),
+    # below half the source covered, the map folds the target onto a part of it
+    "coverage": (0.7, 0.5),
+    # a mirrored body keeps few triangles on their side; a right map almost all
+    "orientation": (0.5, 0.0),
+    # share of the target's main area with confidence below 0.5: a limb torn off or badly stretched
+    "low_confidence_share": (0.1, 0.3),
+}
+_HIGHER_IS_BETTER = {"coverage", "orientation"}
+_WORDS = {
+    "height_misfit": "the map preserves local surface heights poorly (height misfit {v:.2f})",
+    "descriptor_misfit": "the map preserves the wave kernel signature poorly (misfit {v:.2f})",
+    "ortho_error": "the functional map is far from orthonormal (error {v:.2f}): the shapes are not near-isometric",
+    "tear": "the map tears the surface apart ({p:.0f}% of the edge length torn)",
+    "coverage": "the images cover only {p:.0f}% of the source surface",
+    "orientation": "the map reverses left and right on much of the surface (orientation balance {v:.2f})",
+    "low_confidence_share": "{p:.0f}% of the target surface has low confidence",
+}
+
+
+def _main_surface(mesh: Mesh, mass) -> np.ndarray:
+    """Vertices on the main parts: connected by faces, with mass, in parts of at least MAIN_PART_SHARE of
+    the largest part's mass."""
+    n = mesh.n_vertices
+    f = mesh.faces
+    e = f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    _, label = connected_components(sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
+    part_mass = np.bincount(label, mass, minlength=label.max() + 1)
+    return (part_mass[label] >= MAIN_PART_SHARE * part_mass.max()) & (mass > 0)
+
+
+def _function_misfit(Ft, Fs_pulled, w):
+    """Per-vertex squared misfit relative to each function's variance on the target, averaged over the
+    functions; and its weighted mean."""
+    mean = w @ Ft
+    var = np.maximum(w @ (Ft - mean) ** 2, 1e-300)
+    per = ((Ft - Fs_pulled) ** 2 / var).mean(axis=1)
+    return per, float(w @ per)
+
+
+def _smooth(values, basis: Basis, radius_sq_area: float):
+    """Heat diffusion of vertex values for time t = r^2 A / 4 (spreads about r), in the basis."""
+    t = radius_sq_area / 4.0
+    coef = basis.evecs.T @ (basis.mass * values)
+    return basis.evecs @ (np.exp(-basis.evals * t) * coef)
+
+
+def _orientation_balance(xs, xt, ns, nt, faces, T, keep):
+    """Area-weighted share of image triangles keeping their side minus the share flipping it."""
+    f = faces[keep[faces].all(axis=1)]
+    if not len(f):
+        return 0.0
+    side_t = np.sign(np.einsum("ij,ij->i", np.cross(xt[f[:, 1]] - xt[f[:, 0]], xt[f[:, 2]] - xt[f[:, 0]]),
+                               nt[f].sum(axis=1)))
+    g = T[f]
+    img = np.cross(xs[g[:, 1]] - xs[g[:, 0]], xs[g[:, 2]] - xs[g[:, 0]])
+    side_s = np.sign(np.einsum("ij,ij->i", img, ns[g].sum(axis=1)))
+    weight = np.linalg.norm(img, axis=1)
+    total = weight.sum()
+    return float((weight * side_t * side_s).sum() / total) if total > 0 else 0.0
+
+
+def attach(match, source_mesh: Mesh, target_mesh: Mesh, orientation: str = "preserving"):
+    """Set ``match.info["quality"]`` and ``match.confidence`` by :func:`assess`; the match is returned."""
+    t = time.perf_counter()
+    match.info["quality"], match.confidence = assess(source_mesh, target_mesh, match.C, match.target_to_source,
+                                                     match.source_basis, match.target_basis, orientation)
+    match.timings["quality"] = time.perf_counter() - t
+    return match
+
+
+def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_basis: Basis, target_basis: Basis,
+           orientation: str = "preserving"):
+    """(quality, confidence) of a map: ``quality`` = {"verdict", "reasons", figures...}, ``confidence``
+    (n_target,) in [0, 1]. ``orientation`` as asked of the match: with "reversing" a mirrored map is the
+    wanted one, with "any" orientation is not judged."""
+    T = np.asarray(target_to_source, dtype=np.int64)
+    ms, mt = np.asarray(source_basis.mass, float), np.asarray(target_basis.mass, float)
+    main_s, main_t = _main_surface(source_mesh, ms), _main_surface(target_mesh, mt)
+    if not main_t.any() or not main_s.any():
+        q = {"verdict": "failed", "reasons": ["no surface to judge the map on"]}
+        return q, np.zeros(target_mesh.n_vertices)
+    ws = np.where(main_s, ms, 0.0) / ms[main_s].sum()
+    wt = np.where(main_t, mt, 0.0) / mt[main_t].sum()
+    xs = source_mesh.vertices / np.sqrt(source_mesh.face_areas()[main_s[source_mesh.faces].all(axis=1)].sum())
+    xt = target_mesh.vertices / np.sqrt(target_mesh.face_areas()[main_t[target_mesh.faces].all(axis=1)].sum())
+    xs = xs - (ws @ xs)
+    xt = xt - (wt @ xt)
+
+    # Descriptor and height misfits, per vertex and overall.
+    Ds, Dt = wks(source_basis, N_WKS), wks(target_basis, N_WKS)
+    d_per, d_mean = _function_misfit(Dt, Ds[T], wt)
+    heights = dict(radii=HEIGHT_RADII, k=min(HEIGHT_K, source_basis.k, target_basis.k), n_queries=HEIGHT_QUERIES,
+                   n_probes=HEIGHT_PROBES)
+    Hs = height_functions(source_mesh.vertices, source_mesh.faces, source_basis, **heights)
+    Ht = height_functions(target_mesh.vertices, target_mesh.faces, target_basis, **heights)
+    h_per, h_mean = _function_misfit(Ht, Hs[T], wt)
+
+    # Tearing and stretch along the target's edges on the main surface.
+    edges = target_mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # inner edges twice: shares unchanged
+    edges = edges[main_t[edges].all(axis=1)]
+    a, b = edges[:, 0], edges[:, 1]
+    length_t = np.linalg.norm(xt[a] - xt[b], axis=1)
+    length_s = np.linalg.norm(xs[T[a]] - xs[T[b]], axis=1)
+    torn = length_s > TEAR_RADIUS
+    tear = float(length_t[torn].sum() / max(length_t.sum(), 1e-300))
+    n = target_mesh.n_vertices
+    around_t = np.bincount(a, length_t, n) + np.bincount(b, length_t, n)
+    around_s = np.bincount(a, np.minimum(length_s, TEAR_RADIUS), n) + np.bincount(b, np.minimum(length_s, TEAR_RADIUS), n)
+    torn_len = np.bincount(a, length_t * torn, n) + np.bincount(b, length_t * torn, n)
+
+    # Coverage of the source's main area by the images.
+    from scipy.spatial import cKDTree  # imported here: it adds 50 ms to every start-up
+
+    images = np.unique(T[main_t])
+    dist, _ = cKDTree(xs[images]).query(xs[main_s], distance_upper_bound=COVER_RADIUS)
+    coverage = float(ws[main_s] @ np.isfinite(dist))
+
+    ori = _orientation_balance(xs, xt, vertex_normals(source_mesh.vertices, source_mesh.faces),
+                               vertex_normals(target_mesh.vertices, target_mesh.faces), target_mesh.faces, T, main_t)
+    sq = min(ORTHO_K, *np.shape(C))
+    Cq = np.asarray(C, float)[:sq, :sq]
+    ortho = float(np.linalg.norm(Cq.T @ Cq - np.eye(sq)) / np.sqrt(sq))
+
+    # Confidence: local badness, smoothed over SMOOTH_RADIUS.
+    r2a = SMOOTH_RADIUS**2 * target_basis.area
+    inside = np.where(main_t, 1.0, 0.0)
+    norm = np.maximum(_smooth(inside, target_basis, r2a), 1e-12)
+    tear_loc = _smooth(np.where(main_t, torn_len / np.maximum(around_t, 1e-300), 0.0), target_basis, r2a) / norm
+    stretch = np.maximum(_smooth(np.where(main_t, around_s, 0.0), target_basis, r2a), 1e-12) / np.maximum(
+        _smooth(np.where(main_t, around_t, 0.0), target_basis, r2a), 1e-12)
+    misfit_loc = _smooth(np.where(main_t, d_per / 0.5 + h_per / 0.6, 0.0), target_basis, r2a) / norm
+    bad = 4.0 * np.clip(tear_loc, 0, None) + np.maximum(np.abs(np.log(stretch)) - np.log(2.0), 0.0) + np.clip(misfit_loc, 0, None) / 4.0
+    confidence = np.clip(np.exp(-bad), 0.0, 1.0)
+    if not main_t.all():  # loose vertices, small parts: the confidence of the nearest main-surface vertex
+        on = np.flatnonzero(main_t)
+        confidence[~main_t] = confidence[on[cKDTree(xt[on]).query(xt[~main_t])[1]]]
+    low = float(wt @ (confidence < 0.5))
+
+    figures = {"height_misfit": h_mean, "descriptor_misfit": d_mean, "ortho_error": ortho, "tear": tear,
+               "coverage": coverage, "orientation": ori, "low_confidence_share": low,
+               "mean_confidence": float(wt @ confidence)}
+    if orientation == "reversing":
+        figures["orientation"] = -ori
+    elif orientation == "any":
+        figures["orientation"] = abs(ori)
+    quality = verdict(figures)
+    quality.update(figures)
+    return quality, confidence
+
+
+def verdict(figures) -> dict:
+    """{"verdict", "reasons"} from the figures of :func:`assess` and THRESHOLDS: "failed" if any figure
+    is past its failed bar, "doubtful" if any is past its doubtful bar, else "good"."""
+    level, reasons = 0, []
+    for key, (doubt, fail) in THRESHOLDS.items():
+        v = figures.get(key)
+        if v is None:
+            continue
+        sign = -1.0 if key in _HIGHER_IS_BETTER else 1.0
+        here = 2 if sign * v > sign * fail else 1 if sign * v > sign * doubt else 0
+        if here:
+            reasons.append(_WORDS[key].format(v=v, p=100 * v))
+            level = max(level, here)
+    return {"verdict": ("good", "doubtful", "failed")[level], "reasons": reasons}
