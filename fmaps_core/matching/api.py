@@ -13,6 +13,7 @@ from .large import match_single
 from .multipart import match_parts
 from .paper2012 import match as match_paper2012
 from .pipeline import landmark_pairs
+from .quality import attach as attach_quality
 from .proxy import DEFAULT_ABOVE, DEFAULT_VERTICES, check_proxy
 from .result import Match
 
@@ -138,6 +139,5 @@ def match(
         raise OptionError(f"need 2 <= k_init <= k, got k_init={k_init}, k={k}.")
     landmark_pairs(landmarks, src.n_vertices, tgt.n_vertices)  # checked here, before any route
     several = several_parts(src, tgt)  # separate eyes, teeth, clothes: see multipart.py
-    if several is not None:
-        return match_parts(src, tgt, opts, several)
-    return match_single(src, tgt, opts)
+    result = match_parts(src, tgt, opts, several) if several is not None else match_single(src, tgt, opts)
+    return attach_quality(result, src, tgt, orientation)  # info["quality"] and confidence: see quality.py

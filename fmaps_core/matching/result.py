@@ -55,6 +55,7 @@ class Match:
         self.target_basis = target_basis
         self.timings = dict(timings or {})
         self.info = dict(info or {})
+        self.confidence = None  # (n_target,) in [0, 1], set by match (see quality.py); info["quality"] has the verdict
 
     @property
     def fmap(self) -> FunctionalMap:
@@ -101,6 +102,8 @@ class Match:
             extra["source_evals"] = self.source_basis.evals
         if self.target_basis is not None:
             extra["target_evals"] = self.target_basis.evals
+        if self.confidence is not None:
+            extra["confidence"] = self.confidence
         np.savez_compressed(
             path,
             C=self.C,
@@ -122,9 +125,12 @@ class Match:
                 C, T = d["C"], d["target_to_source"]
                 info = json.loads(str(d["info"])) if "info" in d else {}
                 timings = json.loads(str(d["timings"])) if "timings" in d else {}
+                confidence = d["confidence"] if "confidence" in d else None
         except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
             raise MapError(f"{path}: not a fmaps match file ({exc}).") from None
-        return cls(C, T, timings=timings, info=info)
+        loaded = cls(C, T, timings=timings, info=info)
+        loaded.confidence = confidence
+        return loaded
 
     def rebuild_bases(self, source, target, **options):
         """Set and return the bases C is expressed in, e.g. after :meth:`load`: :func:`match_bases` with
