@@ -35,6 +35,8 @@ def _parser():
                    help="a proxy of each mesh even when both have the same faces (by default such meshes share one)")
     m.add_argument("--jobs", type=int, default=2, help="processes for the two meshes' bases and descriptors (default 2)")
     m.add_argument("--truth", help="text file of true target_to_source indices: print the geodesic error")
+    m.add_argument("--require-good", action="store_true",
+                   help="exit with status 3 and write nothing unless the quality verdict is 'good'")
     i = sub.add_parser("improve", help="improve a given target-to-source point map (paper §8.1: map -> C -> ICP -> map)")
     i.add_argument("source", help="source mesh (OBJ, OFF, PLY)")
     i.add_argument("target", help="target mesh (OBJ, OFF, PLY)")
@@ -127,6 +129,11 @@ def run_match(args) -> int:
 
         err = geodesic_errors(source, result.target_to_source, truth)
         print(f"geodesic error (x100, normalised by sqrt(area)): mean {100 * err.mean():.2f}, median {100 * np.median(err):.2f}")
+    quality = result.info.get("quality") or {"verdict": "not assessed", "reasons": ["method paper2012"]}  # see quality.py
+    print(f"quality: {quality['verdict']} ({'; '.join(quality['reasons']) or 'no doubt found'})")
+    if args.require_good and quality["verdict"] != "good":
+        print("not written: --require-good and the map is not good", file=sys.stderr)
+        return 3
     outputs = [(args.out, result.save)]
     if args.point_map:
         outputs.append((args.point_map, lambda fh: np.savetxt(fh, result.target_to_source, fmt="%d")))
