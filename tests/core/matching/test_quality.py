@@ -1,0 +1,124 @@
+"""The quality verdict and per-vertex confidence of a map (fmaps_core/matching/quality.py), on generated shapes."""
+
+import numpy as np
+import pytest
+
+import fmaps_core as fc
+from fmaps_core import cli
+from fmaps_core.matching.bases import match_bases
+from fmaps_core.matching.quality import assess, attach
+from shapes import K, bend_z, creature, icosphere, known_map, rotation, tube
+
+
+def _fmap(T, bs, bt):
+    """C of a point map: the target coefficients of the pulled-back source eigenfunctions."""
+    return bt.evecs.T @ (bt.mass[:, None] * bs.evecs[T])
+
+
+@pytest.fixture(scope="module")
+def pair():
+    """A bumpy asymmetric shape (2562 vertices) and a bent, rotated, shuffled copy, with unit-area bases."""
+    source = creature(symmetric=False, subdivisions=4)
+    p = known_map(source, bend_z(source.vertices, 3.0) @ rotation([0.3, 0.6, 0.9]).T + [0.3, -1.0, 2.0], seed=2)
+    bs, bt = match_bases(p.source, p.target, K)
+    return p, bs, bt
+
+
+def _assess(pair_, T, target=None):
+    p, bs, bt = pair_
+    target = p.target if target is None else target
+    bt_ = bt if target is p.target else match_bases(p.source, target, K)[1]
+    return assess(p.source, target, _fmap(T, bs, bt_), T, bs, bt_)
+
+
+def test_true_map_is_good_with_high_confidence(pair):
+    quality, confidence = _assess(pair, pair[0].truth)
+    assert quality["verdict"] == "good", quality["reasons"]
+    assert confidence.shape == (pair[0].target.n_vertices,) and confidence.dtype == float
+    assert confidence.min() >= 0.0 and confidence.max() <= 1.0
+    assert confidence.mean() > 0.85
+
+
+def test_random_point_map_is_not_good(pair):
+    T = np.random.default_rng(0).permutation(pair[0].source.n_vertices)
+    quality, confidence = _assess(pair, T)
+    assert quality["verdict"] == "failed"
+    assert confidence.mean() < 0.3
+
+
+def test_mirrored_map_is_not_good():
+    """A left/right mirrored map of a mirror-symmetric shape is an isometry, but reverses orientation."""
+    source = creature(symmetric=True, subdivisions=4)
+    p = known_map(source, bend_z(source.vertices, 3.0), seed=3)
+    bs, bt = match_bases(p.source, p.target, K)
+    quality, _ = assess(p.source, p.target, _fmap(p.mirror, bs, bt), p.mirror, bs, bt)
+    assert quality["verdict"] != "good"
+    assert quality["orientation"] < 0
+    wanted, _ = assess(p.source, p.target, _fmap(p.mirror, bs, bt), p.mirror, bs, bt, orientation="reversing")
+    assert wanted["orientation"] > 0
+
+
+def test_unrelated_shapes_are_not_good():
+    """A sphere matched onto a long bent tube: whatever map the pipeline finds, it is not trusted."""
+    v, f = tube(n_around=24, n_along=80, length=6.0)
+    result = fc.match(icosphere(3), fc.Mesh(bend_z(v, 2.0), f), k=30)
+    assert result.info["quality"]["verdict"] != "good"
+    assert result.info["quality"]["reasons"]
+    assert result.confidence.shape == (len(v),)
+
+
+def test_torn_region_has_low_confidence_there_only(pair):
+    p, _, _ = pair
+    x = p.target.vertices
+    scale = np.sqrt(p.target.area)
+    a = int(np.argmax(x[:, 0]))
+    b = int(np.argmax(np.linalg.norm(x - x[a], axis=1)))  # the far end of the shape
+    d_a = np.linalg.norm(x - x[a], axis=1)
+    patch = d_a < 0.12 * scale
+    T = p.truth.copy()
+    far = np.argsort(np.linalg.norm(x - x[b], axis=1))[: patch.sum()]
+    T[np.flatnonzero(patch)[np.argsort(d_a[patch])]] = p.truth[far]  # the patch sent onto a far patch
+    quality, confidence = _assess(pair, T)
+    assert confidence[patch].mean() < 0.4
+    assert confidence[d_a > 0.35 * scale].mean() > 0.8
+    assert quality["verdict"] != "good"
+
+
+def test_confidence_invariant_to_rigid_motion_and_scale(pair):
+    p, _, _ = pair
+    q0, c0 = _assess(pair, p.truth)
+    moved = fc.Mesh(p.target.vertices @ rotation([1.0, -0.4, 2.0]).T * 7.5 + [10.0, -3.0, 4.0], p.target.faces)
+    q1, c1 = _assess(pair, p.truth, target=moved)
+    assert q1["verdict"] == q0["verdict"]
+    assert np.abs(c1 - c0).max() < 0.05
+    for key in ("height_misfit", "descriptor_misfit", "tear", "coverage", "orientation"):
+        assert q1[key] == pytest.approx(q0[key], abs=0.05)
+
+
+def test_save_load_keeps_confidence_and_verdict(pair, tmp_path):
+    p, bs, bt = pair
+    m = attach(fc.Match(_fmap(p.truth, bs, bt), p.truth, bs, bt), p.source, p.target)
+    m.save(tmp_path / "m.npz")
+    back = fc.Match.load(tmp_path / "m.npz")
+    np.testing.assert_allclose(back.confidence, m.confidence)
+    assert back.info["quality"]["verdict"] == m.info["quality"]["verdict"]
+    assert back.info["quality"]["reasons"] == m.info["quality"]["reasons"]
+
+
+def test_load_tolerates_files_without_confidence(pair, tmp_path):
+    p, _, _ = pair
+    fc.Match(np.eye(3), p.truth).save(tmp_path / "old.npz")
+    assert fc.Match.load(tmp_path / "old.npz").confidence is None
+
+
+def test_require_good_exits_3_and_writes_nothing(tmp_path, capsys):
+    v, f = tube(n_around=24, n_along=80, length=6.0)
+    icosphere(3).save(tmp_path / "sphere.off")
+    fc.Mesh(bend_z(v, 2.0), f).save(tmp_path / "tube.off")
+    out, points = tmp_path / "m.npz", tmp_path / "T.txt"
+    rc = cli.main(["match", str(tmp_path / "sphere.off"), str(tmp_path / "tube.off"), "--out", str(out),
+                   "--point-map", str(points), "--k", "30", "--jobs", "1", "--require-good"])
+    printed = capsys.readouterr().out
+    assert rc == 3
+    assert not out.exists() and not points.exists()
+    assert [line for line in printed.splitlines() if line.startswith("quality: ")][0].split()[1] in ("doubtful", "failed")
