@@ -30,15 +30,20 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from ..geometry.grid import radius_pairs
 from ..geometry.mesh import Mesh
+from ..geometry.neighbors import nearest_neighbors
 from ..spectral.basis import Basis
-from ..spectral.descriptors import height_functions, vertex_normals, wks
+from ..spectral.descriptors import vertex_normals, wks
 
 __all__ = ["assess", "attach", "verdict", "THRESHOLDS"]
 
 MAIN_PART_SHARE = 0.1  # parts smaller than this share of the largest are eyes, buttons, props: not judged
 ORTHO_K = 30  # orthonormality is judged on the coarse modes, which any sound map must carry over
 COVER_RADIUS = 0.05  # of sqrt(area): a source point this close to an image is covered
+ORIENT_SMOOTH = 0.25  # the images are smoothed over half SMOOTH_RADIUS before their triangles' sides are read
+MISFIT_CLIP = 4.0  # a vertex's misfit counts at most this much (two unrelated values differ by about 2)
+N_COVER = 2000  # source points drawn by area to measure the coverage (+-1% at this count)
 TEAR_RADIUS = 0.1  # of sqrt(area): an edge whose ends land further apart is torn (the selection's seam radius)
 SMOOTH_RADIUS = 0.05  # of sqrt(area): confidence is a local figure at about a hand's size on a body
 N_WKS = 30  # energies of the wave kernel signature compared
@@ -92,32 +97,75 @@ def _main_surface(mesh: Mesh, mass) -> np.ndarray:
     return (part_mass[label] >= MAIN_PART_SHARE * part_mass.max()) & (mass > 0)
 
 
+def _robust_variance(F, w):
+    """Weighted variance of each column after clipping it to its weighted 1st-99th percentiles, so that a few
+    wild vertices (fin tips, spikes) do not set the scale."""
+    out = np.empty(F.shape[1])
+    for c in range(F.shape[1]):
+        o = np.argsort(F[:, c])
+        cw = np.cumsum(w[o])
+        lo, hi = F[o[np.searchsorted(cw, 0.01 * cw[-1])], c], F[o[min(np.searchsorted(cw, 0.99 * cw[-1]), len(o) - 1)], c]
+        x = np.clip(F[:, c], lo, hi)
+        out[c] = w @ (x - w @ x) ** 2
+    return np.maximum(out, 1e-300)
+
+
 def _function_misfit(Ft, Fs_pulled, w):
-    """Per-vertex squared misfit relative to each function's variance on the target, averaged over the
-    functions; and its weighted mean."""
-    mean = w @ Ft
-    var = np.maximum(w @ (Ft - mean) ** 2, 1e-300)
-    per = ((Ft - Fs_pulled) ** 2 / var).mean(axis=1)
+    """Per-vertex squared misfit relative to each function's (robust) variance on the target, averaged over
+    the functions, clipped at MISFIT_CLIP; and its weighted mean (0: preserved, about 2: unrelated)."""
+    per = np.minimum(((Ft - Fs_pulled) ** 2 / _robust_variance(Ft, w)).mean(axis=1), MISFIT_CLIP)
     return per, float(w @ per)
+
+
+def _heights(mesh: Mesh, basis: Basis, x, main, seed: int = 0):
+    """Mean height of the surface above the plane through each vertex within balls of HEIGHT_RADII, / r, as
+    :func:`fmaps_core.spectral.descriptors.height_functions` but with the plane's normal averaged over the
+    ball, so vertex noise (which tilts single normals) barely changes it; fitted in the basis."""
+    normals = vertex_normals(mesh.vertices, mesh.faces)
+    live = np.flatnonzero(main)
+    rng = np.random.default_rng(seed)
+    queries = np.sort(rng.choice(live, size=min(HEIGHT_QUERIES, len(live)), replace=False))
+    probes = np.sort(rng.choice(live, size=min(HEIGHT_PROBES, len(live)), replace=False))
+    rows, cols, dist = radius_pairs(x[queries], x[probes], max(HEIGHT_RADII))
+    cols = probes[cols]
+    at = queries[rows]
+    keep = np.einsum("ij,ij->i", normals[at], normals[cols]) > 0  # not the far side of a thin part
+    rows, cols, dist, at = rows[keep], cols[keep], dist[keep], at[keep]
+    w = basis.mass[cols]
+    values = np.zeros((len(queries), len(HEIGHT_RADII)))
+    for c, r in enumerate(HEIGHT_RADII):
+        inside = dist <= r
+        ri, wi = rows[inside], w[inside]
+        n_ball = np.stack([np.bincount(ri, wi * normals[cols[inside], a], len(queries)) for a in range(3)], axis=1)
+        n_ball /= np.maximum(np.linalg.norm(n_ball, axis=1, keepdims=True), 1e-300)
+        h = np.einsum("ij,ij->i", x[cols[inside]] - x[at[inside]], n_ball[ri])
+        den = np.bincount(ri, wi, len(queries))
+        values[:, c] = np.bincount(ri, wi * h, len(queries)) / np.maximum(den, 1e-300) / r
+    k = min(HEIGHT_K, basis.k, len(queries))
+    sw = np.sqrt(basis.mass[queries])[:, None]
+    coef = np.linalg.lstsq(sw * basis.evecs[queries, :k], sw * values, rcond=None)[0]
+    return basis.evecs[:, :k] @ coef
 
 
 def _smooth(values, basis: Basis, radius_sq_area: float):
     """Heat diffusion of vertex values for time t = r^2 A / 4 (spreads about r), in the basis."""
     t = radius_sq_area / 4.0
-    coef = basis.evecs.T @ (basis.mass * values)
-    return basis.evecs @ (np.exp(-basis.evals * t) * coef)
+    values = np.asarray(values, float)
+    mv = basis.mass * values if values.ndim == 1 else basis.mass[:, None] * values
+    decay = np.exp(-basis.evals * t)
+    return basis.evecs @ ((decay if values.ndim == 1 else decay[:, None]) * (basis.evecs.T @ mv))
 
 
-def _orientation_balance(xs, xt, ns, nt, faces, T, keep):
-    """Area-weighted share of image triangles keeping their side minus the share flipping it."""
+def _orientation_balance(ys, xt, ns, nt, faces, keep):
+    """Area-weighted share of image triangles keeping their side minus the share flipping it: ``ys`` and
+    ``ns`` are the (smoothed) image points and source normals at each target vertex."""
     f = faces[keep[faces].all(axis=1)]
     if not len(f):
         return 0.0
     side_t = np.sign(np.einsum("ij,ij->i", np.cross(xt[f[:, 1]] - xt[f[:, 0]], xt[f[:, 2]] - xt[f[:, 0]]),
                                nt[f].sum(axis=1)))
-    g = T[f]
-    img = np.cross(xs[g[:, 1]] - xs[g[:, 0]], xs[g[:, 2]] - xs[g[:, 0]])
-    side_s = np.sign(np.einsum("ij,ij->i", img, ns[g].sum(axis=1)))
+    img = np.cross(ys[f[:, 1]] - ys[f[:, 0]], ys[f[:, 2]] - ys[f[:, 0]])
+    side_s = np.sign(np.einsum("ij,ij->i", img, ns[f].sum(axis=1)))
     weight = np.linalg.norm(img, axis=1)
     total = weight.sum()
     return float((weight * side_t * side_s).sum() / total) if total > 0 else 0.0
@@ -153,10 +201,7 @@ def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_bas
     # Descriptor and height misfits, per vertex and overall.
     Ds, Dt = wks(source_basis, N_WKS), wks(target_basis, N_WKS)
     d_per, d_mean = _function_misfit(Dt, Ds[T], wt)
-    heights = dict(radii=HEIGHT_RADII, k=min(HEIGHT_K, source_basis.k, target_basis.k), n_queries=HEIGHT_QUERIES,
-                   n_probes=HEIGHT_PROBES)
-    Hs = height_functions(source_mesh.vertices, source_mesh.faces, source_basis, **heights)
-    Ht = height_functions(target_mesh.vertices, target_mesh.faces, target_basis, **heights)
+    Hs, Ht = _heights(source_mesh, source_basis, xs, main_s), _heights(target_mesh, target_basis, xt, main_t)
     h_per, h_mean = _function_misfit(Ht, Hs[T], wt)
 
     # Tearing and stretch along the target's edges on the main surface.
@@ -173,31 +218,32 @@ def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_bas
     torn_len = np.bincount(a, length_t * torn, n) + np.bincount(b, length_t * torn, n)
 
     # Coverage of the source's main area by the images.
-    from scipy.spatial import cKDTree  # imported here: it adds 50 ms to every start-up
+    on_s = np.flatnonzero(main_s)
+    on_s = np.random.default_rng(0).choice(on_s, min(N_COVER, len(on_s)), replace=False, p=ws[on_s])
+    images = xs[np.unique(T[main_t])]
+    coverage = float(np.mean(np.linalg.norm(images[nearest_neighbors(xs[on_s], images, "brute")] - xs[on_s], axis=1)
+                             <= COVER_RADIUS))
 
-    images = np.unique(T[main_t])
-    dist, _ = cKDTree(xs[images]).query(xs[main_s], distance_upper_bound=COVER_RADIUS)
-    coverage = float(ws[main_s] @ np.isfinite(dist))
-
-    ori = _orientation_balance(xs, xt, vertex_normals(source_mesh.vertices, source_mesh.faces),
-                               vertex_normals(target_mesh.vertices, target_mesh.faces), target_mesh.faces, T, main_t)
+    r2a = SMOOTH_RADIUS**2 * target_basis.area
+    ns = vertex_normals(source_mesh.vertices, source_mesh.faces)
+    ori = _orientation_balance(_smooth(xs[T], target_basis, r2a * ORIENT_SMOOTH), xt, _smooth(ns[T], target_basis, r2a * ORIENT_SMOOTH),
+                               vertex_normals(target_mesh.vertices, target_mesh.faces), target_mesh.faces, main_t)
     sq = min(ORTHO_K, *np.shape(C))
     Cq = np.asarray(C, float)[:sq, :sq]
     ortho = float(np.linalg.norm(Cq.T @ Cq - np.eye(sq)) / np.sqrt(sq))
 
     # Confidence: local badness, smoothed over SMOOTH_RADIUS.
-    r2a = SMOOTH_RADIUS**2 * target_basis.area
     inside = np.where(main_t, 1.0, 0.0)
     norm = np.maximum(_smooth(inside, target_basis, r2a), 1e-12)
     tear_loc = _smooth(np.where(main_t, torn_len / np.maximum(around_t, 1e-300), 0.0), target_basis, r2a) / norm
     stretch = np.maximum(_smooth(np.where(main_t, around_s, 0.0), target_basis, r2a), 1e-12) / np.maximum(
         _smooth(np.where(main_t, around_t, 0.0), target_basis, r2a), 1e-12)
-    misfit_loc = _smooth(np.where(main_t, d_per / 0.5 + h_per / 0.6, 0.0), target_basis, r2a) / norm
+    misfit_loc = _smooth(np.where(main_t, d_per, 0.0), target_basis, r2a) / norm  # heights: too noisy per vertex
     bad = 4.0 * np.clip(tear_loc, 0, None) + np.maximum(np.abs(np.log(stretch)) - np.log(2.0), 0.0) + np.clip(misfit_loc, 0, None) / 4.0
     confidence = np.clip(np.exp(-bad), 0.0, 1.0)
     if not main_t.all():  # loose vertices, small parts: the confidence of the nearest main-surface vertex
         on = np.flatnonzero(main_t)
-        confidence[~main_t] = confidence[on[cKDTree(xt[on]).query(xt[~main_t])[1]]]
+        confidence[~main_t] = confidence[on[nearest_neighbors(xt[~main_t], xt[on], "brute")]]
     low = float(wt @ (confidence < 0.5))
 
     figures = {"height_misfit": h_mean, "descriptor_misfit": d_mean, "ortho_error": ortho, "tear": tear,
