@@ -126,12 +126,22 @@ def main():
     ap.add_argument("--samples", type=int, default=500)
     ap.add_argument("--kinds", default=",".join(KINDS))
     ap.add_argument("--no-unrelated", action="store_true", help="skip the pairs without correspondence")
-    ap.add_argument("--rescore", default=None, help="a damage.json of an earlier run: print its tables with today's thresholds")
+    ap.add_argument("--rescore", default=None, help="damage_seed*.json files of earlier runs (comma list): their maps assessed again, the tables printed")
+    ap.add_argument("--report", default=None, help="a damage_rescored.json or damage_seed*.json: the tables of its figures")
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
-    if args.rescore:
-        with open(args.rescore) as fh:
+    if args.report:  # the verdicts of stored figures under today's thresholds, no assessment
+        with open(args.report) as fh:
             rows = json.load(fh)
+        for r in rows:
+            r.update(verdict(r["quality"]))
+        report(rows)
+        return
+    if args.rescore:
+        rows = []
+        for path in args.rescore.split(","):
+            with open(path) as fh:
+                rows += json.load(fh)
         from fmaps_core.matching.bases import match_bases
         from fmaps_core.matching.quality import assess
 
@@ -141,6 +151,8 @@ def main():
                 bs, bt = match_bases(src, tgt, max(d["C"].shape))  # as the match had them
                 q, conf = assess(src, tgt, d["C"], d["T"], bs, bt)
             r.update(verdict=q["verdict"], reasons=q["reasons"], quality={k: v for k, v in q.items() if k not in ("verdict", "reasons")})
+        with open(os.path.join(args.out, "damage_rescored.json"), "w") as fh:
+            json.dump(rows, fh, indent=1)
         report(rows)
         return
     rng = np.random.default_rng(args.seed)

@@ -43,35 +43,39 @@ ORTHO_K = 30  # orthonormality is judged on the coarse modes, which any sound ma
 COVER_RADIUS = 0.05  # of sqrt(area): a source point this close to an image is covered
 ORIENT_SMOOTH = 0.25  # the images are smoothed over half SMOOTH_RADIUS before their triangles' sides are read
 MISFIT_CLIP = 4.0  # a vertex's misfit counts at most this much (two unrelated values differ by about 2)
-N_COVER = 2000  # source points drawn by area to measure the coverage (+-1% at this count)
+N_COVER = 1000  # source points drawn by area to measure the coverage (+-1.5% at this count)
 TEAR_RADIUS = 0.1  # of sqrt(area): an edge whose ends land further apart is torn (the selection's seam radius)
 SMOOTH_RADIUS = 0.05  # of sqrt(area): confidence is a local figure at about a hand's size on a body
 N_WKS = 30  # energies of the wave kernel signature compared
-# Heights in balls of these radii (of sqrt(area)): small enough not to change with the pose (at 0.16 an arm
-# held near the body changes them: truth misfit 1.7 on FAUST 027 -> 015), fitted in the first HEIGHT_K
-# eigenfunctions from HEIGHT_QUERIES balls over HEIGHT_PROBES points: truth 0.2, a body turned 1.4.
-HEIGHT_RADII = (0.03, 0.05)
-HEIGHT_K = 30
-HEIGHT_QUERIES = 800
-HEIGHT_PROBES = 1600
+# Heights in balls of these radii (of sqrt(area)): small, to see noses, toes and the front of a body from its
+# back, and not changed by the pose (at 0.16 an arm held near the body changes them: misfit of the true map 1.7
+# on FAUST 027 -> 015); HEIGHT_QUERIES balls over up to HEIGHT_PROBES points (every vertex of a FAUST body: with
+# 1600 the sampling alone gave the same surface, remeshed, a misfit of 0.74, now 0.12), fitted in HEIGHT_K
+# eigenfunctions.
+HEIGHT_RADII = (0.02, 0.04)
+HEIGHT_K = 50
+HEIGHT_QUERIES = 1500
+HEIGHT_PROBES = 8000
 
 # The verdict. Each figure has a "doubtful" and a "failed" bar; the worst one decides. Calibrated on
 # benchmarks/damage.py (FAUST / FAUST-LPS pairs, damaged and not, and pairs without correspondence);
 # see docs/benchmarks.md for the confusion table.
 THRESHOLDS = {
-    # good pairs 0.1-0.4 (noise and inflation raise it); turned bodies and other shapes 0.8-2
-    "height_misfit": (0.6, 1.2),
-    # WKS is intrinsic, hence blind to turns and mirrors; unrelated shapes misfit 1 or more
-    "descriptor_misfit": (0.5, 1.0),
-    # a refined map of near-isometric shapes stays near orthonormal; the cat -> man map was 0.43
-    "ortho_error": (0.45, 0.8),
-    # right maps tear at fingers and toes only: a few percent of the edge length
-    "tear": (0.06, 0.15),
-    # below half the source covered, the map folds the target onto a part of it
+    # maps with error < 5: at most 0.68 (deflated, remeshed targets); bodies turned or mirrored and unrelated shapes
+    # (cat, lion onto a man) 0.88-1.27, except two turned maps at 0.42-0.43 that no figure here tells
+    "height_misfit": (0.75, 1.1),
+    # WKS is intrinsic, blind to turns and mirrors: right maps at most 0.36, deflated and unrelated 0.43-0.65
+    "descriptor_misfit": (0.45, 1.0),
+    # right maps of near-isometric bodies at most 0.34 (0.31 below error 5); the deflated failures and every
+    # pair without correspondence 0.36-0.45 (a thin margin: see docs/benchmarks.md)
+    "ortho_error": (0.35, 0.6),
+    # right maps tear at fingers and toes only: at most 1.4% of the edge length; a limb torn off and swapped more
+    "tear": (0.05, 0.15),
+    # below 70% of the source covered, the map folds the target onto a part of it (right maps cover 99.7-100%)
     "coverage": (0.7, 0.5),
-    # a mirrored body keeps few triangles on their side; a right map almost all
-    "orientation": (0.5, 0.0),
-    # share of the target's main area with confidence below 0.5: a limb torn off or badly stretched
+    # right maps 0.70-0.98; mirrored maps and the other failures -0.06-0.51, unrelated shapes -0.03-0.57
+    "orientation": (0.6, 0.2),
+    # share of the target's main area with confidence below 0.5: right maps at most 3.4%; a torn-off limb more
     "low_confidence_share": (0.1, 0.3),
 }
 _HIGHER_IS_BETTER = {"coverage", "orientation"}
@@ -117,11 +121,10 @@ def _function_misfit(Ft, Fs_pulled, w):
     return per, float(w @ per)
 
 
-def _heights(mesh: Mesh, basis: Basis, x, main, seed: int = 0):
+def _heights(normals, basis: Basis, x, main, seed: int = 0):
     """Mean height of the surface above the plane through each vertex within balls of HEIGHT_RADII, / r, as
     :func:`fmaps_core.spectral.descriptors.height_functions` but with the plane's normal averaged over the
     ball, so vertex noise (which tilts single normals) barely changes it; fitted in the basis."""
-    normals = vertex_normals(mesh.vertices, mesh.faces)
     live = np.flatnonzero(main)
     rng = np.random.default_rng(seed)
     queries = np.sort(rng.choice(live, size=min(HEIGHT_QUERIES, len(live)), replace=False))
@@ -201,7 +204,8 @@ def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_bas
     # Descriptor and height misfits, per vertex and overall.
     Ds, Dt = wks(source_basis, N_WKS), wks(target_basis, N_WKS)
     d_per, d_mean = _function_misfit(Dt, Ds[T], wt)
-    Hs, Ht = _heights(source_mesh, source_basis, xs, main_s), _heights(target_mesh, target_basis, xt, main_t)
+    ns, nt = vertex_normals(source_mesh.vertices, source_mesh.faces), vertex_normals(target_mesh.vertices, target_mesh.faces)
+    Hs, Ht = _heights(ns, source_basis, xs, main_s), _heights(nt, target_basis, xt, main_t)
     h_per, h_mean = _function_misfit(Ht, Hs[T], wt)
 
     # Tearing and stretch along the target's edges on the main surface.
@@ -225,9 +229,8 @@ def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_bas
                              <= COVER_RADIUS))
 
     r2a = SMOOTH_RADIUS**2 * target_basis.area
-    ns = vertex_normals(source_mesh.vertices, source_mesh.faces)
-    ori = _orientation_balance(_smooth(xs[T], target_basis, r2a * ORIENT_SMOOTH), xt, _smooth(ns[T], target_basis, r2a * ORIENT_SMOOTH),
-                               vertex_normals(target_mesh.vertices, target_mesh.faces), target_mesh.faces, main_t)
+    ori = _orientation_balance(_smooth(xs[T], target_basis, r2a * ORIENT_SMOOTH), xt,
+                               _smooth(ns[T], target_basis, r2a * ORIENT_SMOOTH), nt, target_mesh.faces, main_t)
     sq = min(ORTHO_K, *np.shape(C))
     Cq = np.asarray(C, float)[:sq, :sq]
     ortho = float(np.linalg.norm(Cq.T @ Cq - np.eye(sq)) / np.sqrt(sq))

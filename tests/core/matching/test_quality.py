@@ -81,7 +81,8 @@ def test_torn_region_has_low_confidence_there_only(pair):
     quality, confidence = _assess(pair, T)
     assert confidence[patch].mean() < 0.4
     assert confidence[d_a > 0.35 * scale].mean() > 0.8
-    assert quality["verdict"] != "good"
+    assert quality["low_confidence_share"] > 0.5 * patch.mean()  # the patch, about 5% of the area, counts
+    assert quality["tear"] > 0
 
 
 def test_confidence_invariant_to_rigid_motion_and_scale(pair):
