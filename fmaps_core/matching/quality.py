@@ -85,7 +85,7 @@ _WORDS = {
     "ortho_error": "the functional map is far from orthonormal (error {v:.2f}): the shapes are not near-isometric",
     "tear": "the map tears the surface apart ({p:.0f}% of the edge length torn)",
     "coverage": "the images cover only {p:.0f}% of the source surface",
-    "orientation": "the map reverses left and right on much of the surface (orientation balance {v:.2f})",
+    "orientation": "the map keeps left and right on too little of the surface (orientation balance {v:.2f}; a mirror is below 0)",
     "low_confidence_share": "{p:.0f}% of the target surface has low confidence",
 }
 

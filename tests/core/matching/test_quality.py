@@ -96,6 +96,18 @@ def test_confidence_invariant_to_rigid_motion_and_scale(pair):
         assert q1[key] == pytest.approx(q0[key], abs=0.05)
 
 
+def test_multipart_target_gets_confidence_on_every_vertex():
+    """A body with a small sphere beside it goes part by part; the sphere takes the body's nearby confidence."""
+    body = creature(symmetric=False)
+    ball = icosphere(1, radius=0.1)
+    v = np.vstack([body.vertices, ball.vertices + [0.0, 0.0, 2.0]])
+    f = np.vstack([body.faces, ball.faces + body.n_vertices])
+    result = fc.match(body, fc.Mesh(v, f), k=30)
+    assert result.confidence.shape == (len(v),)
+    assert np.isfinite(result.confidence).all() and result.confidence.min() >= 0 and result.confidence.max() <= 1
+    assert result.info["quality"]["verdict"] in ("good", "doubtful", "failed")
+
+
 def test_save_load_keeps_confidence_and_verdict(pair, tmp_path):
     p, bs, bt = pair
     m = attach(fc.Match(_fmap(p.truth, bs, bt), p.truth, bs, bt), p.source, p.target)
