@@ -6,8 +6,8 @@ of the largest part's area, by the bases' lumped masses), in units of the square
 loose vertices, eyes and buttons neither count nor change the scale, and rigid motion and scale change
 nothing. The figures:
 
-- height misfit: how badly the point map preserves local extrinsic surface heights (integral invariants,
-  :func:`height_functions`), relative to their variance: a body turned front to back, a cat on a man;
+- height misfit: how badly the point map preserves fine local extrinsic surface heights (integral invariants,
+  as :func:`fmaps_core.spectral.descriptors.height_functions`), relative to their variance: a cat on a man;
 - descriptor misfit: the same for the wave kernel signature (intrinsic);
 - orthonormality error of C (on its first ORTHO_K modes): a functional map between near-isometric
   shapes is near orthonormal;
@@ -18,7 +18,7 @@ nothing. The figures:
   (outward normals), i.e. whether left and right are kept: a mirrored map of a body scores near -1.
 
 The confidence of a target vertex falls with the tearing, the stretch or collapse of the map and the
-descriptor and height misfit around it, smoothed over about SMOOTH_RADIUS by heat diffusion in the target
+descriptor misfit around it (heights are too noisy vertex by vertex), smoothed over about SMOOTH_RADIUS by heat diffusion in the target
 basis. Vertices off the main surface take the confidence of their nearest main-surface vertex.
 """
 
@@ -47,6 +47,13 @@ N_COVER = 1000  # source points drawn by area to measure the coverage (+-1.5% at
 TEAR_RADIUS = 0.1  # of sqrt(area): an edge whose ends land further apart is torn (the selection's seam radius)
 SMOOTH_RADIUS = 0.05  # of sqrt(area): confidence is a local figure at about a hand's size on a body
 N_WKS = 30  # energies of the wave kernel signature compared
+# Confidence = exp(-badness), badness = TEAR_WEIGHT x the local torn share of edge length + how far the local
+# stretch (image / target edge length, smoothed) is beyond a factor STRETCH_FREE either way + the local WKS
+# misfit / MISFIT_SCALE: a vertex whose edges are all torn gets exp(-4) = 0.02; right maps stretch vertex maps
+# up to about 2x (coarser or finer source); an unrelated descriptor (misfit 2) alone costs 0.6.
+TEAR_WEIGHT = 4.0
+STRETCH_FREE = 2.0
+MISFIT_SCALE = 4.0
 # Heights in balls of these radii (of sqrt(area)): small, to see noses, toes and the front of a body from its
 # back, and not changed by the pose (at 0.16 an arm held near the body changes them: misfit of the true map 1.7
 # on FAUST 027 -> 015); HEIGHT_QUERIES balls over up to HEIGHT_PROBES points (every vertex of a FAUST body: with
@@ -206,7 +213,7 @@ def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_bas
     d_per, d_mean = _function_misfit(Dt, Ds[T], wt)
     ns, nt = vertex_normals(source_mesh.vertices, source_mesh.faces), vertex_normals(target_mesh.vertices, target_mesh.faces)
     Hs, Ht = _heights(ns, source_basis, xs, main_s), _heights(nt, target_basis, xt, main_t)
-    h_per, h_mean = _function_misfit(Ht, Hs[T], wt)
+    h_mean = _function_misfit(Ht, Hs[T], wt)[1]
 
     # Tearing and stretch along the target's edges on the main surface.
     edges = target_mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # inner edges twice: shares unchanged
@@ -241,8 +248,9 @@ def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_bas
     tear_loc = _smooth(np.where(main_t, torn_len / np.maximum(around_t, 1e-300), 0.0), target_basis, r2a) / norm
     stretch = np.maximum(_smooth(np.where(main_t, around_s, 0.0), target_basis, r2a), 1e-12) / np.maximum(
         _smooth(np.where(main_t, around_t, 0.0), target_basis, r2a), 1e-12)
-    misfit_loc = _smooth(np.where(main_t, d_per, 0.0), target_basis, r2a) / norm  # heights: too noisy per vertex
-    bad = 4.0 * np.clip(tear_loc, 0, None) + np.maximum(np.abs(np.log(stretch)) - np.log(2.0), 0.0) + np.clip(misfit_loc, 0, None) / 4.0
+    misfit_loc = _smooth(np.where(main_t, d_per, 0.0), target_basis, r2a) / norm
+    bad = (TEAR_WEIGHT * np.clip(tear_loc, 0, None) + np.maximum(np.abs(np.log(stretch)) - np.log(STRETCH_FREE), 0.0)
+           + np.clip(misfit_loc, 0, None) / MISFIT_SCALE)
     confidence = np.clip(np.exp(-bad), 0.0, 1.0)
     if not main_t.all():  # loose vertices, small parts: the confidence of the nearest main-surface vertex
         on = np.flatnonzero(main_t)
