@@ -30,10 +30,11 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
-import fmaps_core as fc  # noqa: E402
-from faust_accuracy import faust, template_symmetry  # noqa: E402
-from fmaps_core.matching.quality import THRESHOLDS, verdict  # noqa: E402
-from fmaps_core.spectral.descriptors import vertex_normals  # noqa: E402
+from faust_accuracy import faust, template_symmetry
+
+import fmaps_core as fc
+from fmaps_core.matching.quality import THRESHOLDS, verdict
+from fmaps_core.spectral.descriptors import vertex_normals
 
 BANDS = ((0, 5, "< 5"), (5, 10, "5-10"), (10, np.inf, "> 10"))
 
@@ -149,7 +150,7 @@ def main():
             with np.load(r["maps"]) as d:
                 src, tgt = fc.Mesh(d["sv"], d["sf"]), fc.Mesh(d["tv"], d["tf"])
                 bs, bt = match_bases(src, tgt, max(d["C"].shape))  # as the match had them
-                q, conf = assess(src, tgt, d["C"], d["T"], bs, bt)
+                q, _ = assess(src, tgt, d["C"], d["T"], bs, bt)
             r.update(verdict=q["verdict"], reasons=q["reasons"], quality={k: v for k, v in q.items() if k not in ("verdict", "reasons")})
         with open(os.path.join(args.out, "damage_rescored.json"), "w") as fh:
             json.dump(rows, fh, indent=1)

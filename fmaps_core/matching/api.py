@@ -13,8 +13,8 @@ from .large import match_single
 from .multipart import match_parts
 from .paper2012 import match as match_paper2012
 from .pipeline import landmark_pairs
-from .quality import attach as attach_quality
 from .proxy import DEFAULT_ABOVE, DEFAULT_VERTICES, check_proxy
+from .quality import attach as attach_quality
 from .result import Match
 
 __all__ = ["match"]

@@ -36,7 +36,7 @@ from ..geometry.neighbors import nearest_neighbors
 from ..spectral.basis import Basis
 from ..spectral.descriptors import vertex_normals, wks
 
-__all__ = ["assess", "attach", "verdict", "THRESHOLDS"]
+__all__ = ["THRESHOLDS", "assess", "attach", "verdict"]
 
 MAIN_PART_SHARE = 0.1  # parts smaller than this share of the largest are eyes, buttons, props: not judged
 ORTHO_K = 30  # orthonormality is judged on the coarse modes, which any sound map must carry over

@@ -2,12 +2,12 @@
 
 import numpy as np
 import pytest
+from shapes import K, bend_z, creature, icosphere, known_map, rotation, tube
 
 import fmaps_core as fc
 from fmaps_core import cli
 from fmaps_core.matching.bases import match_bases
 from fmaps_core.matching.quality import assess, attach
-from shapes import K, bend_z, creature, icosphere, known_map, rotation, tube
 
 
 def _fmap(T, bs, bt):
@@ -134,4 +134,4 @@ def test_require_good_exits_3_and_writes_nothing(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert rc == 3
     assert not out.exists() and not points.exists()
-    assert [line for line in printed.splitlines() if line.startswith("quality: ")][0].split()[1] in ("doubtful", "failed")
+    assert next(line for line in printed.splitlines() if line.startswith("quality: ")).split()[1] in ("doubtful", "failed")
