@@ -13,6 +13,7 @@ from .options import (BasisOptions as _B, CandidateOptions as _C, DescriptorOpti
                       MatchOptions, ProxyOptions as _P, RefineOptions as _R, SelectionOptions as _S,
                       VerificationOptions as _V)
 from .paper2012 import match as match_paper2012
+from .quality import attach as attach_quality
 from .result import Match
 from .sides import landmark_pairs
 
@@ -210,8 +211,10 @@ def match(
     landmark_pairs(landmarks, src.n_vertices, tgt.n_vertices)  # checked here, before any route
     several = several_parts(src, tgt)  # separate eyes, teeth, clothes: see multipart.py
     if several is not None:
-        return match_parts(src, tgt, options, landmarks, regions, several)
-    return match_single(src, tgt, options, landmarks, regions, source_basis, target_basis)
+        result = match_parts(src, tgt, options, landmarks, regions, several)
+    else:
+        result = match_single(src, tgt, options, landmarks, regions, source_basis, target_basis)
+    return attach_quality(result, src, tgt, options.orientation)  # info["quality"] and confidence: see quality.py
 
 
 _INPUTS = ("source", "target", "landmarks", "regions", "source_basis", "target_basis", "options")

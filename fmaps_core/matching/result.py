@@ -35,7 +35,7 @@ class Match:
     """
 
     def __init__(self, C, target_to_source, source_basis=None, target_basis=None, timings=None, info=None,
-                 basis_options=None):
+                 basis_options=None, confidence=None):
         self.C = np.asarray(C, float)
         self.target_to_source = np.asarray(target_to_source, dtype=np.int64)
         self.source_basis = source_basis
@@ -43,6 +43,8 @@ class Match:
         self.timings = dict(timings or {})
         self.info = dict(info or {})
         self._basis_options = None if basis_options is None else dict(basis_options)
+        # (n_target,) in [0, 1], set by match (see quality.py); info["quality"] has the verdict
+        self.confidence = None if confidence is None else np.asarray(confidence, float)
 
     @property
     def fmap(self) -> FunctionalMap:

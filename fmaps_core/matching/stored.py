@@ -22,6 +22,9 @@ Keys (format version 2):
     :func:`fmaps_core.match_bases` that rebuild the bases C is expressed in (bases are not stored).
 ``source_evals``, ``target_evals``
     (k,) arrays, the eigenvalues of the bases, when the match had them (informative only).
+``confidence``
+    (n_t,) float array in [0, 1], how far to trust the map at each target vertex (see quality.py), when
+    the match has one; ``info["quality"]`` holds the verdict.
 
 In the npz, ``info``, ``timings`` and ``basis_options`` are JSON strings and the rest arrays; in
 :meth:`Match.to_dict` they are dicts and, with ``arrays=False``, the arrays are lists.
@@ -68,6 +71,8 @@ def to_dict(match, *, arrays: bool = True, point_map: bool = True) -> dict:
     for name, basis in (("source_evals", match.source_basis), ("target_evals", match.target_basis)):
         if basis is not None:
             out[name] = np.array(basis.evals, dtype=np.float64)
+    if point_map and match.confidence is not None:
+        out["confidence"] = np.array(match.confidence, dtype=np.float64)
     if not arrays:
         out = _jsonable(out)
     return out
@@ -178,7 +183,13 @@ def _from_dict(d, target_to_source, where):
     T = _check_point_map(target_to_source, where, n_source)
     timings = _check_dict(d, "timings", where) or {}
     options = _check_basis_options(_check_dict(d, "basis_options", where), where)
-    return {"C": C, "target_to_source": T, "info": info, "timings": timings, "basis_options": options}
+    confidence = None
+    if d.get("confidence") is not None:
+        confidence = np.asarray(d["confidence"], dtype=float) if not isinstance(d["confidence"], str) else None
+        if confidence is None or confidence.shape != T.shape or not np.all((confidence >= 0) & (confidence <= 1)):
+            raise MapError(f"{where}: confidence must be {len(T)} values in [0, 1], one per target vertex; {_AGAIN}.")
+    return {"C": C, "target_to_source": T, "info": info, "timings": timings, "basis_options": options,
+            "confidence": confidence}
 
 
 def save(match, path) -> None:

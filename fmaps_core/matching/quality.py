@@ -1,0 +1,285 @@
+"""How far to trust a map: a verdict ("good", "doubtful", "failed") with its reasons and figures, and a
+confidence in [0, 1] per target vertex.
+
+Everything is measured on the main surface of each mesh (the connected parts of at least MAIN_PART_SHARE
+of the largest part's area, by the bases' lumped masses), in units of the square root of that area, so
+loose vertices, eyes and buttons neither count nor change the scale, and rigid motion and scale change
+nothing. The figures:
+
+- height misfit: how badly the point map preserves fine local extrinsic surface heights (integral invariants,
+  as :func:`fmaps_core.spectral.descriptors.height_functions`), relative to their variance: a cat on a man;
+- descriptor misfit: the same for the wave kernel signature (intrinsic);
+- orthonormality error of C (on its first ORTHO_K modes): a functional map between near-isometric
+  shapes is near orthonormal;
+- coverage: the share of the source's main area within COVER_RADIUS of an image point (a map that folds
+  the target onto part of the source leaves the rest uncovered);
+- tear: the share of the target's edge length whose two ends land more than TEAR_RADIUS apart;
+- orientation: the area-weighted balance (+1 all, -1 none) of image triangles that keep their side
+  (outward normals), i.e. whether left and right are kept: a mirrored map of a body scores near -1.
+
+The confidence of a target vertex falls with the tearing, the stretch or collapse of the map and the
+descriptor misfit around it (heights are too noisy vertex by vertex), smoothed over about SMOOTH_RADIUS by heat diffusion in the target
+basis. Vertices off the main surface take the confidence of their nearest main-surface vertex.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from ..geometry.grid import radius_pairs
+from ..geometry.mesh import Mesh
+from ..geometry.neighbors import nearest_neighbors
+from ..spectral.basis import Basis
+from ..spectral.descriptors import vertex_normals, wks
+
+__all__ = ["THRESHOLDS", "assess", "attach", "verdict"]
+
+MAIN_PART_SHARE = 0.1  # parts smaller than this share of the largest are eyes, buttons, props: not judged
+ORTHO_K = 30  # orthonormality is judged on the coarse modes, which any sound map must carry over
+COVER_RADIUS = 0.05  # of sqrt(area): a source point this close to an image is covered
+ORIENT_SMOOTH = 0.25  # the images are smoothed over half SMOOTH_RADIUS before their triangles' sides are read
+MISFIT_CLIP = 4.0  # a vertex's misfit counts at most this much (two unrelated values differ by about 2)
+N_COVER = 1000  # source points drawn by area to measure the coverage (+-1.5% at this count)
+TEAR_RADIUS = 0.1  # of sqrt(area): an edge whose ends land further apart is torn (the selection's seam radius)
+SMOOTH_RADIUS = 0.05  # of sqrt(area): confidence is a local figure at about a hand's size on a body
+N_WKS = 30  # energies of the wave kernel signature compared
+# Confidence = exp(-badness), badness = TEAR_WEIGHT x the local torn share of edge length + how far the local
+# stretch (image / target edge length, smoothed) is beyond a factor STRETCH_FREE either way + the local WKS
+# misfit / MISFIT_SCALE: a vertex whose edges are all torn gets exp(-4) = 0.02; right maps stretch vertex maps
+# up to about 2x (coarser or finer source); an unrelated descriptor (misfit 2) alone costs 0.6.
+TEAR_WEIGHT = 4.0
+STRETCH_FREE = 2.0
+MISFIT_SCALE = 4.0
+# Heights in balls of these radii (of sqrt(area)): small, to see noses, toes and the front of a body from its
+# back, and not changed by the pose (at 0.16 an arm held near the body changes them: misfit of the true map 1.7
+# on FAUST 027 -> 015); HEIGHT_QUERIES balls over up to HEIGHT_PROBES points (every vertex of a FAUST body: with
+# 1600 the sampling alone gave the same surface, remeshed, a misfit of 0.74, now 0.12), fitted in HEIGHT_K
+# eigenfunctions.
+HEIGHT_RADII = (0.02, 0.04)
+HEIGHT_K = 50
+HEIGHT_QUERIES = 1500
+HEIGHT_PROBES = 8000
+
+# The verdict. Each figure has a "doubtful" and a "failed" bar; the worst one decides. Calibrated on
+# benchmarks/damage.py (FAUST / FAUST-LPS pairs, damaged and not, and pairs without correspondence);
+# see docs/benchmarks.md for the confusion table.
+THRESHOLDS = {
+    # maps with error < 5: at most 0.68 (deflated, remeshed targets); bodies turned or mirrored and unrelated shapes
+    # (cat, lion onto a man) 0.88-1.27, except two turned maps at 0.42-0.43 that no figure here tells
+    "height_misfit": (0.75, 1.1),
+    # WKS is intrinsic, blind to turns and mirrors: right maps at most 0.36, deflated and unrelated 0.43-0.65
+    "descriptor_misfit": (0.45, 1.0),
+    # right maps of near-isometric bodies at most 0.34 (0.31 below error 5); the deflated failures and every
+    # pair without correspondence 0.36-0.45 (a thin margin: see docs/benchmarks.md)
+    "ortho_error": (0.35, 0.6),
+    # right maps tear at fingers and toes only: at most 1.4% of the edge length; a limb torn off and swapped more
+    "tear": (0.05, 0.15),
+    # below 70% of the source covered, the map folds the target onto a part of it (right maps cover 99.7-100%)
+    "coverage": (0.7, 0.5),
+    # right maps 0.70-0.98; mirrored maps and the other failures -0.06-0.51, unrelated shapes -0.03-0.57
+    "orientation": (0.6, 0.2),
+    # share of the target's main area with confidence below 0.5: right maps at most 3.4%; a torn-off limb more
+    "low_confidence_share": (0.1, 0.3),
+}
+_HIGHER_IS_BETTER = {"coverage", "orientation"}
+_WORDS = {
+    "height_misfit": "the map preserves local surface heights poorly (height misfit {v:.2f})",
+    "descriptor_misfit": "the map preserves the wave kernel signature poorly (misfit {v:.2f})",
+    "ortho_error": "the functional map is far from orthonormal (error {v:.2f}): the shapes are not near-isometric",
+    "tear": "the map tears the surface apart ({p:.0f}% of the edge length torn)",
+    "coverage": "the images cover only {p:.0f}% of the source surface",
+    "orientation": "the map keeps left and right on too little of the surface (orientation balance {v:.2f}; a mirror is below 0)",
+    "low_confidence_share": "{p:.0f}% of the target surface has low confidence",
+}
+
+
+def _main_surface(mesh: Mesh, mass) -> np.ndarray:
+    """Vertices on the main parts: connected by faces, with mass, in parts of at least MAIN_PART_SHARE of
+    the largest part's mass."""
+    n = mesh.n_vertices
+    f = mesh.faces
+    e = f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    _, label = connected_components(sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
+    part_mass = np.bincount(label, mass, minlength=label.max() + 1)
+    return (part_mass[label] >= MAIN_PART_SHARE * part_mass.max()) & (mass > 0)
+
+
+def _robust_variance(F, w):
+    """Weighted variance of each column after clipping it to its weighted 1st-99th percentiles, so that a few
+    wild vertices (fin tips, spikes) do not set the scale."""
+    out = np.empty(F.shape[1])
+    for c in range(F.shape[1]):
+        o = np.argsort(F[:, c])
+        cw = np.cumsum(w[o])
+        lo, hi = F[o[np.searchsorted(cw, 0.01 * cw[-1])], c], F[o[min(np.searchsorted(cw, 0.99 * cw[-1]), len(o) - 1)], c]
+        x = np.clip(F[:, c], lo, hi)
+        out[c] = w @ (x - w @ x) ** 2
+    return np.maximum(out, 1e-300)
+
+
+def _function_misfit(Ft, Fs_pulled, w):
+    """Per-vertex squared misfit relative to each function's (robust) variance on the target, averaged over
+    the functions, clipped at MISFIT_CLIP; and its weighted mean (0: preserved, about 2: unrelated)."""
+    per = np.minimum(((Ft - Fs_pulled) ** 2 / _robust_variance(Ft, w)).mean(axis=1), MISFIT_CLIP)
+    return per, float(w @ per)
+
+
+def _heights(normals, basis: Basis, x, main, seed: int = 0):
+    """Mean height of the surface above the plane through each vertex within balls of HEIGHT_RADII, / r, as
+    :func:`fmaps_core.spectral.descriptors.height_functions` but with the plane's normal averaged over the
+    ball, so vertex noise (which tilts single normals) barely changes it; fitted in the basis."""
+    live = np.flatnonzero(main)
+    rng = np.random.default_rng(seed)
+    queries = np.sort(rng.choice(live, size=min(HEIGHT_QUERIES, len(live)), replace=False))
+    probes = np.sort(rng.choice(live, size=min(HEIGHT_PROBES, len(live)), replace=False))
+    rows, cols, dist = radius_pairs(x[queries], x[probes], max(HEIGHT_RADII))
+    cols = probes[cols]
+    at = queries[rows]
+    keep = np.einsum("ij,ij->i", normals[at], normals[cols]) > 0  # not the far side of a thin part
+    rows, cols, dist, at = rows[keep], cols[keep], dist[keep], at[keep]
+    w = basis.mass[cols]
+    values = np.zeros((len(queries), len(HEIGHT_RADII)))
+    for c, r in enumerate(HEIGHT_RADII):
+        inside = dist <= r
+        ri, wi = rows[inside], w[inside]
+        n_ball = np.stack([np.bincount(ri, wi * normals[cols[inside], a], len(queries)) for a in range(3)], axis=1)
+        n_ball /= np.maximum(np.linalg.norm(n_ball, axis=1, keepdims=True), 1e-300)
+        h = np.einsum("ij,ij->i", x[cols[inside]] - x[at[inside]], n_ball[ri])
+        den = np.bincount(ri, wi, len(queries))
+        values[:, c] = np.bincount(ri, wi * h, len(queries)) / np.maximum(den, 1e-300) / r
+    k = min(HEIGHT_K, basis.k, len(queries))
+    sw = np.sqrt(basis.mass[queries])[:, None]
+    coef = np.linalg.lstsq(sw * basis.evecs[queries, :k], sw * values, rcond=None)[0]
+    return basis.evecs[:, :k] @ coef
+
+
+def _smooth(values, basis: Basis, radius_sq_area: float):
+    """Heat diffusion of vertex values for time t = r^2 A / 4 (spreads about r), in the basis."""
+    t = radius_sq_area / 4.0
+    values = np.asarray(values, float)
+    mv = basis.mass * values if values.ndim == 1 else basis.mass[:, None] * values
+    decay = np.exp(-basis.evals * t)
+    return basis.evecs @ ((decay if values.ndim == 1 else decay[:, None]) * (basis.evecs.T @ mv))
+
+
+def _orientation_balance(ys, xt, ns, nt, faces, keep):
+    """Area-weighted share of image triangles keeping their side minus the share flipping it: ``ys`` and
+    ``ns`` are the (smoothed) image points and source normals at each target vertex."""
+    f = faces[keep[faces].all(axis=1)]
+    if not len(f):
+        return 0.0
+    side_t = np.sign(np.einsum("ij,ij->i", np.cross(xt[f[:, 1]] - xt[f[:, 0]], xt[f[:, 2]] - xt[f[:, 0]]),
+                               nt[f].sum(axis=1)))
+    img = np.cross(ys[f[:, 1]] - ys[f[:, 0]], ys[f[:, 2]] - ys[f[:, 0]])
+    side_s = np.sign(np.einsum("ij,ij->i", img, ns[f].sum(axis=1)))
+    weight = np.linalg.norm(img, axis=1)
+    total = weight.sum()
+    return float((weight * side_t * side_s).sum() / total) if total > 0 else 0.0
+
+
+def attach(match, source_mesh: Mesh, target_mesh: Mesh, orientation: str = "preserving"):
+    """Set ``match.info["quality"]`` and ``match.confidence`` by :func:`assess`; the match is returned."""
+    t = time.perf_counter()
+    match.info["quality"], match.confidence = assess(source_mesh, target_mesh, match.C, match.target_to_source,
+                                                     match.source_basis, match.target_basis, orientation)
+    match.timings["quality"] = time.perf_counter() - t
+    return match
+
+
+def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_basis: Basis, target_basis: Basis,
+           orientation: str = "preserving"):
+    """(quality, confidence) of a map: ``quality`` = {"verdict", "reasons", figures...}, ``confidence``
+    (n_target,) in [0, 1]. ``orientation`` as asked of the match: with "reversing" a mirrored map is the
+    wanted one, with "any" orientation is not judged."""
+    T = np.asarray(target_to_source, dtype=np.int64)
+    ms, mt = np.asarray(source_basis.mass, float), np.asarray(target_basis.mass, float)
+    main_s, main_t = _main_surface(source_mesh, ms), _main_surface(target_mesh, mt)
+    if not main_t.any() or not main_s.any():
+        q = {"verdict": "failed", "reasons": ["no surface to judge the map on"]}
+        return q, np.zeros(target_mesh.n_vertices)
+    ws = np.where(main_s, ms, 0.0) / ms[main_s].sum()
+    wt = np.where(main_t, mt, 0.0) / mt[main_t].sum()
+    xs = source_mesh.vertices / np.sqrt(source_mesh.face_areas()[main_s[source_mesh.faces].all(axis=1)].sum())
+    xt = target_mesh.vertices / np.sqrt(target_mesh.face_areas()[main_t[target_mesh.faces].all(axis=1)].sum())
+    xs = xs - (ws @ xs)
+    xt = xt - (wt @ xt)
+
+    # Descriptor and height misfits, per vertex and overall.
+    Ds, Dt = wks(source_basis, N_WKS), wks(target_basis, N_WKS)
+    d_per, d_mean = _function_misfit(Dt, Ds[T], wt)
+    ns, nt = vertex_normals(source_mesh.vertices, source_mesh.faces), vertex_normals(target_mesh.vertices, target_mesh.faces)
+    Hs, Ht = _heights(ns, source_basis, xs, main_s), _heights(nt, target_basis, xt, main_t)
+    h_mean = _function_misfit(Ht, Hs[T], wt)[1]
+
+    # Tearing and stretch along the target's edges on the main surface.
+    edges = target_mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # inner edges twice: shares unchanged
+    edges = edges[main_t[edges].all(axis=1)]
+    a, b = edges[:, 0], edges[:, 1]
+    length_t = np.linalg.norm(xt[a] - xt[b], axis=1)
+    length_s = np.linalg.norm(xs[T[a]] - xs[T[b]], axis=1)
+    torn = length_s > TEAR_RADIUS
+    tear = float(length_t[torn].sum() / max(length_t.sum(), 1e-300))
+    n = target_mesh.n_vertices
+    around_t = np.bincount(a, length_t, n) + np.bincount(b, length_t, n)
+    around_s = np.bincount(a, np.minimum(length_s, TEAR_RADIUS), n) + np.bincount(b, np.minimum(length_s, TEAR_RADIUS), n)
+    torn_len = np.bincount(a, length_t * torn, n) + np.bincount(b, length_t * torn, n)
+
+    # Coverage of the source's main area by the images.
+    on_s = np.flatnonzero(main_s)
+    on_s = np.random.default_rng(0).choice(on_s, min(N_COVER, len(on_s)), replace=False, p=ws[on_s])
+    images = xs[np.unique(T[main_t])]
+    coverage = float(np.mean(np.linalg.norm(images[nearest_neighbors(xs[on_s], images, "brute")] - xs[on_s], axis=1)
+                             <= COVER_RADIUS))
+
+    r2a = SMOOTH_RADIUS**2 * target_basis.area
+    ori = _orientation_balance(_smooth(xs[T], target_basis, r2a * ORIENT_SMOOTH), xt,
+                               _smooth(ns[T], target_basis, r2a * ORIENT_SMOOTH), nt, target_mesh.faces, main_t)
+    sq = min(ORTHO_K, *np.shape(C))
+    Cq = np.asarray(C, float)[:sq, :sq]
+    ortho = float(np.linalg.norm(Cq.T @ Cq - np.eye(sq)) / np.sqrt(sq))
+
+    # Confidence: local badness, smoothed over SMOOTH_RADIUS.
+    inside = np.where(main_t, 1.0, 0.0)
+    norm = np.maximum(_smooth(inside, target_basis, r2a), 1e-12)
+    tear_loc = _smooth(np.where(main_t, torn_len / np.maximum(around_t, 1e-300), 0.0), target_basis, r2a) / norm
+    stretch = np.maximum(_smooth(np.where(main_t, around_s, 0.0), target_basis, r2a), 1e-12) / np.maximum(
+        _smooth(np.where(main_t, around_t, 0.0), target_basis, r2a), 1e-12)
+    misfit_loc = _smooth(np.where(main_t, d_per, 0.0), target_basis, r2a) / norm
+    bad = (TEAR_WEIGHT * np.clip(tear_loc, 0, None) + np.maximum(np.abs(np.log(stretch)) - np.log(STRETCH_FREE), 0.0)
+           + np.clip(misfit_loc, 0, None) / MISFIT_SCALE)
+    confidence = np.clip(np.exp(-bad), 0.0, 1.0)
+    if not main_t.all():  # loose vertices, small parts: the confidence of the nearest main-surface vertex
+        on = np.flatnonzero(main_t)
+        confidence[~main_t] = confidence[on[nearest_neighbors(xt[~main_t], xt[on], "brute")]]
+    low = float(wt @ (confidence < 0.5))
+
+    figures = {"height_misfit": h_mean, "descriptor_misfit": d_mean, "ortho_error": ortho, "tear": tear,
+               "coverage": coverage, "orientation": ori, "low_confidence_share": low,
+               "mean_confidence": float(wt @ confidence)}
+    if orientation == "reversing":
+        figures["orientation"] = -ori
+    elif orientation == "any":
+        figures["orientation"] = abs(ori)
+    quality = verdict(figures)
+    quality.update(figures)
+    return quality, confidence
+
+
+def verdict(figures) -> dict:
+    """{"verdict", "reasons"} from the figures of :func:`assess` and THRESHOLDS: "failed" if any figure
+    is past its failed bar, "doubtful" if any is past its doubtful bar, else "good"."""
+    level, reasons = 0, []
+    for key, (doubt, fail) in THRESHOLDS.items():
+        v = figures.get(key)
+        if v is None:
+            continue
+        sign = -1.0 if key in _HIGHER_IS_BETTER else 1.0
+        here = 2 if sign * v > sign * fail else 1 if sign * v > sign * doubt else 0
+        if here:
+            reasons.append(_WORDS[key].format(v=v, p=100 * v))
+            level = max(level, here)
+    return {"verdict": ("good", "doubtful", "failed")[level], "reasons": reasons}
