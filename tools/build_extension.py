@@ -6,11 +6,15 @@ cp311 and cp313 wheels alike); ``build/extension/`` is staged with the manifest,
 a vendored copy of ``fmaps_core`` inside it and the wheels of the chosen platforms; then Blender's own
 extension CLI (``blender_ext.py``, shipped inside the bpy module, run with this Python) builds one zip per
 platform into ``build/`` and validates each. Used by ``make extension`` and by tests/addon/test_extension.py.
+
+The version is defined once, in ``fmaps_core/_version.py``; Blender reads the manifest's own literal
+``version``, so the build refuses to run when the two differ (tests/test_version.py checks it as well).
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib.util
 import os
 import re
@@ -25,10 +29,28 @@ MANIFEST = ROOT / "blender_manifest.toml"
 WHEEL_CACHE = ROOT / "wheels"
 BUILD = ROOT / "build"
 ADDON, CORE = "fmaps_addon", "fmaps_core"
+VERSION_FILE = ROOT / CORE / "_version.py"
 
 
 class BuildError(RuntimeError):
     """A step of the extension build that failed, with what to do about it."""
+
+
+def core_version(path: Path = VERSION_FILE) -> str:
+    """``__version__`` of ``fmaps_core/_version.py``, read without importing fmaps_core (or numpy)."""
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.Assign) and [getattr(t, "id", None) for t in node.targets] == ["__version__"]:
+            return ast.literal_eval(node.value)
+    raise BuildError(f"{path}: no `__version__ = \"...\"` line.")
+
+
+def check_manifest_version(manifest: dict, version: str | None = None) -> str:
+    """The manifest's version, which must be fmaps_core's (``version``, default: read from _version.py)."""
+    version = core_version() if version is None else version
+    if manifest.get("version") != version:
+        raise BuildError(f"{MANIFEST.name} says version = {manifest.get('version')!r} but fmaps_core/_version.py "
+                         f"says {version!r}; set the manifest's version to {version!r}.")
+    return version
 
 
 def bpy_scripts_dir() -> Path:
@@ -122,6 +144,7 @@ def build(platforms=None, *, out_dir: Path = BUILD, cache: Path = WHEEL_CACHE) -
     blender_ext = blender_ext_module(scripts)
     text = MANIFEST.read_text()
     manifest = tomllib.loads(text)
+    check_manifest_version(manifest)
     known = manifest["platforms"]
     platforms = list(platforms or known)
     unknown = [p for p in platforms if p not in known]
