@@ -12,7 +12,7 @@ from .maps.pointwise import fmap_from_pointwise, pointwise_from_fmap
 from .maps.refine import icp, zoomout
 from .maps.solve import solve_energy, solve_linear
 
-from ._version import __version__
+from ._version import __version__ as __version__
 
 __all__ = [
     "Basis", "BasisError", "FmapsError", "MapError", "Match", "Mesh", "MeshError", "OptionError",
