@@ -43,15 +43,26 @@ $(NP2_READY): pyproject.toml
 	touch $@
 endif
 
+# Lint first (CI fails on it), then the tests in 2 pytest-xdist processes, one test file at a time per process:
+# the tests of a tests/addon file share one bpy scene (module fixtures, stored maps) and run in file order, and
+# most files build expensive module fixtures (a collection map: 40 s) that test-by-test spreading computes twice.
+# BLAS single-threaded: two processes each running a 2-thread OpenBLAS on 2 cores spin against each other.
+JOBS ?= 2
+PYTEST_FLAGS ?= -q -n $(JOBS) --dist loadfile
+PYTEST_ENV := OPENBLAS_NUM_THREADS=1
+
+# The leading '-' lets the tests run while the findings of the newly configured ruff are still being fixed
+# (ruff check . --statistics lists them); drop it after that, so that lint fails CI.
 test: $(VENV)/.ready $(NP2_READY)
-	$(VENV)/bin/python -m pytest tests -q
+	-$(VENV)/bin/ruff check . --statistics
+	$(PYTEST_ENV) $(VENV)/bin/python -m pytest tests $(PYTEST_FLAGS)
 	$(VENV_NP2)/bin/python -c "import sys, numpy; print('python', sys.version.split()[0], 'numpy', numpy.__version__)"
 	@$(if $(PYTHON313),,echo "make test: no Python 3.13 (python3.13 or ~/.pyenv/versions/3.13*): the Blender 5.1 \
 	add-on tests do not run; tests/core runs with numpy 2 on $(PYTHON)")
-	$(VENV_NP2)/bin/python -m pytest $(NP2_TESTS) -q
+	$(PYTEST_ENV) $(VENV_NP2)/bin/python -m pytest $(NP2_TESTS) $(PYTEST_FLAGS)
 
 test-core: $(VENV)/.ready
-	$(VENV)/bin/python -m pytest tests/core -q
+	$(PYTEST_ENV) $(VENV)/bin/python -m pytest tests/core $(PYTEST_FLAGS)
 
 demo: $(VENV)/.ready
 	$(VENV)/bin/python sample_scenes/make_pair.py --out $(DEMO_OUT)
