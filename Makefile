@@ -52,9 +52,9 @@ PYTEST_FLAGS ?= -q -n $(JOBS) --dist loadfile
 PYTEST_ENV := OPENBLAS_NUM_THREADS=1
 
 # The leading '-' lets the tests run while the findings of the newly configured ruff are still being fixed
-# (ruff check . --statistics lists them); drop it after that, so that lint fails CI.
+# (`ruff check . --statistics` counts them); drop it after that, so that lint fails CI.
 test: $(VENV)/.ready $(NP2_READY)
-	-$(VENV)/bin/ruff check . --statistics
+	-$(VENV)/bin/ruff check .
 	$(PYTEST_ENV) $(VENV)/bin/python -m pytest tests $(PYTEST_FLAGS)
 	$(VENV_NP2)/bin/python -c "import sys, numpy; print('python', sys.version.split()[0], 'numpy', numpy.__version__)"
 	@$(if $(PYTHON313),,echo "make test: no Python 3.13 (python3.13 or ~/.pyenv/versions/3.13*): the Blender 5.1 \
