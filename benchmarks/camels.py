@@ -18,6 +18,7 @@ import numpy as np
 
 import fmaps_core as fc
 from fmaps_core.geometry.clean import choose_weights
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 

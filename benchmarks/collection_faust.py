@@ -26,8 +26,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 import fmaps_core as fc  # noqa: E402
-from fmaps_core.blas import set_blas_threads  # noqa: E402
 from fmaps_core import map_collection  # noqa: E402
+from fmaps_core.blas import set_blas_threads  # noqa: E402
 from fmaps_core.collection.consistency import cycle_scores  # noqa: E402
 
 # Three subjects (index // 10), several poses each.

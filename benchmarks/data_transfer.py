@@ -49,10 +49,9 @@ def farthest_points(vertices, n, start=0):
 
 
 def generated_pairs():
-    from scipy.spatial import cKDTree
-
     from characters import make_character, true_map
     from make_scene import CHARACTERS, SOURCE
+    from scipy.spatial import cKDTree
 
     n, props, pose, seed, _ = CHARACTERS[SOURCE]
     vs, fs, ps, _, ws = make_character(n, props, pose, seed)
@@ -152,10 +151,9 @@ def _loop_read(obj, names):
 def overhead(n_source, n_target, k, repeats=3):
     """Blender-layer seconds (median of repeats) against the solve on one pair of about n vertices."""
     import bpy
-
-    import fmaps_core as fc
     from characters import BONES, make_character
 
+    import fmaps_core as fc
     from fmaps_addon import mesh_io, store
 
     bpy.ops.wm.read_factory_settings(use_empty=True)

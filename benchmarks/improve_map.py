@@ -31,8 +31,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
-import fmaps_core as fc  # noqa: E402
 from faust_accuracy import FAUST_PAIRS, faust, template_symmetry  # noqa: E402
+
+import fmaps_core as fc  # noqa: E402
 
 
 def noisy_map(source, truth, radius, rng):

@@ -14,9 +14,10 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "tests", "core"))  # the generated test meshes
 
-import fmaps_core as fc  # noqa: E402
 from messy_shapes import fin, sliver_sphere, sphere_band_evals  # noqa: E402
 from shapes import icosphere  # noqa: E402
+
+import fmaps_core as fc  # noqa: E402
 
 
 def negative_weights(L):

@@ -52,8 +52,9 @@ def how(r):
 
 
 def child(args):
-    import fmaps_core as fc
     from scipy.spatial import cKDTree
+
+    import fmaps_core as fc
 
     a, b = args.pair.split(":")
     lps = a.startswith("L")  # an LPS source (other connectivity): its first 6890 vertices are FAUST's

@@ -130,7 +130,7 @@ def pyfm_version():
 
 def _off_vertex_count(path):
     """Vertex count announced by an OFF header (skipping comment lines)."""
-    with open(path, "r") as f:
+    with open(path) as f:
         first = f.readline().split()
         rest = first[1:] if first and first[0] == "OFF" else None
         while not rest:

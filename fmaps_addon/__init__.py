@@ -5,7 +5,6 @@ import bpy
 from . import operators
 from ._core import fc
 
-
 _K = fc.matching.options.declared("k")
 _PROXY = fc.matching.options.declared("proxy_vertices")
 _ABOVE = fc.matching.options.declared("proxy_above").default

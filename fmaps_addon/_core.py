@@ -1,5 +1,6 @@
 """The fmaps_core the add-on uses: the copy vendored inside the installed extension (no pip at run time),
-else the standalone package (development, tests, ``python -m fmaps_addon.batch``)."""
+else the standalone package (development, tests, ``python -m fmaps_addon.batch``).
+"""
 
 import importlib.util
 

@@ -1,5 +1,6 @@
 """Headless actions on Blender objects: compute, store, refine and preview a map; transfer vertex groups,
-coordinates and segments through it."""
+coordinates and segments through it.
+"""
 
 from __future__ import annotations
 
@@ -37,7 +38,8 @@ def check_mesh_object(obj):
 def as_core_mesh(obj, evaluated=False):
     """The object's mesh as an fmaps_core Mesh, in object space with only the stretch of the transform
     (mesh_io.shape_matrix): moving, turning or scaling an object keeps its geometry key, so its stored map
-    and its cached bases."""
+    and its cached bases.
+    """
     check_mesh_object(obj)
     v, f = mesh_io.object_geometry(obj, evaluated, space="shape")
     return fc.Mesh(v, f, name=obj.name)
@@ -45,7 +47,8 @@ def as_core_mesh(obj, evaluated=False):
 
 def check_distinct(source, target):
     """Raise AddonError when ``target`` is the source or shares its mesh data (a linked duplicate, Alt+D):
-    writing to it would change the source."""
+    writing to it would change the source.
+    """
     if target is source:
         raise AddonError(f"{target.name}: the source cannot be its own target.")
     if target.data is source.data:
@@ -146,7 +149,8 @@ def stored_match(source, target, evaluated: bool = False, meshes=None):
     """The stored map as a ``fmaps_core.Match`` (C, point map, info; bases not set) if it was made from this
     source, with both geometries, the evaluation setting and the hint groups unchanged (see
     :func:`map_status`); None otherwise. ``meshes``: the two fmaps_core meshes if already read. A stored map
-    that cannot be read raises AddonError (compute the map again)."""
+    that cannot be read raises AddonError (compute the map again).
+    """
     if store.read_match(target) is None:
         return None
     return map_status(source, target, evaluated, meshes)[0]
@@ -160,7 +164,8 @@ def stored_point_map(source, target, evaluated: bool = False):
 
 def _current_map(source, target, k, orientation, evaluated, proxy_vertices):
     """(Match, source mesh, target mesh): the stored map if still valid, a freshly computed (and stored) one
-    otherwise. A stored map's bases are set when first needed (:func:`maps.bases`)."""
+    otherwise. A stored map's bases are set when first needed (:func:`maps.bases`).
+    """
     src, tgt = as_core_mesh(source, evaluated), as_core_mesh(target, evaluated)
     m = stored_match(source, target, evaluated, (src, tgt))
     if m is None:
@@ -171,7 +176,8 @@ def _current_map(source, target, k, orientation, evaluated, proxy_vertices):
 
 def select_groups(obj, names=None, pattern=None):
     """Group names to transfer: the given names, or those matching a glob ``pattern``, or all (hint groups
-    ``fmaps:...`` are constraints, not weights, and are left out unless named)."""
+    ``fmaps:...`` are constraints, not weights, and are left out unless named).
+    """
     import fnmatch
 
     if names is not None:
@@ -183,7 +189,8 @@ def select_groups(obj, names=None, pattern=None):
 def moved_weights(m, src, tgt, source_weights, method: str = "barycentric", cache_dir=None):
     """Source weights (n_s, d) moved onto the target (n_t, d) through the Match ``m`` between the core meshes
     ``src`` and ``tgt``, by one of weights.TRANSFER_METHODS (see :func:`transfer_vertex_groups`). Bases not
-    set on ``m`` are rebuilt (:func:`maps.bases`, ``cache_dir`` the bases on disk); no bpy involved."""
+    set on ``m`` are rebuilt (:func:`maps.bases`, ``cache_dir`` the bases on disk); no bpy involved.
+    """
     if method == "nearest":
         return m.pull_back(np.asarray(source_weights, float))
     bs, bt = maps.bases(m, src, tgt, cache_dir)
@@ -268,7 +275,8 @@ def refine_map(source, target, *, method: str = "icp", k_start: int = 20, icp_it
 
 def preview_map(target):
     """The stored C as a heat map of |C| (like the paper's figures): an image datablock ``fmaps C <target>``,
-    one pixel per entry, row 0 of C at the top. Returns the image."""
+    one pixel per entry, row 0 of C at the top. Returns the image.
+    """
     m = store.read_match(target)
     if m is None:
         raise AddonError(f"{target.name}: no stored map; compute the map first.")

@@ -1,5 +1,6 @@
 """The Laplace-Beltrami bases cached on disk (fmaps_core's ``cache_dir``), keyed by geometry, so a reopened
-file or a new session does not pay the eigensolve again."""
+file or a new session does not pay the eigensolve again.
+"""
 
 from __future__ import annotations
 
@@ -47,7 +48,8 @@ def _default_cache_folder():
 
 def prune_basis_cache(folder, limit_bytes=None):
     """Delete the oldest cached bases (.npz, by modification time) in ``folder`` until the rest fit in
-    ``limit_bytes`` [BASES_CACHE_BYTES]. Returns the names deleted."""
+    ``limit_bytes`` [BASES_CACHE_BYTES]. Returns the names deleted.
+    """
     import os
 
     limit = BASES_CACHE_BYTES if limit_bytes is None else int(limit_bytes)

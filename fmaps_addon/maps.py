@@ -74,7 +74,8 @@ def bases(m, src, tgt, cache_dir=None):
     """The bases ``m``'s C lives in, set on ``m``: the meshes' own, or their main parts' or proxies' (meshes in
     several parts or above 50k vertices), rebuilt deterministically (or read from ``cache_dir``) when the map
     was stored in an earlier session; with the basis options the map was made with, or C would be read in
-    other bases."""
+    other bases.
+    """
     if m.source_basis is None or m.target_basis is None:
         key = _pair_key(src, tgt, m)
         if key not in _MATCH_BASES:
@@ -88,7 +89,8 @@ def bases(m, src, tgt, cache_dir=None):
 def new_match(src, tgt, source_name, hints, *, k, orientation, evaluated, proxy_vertices, cache_dir=None):
     """A fresh Match of the fmaps_core meshes ``src`` -> ``tgt`` with the hint constraints ``hints`` (names,
     regions, landmarks), its bases set and ``info["blender"]`` saying what it was made from (to tell later
-    whether it still fits the objects, see :func:`mismatch`). Nothing is written."""
+    whether it still fits the objects, see :func:`mismatch`). Nothing is written.
+    """
     t = time.perf_counter()
     names, regions, landmarks = hints
     result = fc.match(src, tgt, k=k, orientation=orientation, regions=regions or None,
@@ -116,7 +118,8 @@ def mismatch(made, source_name, src, tgt, evaluated, hints, world_keys=None):
     """None if a stored map whose ``info["blender"]`` is ``made`` fits the source ``source_name`` and the
     meshes ``src``, ``tgt`` (read as api reads them), the evaluation setting and the hint constraints
     ``hints``; else the sentence a report gives for computing a new map. ``world_keys``: a function giving the
-    two meshes' keys in world space, asked only when the keys differ (maps stored by earlier versions)."""
+    two meshes' keys in world space, asked only when the keys differ (maps stored by earlier versions).
+    """
     if made.get("source") != source_name:
         return f"the source changed (the stored map is from {made.get('source')})"
     keys = (made.get("source_geometry"), made.get("target_geometry"))

@@ -1,5 +1,6 @@
 """Blender meshes in and out as numpy arrays, in bulk (foreach_get / foreach_set), in world space or in the
-object's own shape space (see :func:`shape_matrix`)."""
+object's own shape space (see :func:`shape_matrix`).
+"""
 
 from __future__ import annotations
 
@@ -195,7 +196,8 @@ def _reorder_vertex_groups(obj, order):
     """Put the vertex groups in the order of the names ``order``: Blender can only sort them by name, so
     each is renamed after its wanted place, sorted (object.vertex_group_sort, which remaps the weights),
     then given its name back. Modifiers name their groups by string and renaming does not touch them; the
-    names come back unchanged."""
+    names come back unchanged.
+    """
     import bpy
 
     groups = obj.vertex_groups

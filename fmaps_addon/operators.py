@@ -86,7 +86,8 @@ class _Settings:
 
     def _fill_from_scene(self, context):
         """Properties the caller did not set take the panel's values; set on the operator, so the redo
-        panel shows (and repeats) what was used."""
+        panel shows (and repeats) what was used.
+        """
         settings = getattr(context.scene, "fmaps", None)
         for name in self._options:
             if settings is not None and not self.properties.is_property_set(name) and hasattr(settings, name):
@@ -282,7 +283,8 @@ class FMAPS_OT_transfer_vertex_groups(_MapProperties, _SolveOperator, bpy.types.
 
     def draw(self, context):
         """The redo panel: the transfer's settings, the mask picked among the first target's groups, then
-        the settings of a new map."""
+        the settings of a new map.
+        """
         layout = self.layout
         for name in ("group_pattern", "deform_only", "transfer_method", "blend_mode"):
             layout.prop(self, name)

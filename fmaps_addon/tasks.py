@@ -142,7 +142,8 @@ def check(kind, source, targets, options):
 
 def read(kind, source, targets, options):
     """Everything the solve needs, from Blender (main thread). Raises AddonError (or another FmapsError) on
-    bad input before anything is computed; nothing is written here."""
+    bad input before anything is computed; nothing is written here.
+    """
     names = check(kind, source, targets, options)
     evaluated = bool(options.get("evaluated", False))
     cache_dir = api.basis_cache_dir()  # asked here: bpy only on the main thread
@@ -170,7 +171,8 @@ def read(kind, source, targets, options):
 
 def _read_target_groups(source, obj, names, options, notes):
     """The target's side of a vertex-group transfer: which groups are written, and the old weights the
-    blend, the mask and the locked groups need."""
+    blend, the mask and the locked groups need.
+    """
     locked = [n for n in names if n in obj.vertex_groups and obj.vertex_groups[n].lock_weight]
     skip = locked if options.get("lock_handling", "skip") == "skip" else []
     if skip:
@@ -232,7 +234,8 @@ def _moved_groups(work, job, m):
 def solve(work, progress=None):
     """The maps and the transferred values of every job (numpy and fmaps_core only; any thread). Returns
     one dict per job: "map" (the new Match to store, or None when the stored one was used) and the outputs.
-    Raises Cancelled when ``progress.cancel`` is set at a stage boundary."""
+    Raises Cancelled when ``progress.cancel`` is set at a stage boundary.
+    """
     progress = progress or Progress(len(work.jobs))
     results = []
     for i, job in enumerate(work.jobs):
@@ -264,7 +267,8 @@ def solve(work, progress=None):
 
 def _unchanged(work):
     """The objects, found again by name (a reference kept across an undo is not safe), still have the geometry
-    they were read with: the UI stays usable during a background solve."""
+    they were read with: the UI stays usable during a background solve.
+    """
     import bpy
 
     evaluated = bool(work.options.get("evaluated", False))
@@ -290,7 +294,8 @@ def _again(bpy, name):
 
 def write(work, results, verify=True):
     """Write every job's results (main thread); returns report lines as (level, text), the notes of read()
-    first. With ``verify`` the objects are checked first to be as they were read (a background solve)."""
+    first. With ``verify`` the objects are checked first to be as they were read (a background solve).
+    """
     if verify:
         _unchanged(work)
     lines = list(work.notes)

@@ -1,18 +1,17 @@
 """fmaps_core: functional maps between triangle meshes (Ovsjanikov et al., SIGGRAPH 2012), no Blender needed."""
 
-from .spectral.basis import Basis, compute_basis
-from .spectral.descriptors import hks, landmark_functions, region_functions, wks
+from ._version import __version__ as __version__
 from .errors import BasisError, FmapsError, MapError, MeshError, OptionError
-from .spectral.laplacian import laplacian
-from .matching.api import match
-from .matching.bases import match_bases
-from .matching.result import Match
 from .geometry.mesh import Mesh
 from .maps.pointwise import fmap_from_pointwise, pointwise_from_fmap
 from .maps.refine import icp, zoomout
 from .maps.solve import solve_energy, solve_linear
-
-from ._version import __version__ as __version__
+from .matching.api import match
+from .matching.bases import match_bases
+from .matching.result import Match
+from .spectral.basis import Basis, compute_basis
+from .spectral.descriptors import hks, landmark_functions, region_functions, wks
+from .spectral.laplacian import laplacian
 
 __all__ = [
     "Basis", "BasisError", "FmapsError", "MapError", "Match", "Mesh", "MeshError", "OptionError",
@@ -36,8 +35,15 @@ from .spectral.segment import Segmentation, segment  # noqa: E402
 
 __all__ += ["Segmentation", "segment"]
 from .matching.options import (  # noqa: E402
-    BasisOptions, CandidateOptions, DescriptorOptions, EnergyOptions, MatchOptions, ProxyOptions, RefineOptions,
-    SelectionOptions, VerificationOptions,
+    BasisOptions,
+    CandidateOptions,
+    DescriptorOptions,
+    EnergyOptions,
+    MatchOptions,
+    ProxyOptions,
+    RefineOptions,
+    SelectionOptions,
+    VerificationOptions,
 )
 
 __all__ += ["BasisOptions", "CandidateOptions", "DescriptorOptions", "EnergyOptions", "MatchOptions", "ProxyOptions",

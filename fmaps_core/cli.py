@@ -1,6 +1,7 @@
 """Command line: ``fmaps match SOURCE TARGET --out OUT.npz``, ``fmaps improve SOURCE TARGET --map IN.txt --out OUT.txt``,
 ``fmaps collection DIR --out maps/``
-(also ``python -m fmaps_core``)."""
+(also ``python -m fmaps_core``).
+"""
 
 from __future__ import annotations
 
@@ -114,9 +115,9 @@ def run_match(args) -> int:
     import numpy as np
 
     from .blas import set_blas_threads
-    from .matching.api import match
     from .geometry.mesh import Mesh
     from .indexfiles import load_indices
+    from .matching.api import match
     from .outputs import check_outputs, write_outputs
 
     t0 = time.perf_counter()
@@ -177,10 +178,10 @@ def run_improve(args) -> int:
     import numpy as np
 
     from .blas import set_blas_threads
-    from .spectral.basis import compute_bases
-    from .maps.improve import improve_point_map
     from .geometry.mesh import Mesh
+    from .maps.improve import improve_point_map
     from .outputs import check_outputs, write_outputs
+    from .spectral.basis import compute_bases
 
     t0 = time.perf_counter()
     check_outputs([(args.out, "--out")], inputs=[args.source, args.target, args.map, args.truth])

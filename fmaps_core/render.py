@@ -87,8 +87,8 @@ def render_match(source, target, result, out_dir):
 def main(argv=None):
     import sys
 
-    from .matching.result import Match
     from .geometry.mesh import Mesh
+    from .matching.result import Match
 
     ap = argparse.ArgumentParser(prog="python -m fmaps_core.render", description=__doc__.splitlines()[0])
     ap.add_argument("source")

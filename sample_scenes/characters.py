@@ -10,9 +10,8 @@ whatever the proportions, pose and vertex count.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
-
 from make_pair import sphere_mesh
+from scipy.spatial import cKDTree
 
 # Blender's convention: the character faces -Y, its left (.L) is +X, up is +Z.
 _PARTS = {  # bump direction on the sphere

@@ -24,7 +24,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(HERE, ".."))
 
-from characters import BONES, _PARENT, make_character, true_map  # noqa: E402
+from characters import _PARENT, BONES, make_character, true_map  # noqa: E402
 
 SEGMENT_ATTRIBUTE = "body_part"
 TRUTH_ATTRIBUTE = "true_source_vertex"

@@ -17,12 +17,12 @@ import time
 
 import numpy as np
 
-from .consistency import confidences, cycle_scores, diffuse_maps, icsm
-from .runners import DaskRunner, LocalRunner
-from .files import pair_file_names
 from ..errors import MeshError, OptionError
-from ..matching.result import Match
 from ..geometry.mesh import as_mesh
+from ..matching.result import Match
+from .consistency import confidences, cycle_scores, diffuse_maps, icsm
+from .files import pair_file_names
+from .runners import DaskRunner, LocalRunner
 
 __all__ = ["CollectionResult", "map_collection", "collection_paths"]
 

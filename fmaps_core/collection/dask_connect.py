@@ -50,14 +50,14 @@ def probe_scheduler(address, seconds: float = PROBE_SECONDS) -> None:
         while len(data) < 8:
             left = deadline - time.monotonic()
             if left <= 0:
-                raise socket.timeout
+                raise TimeoutError
             sock.settimeout(left)
             chunk = sock.recv(8 - len(data))
             if not chunk:
                 raise OptionError(f"the peer at {address} closed the connection without a Dask handshake; "
                                   "is it a Dask scheduler?")
             data += chunk
-    except (socket.timeout, TimeoutError):
+    except TimeoutError:
         raise OptionError(f"the peer at {address} accepted the connection but sent nothing in {seconds:g} s; "
                           "it is not a Dask scheduler (or it is stuck).") from None
     except OSError as exc:

@@ -84,7 +84,7 @@ def _as_index_array(faces, name):
 
 def _read_off(path, name):
     """OFF vertices and polygons in file order (colours after the indices are ignored)."""
-    with open(path, "r", encoding="utf-8-sig", errors="replace") as fh:  # (-sig: a BOM is not text)
+    with open(path, encoding="utf-8-sig", errors="replace") as fh:  # (-sig: a BOM is not text)
         lines = [ln.split("#", 1)[0].strip() for ln in fh]
     lines = [ln for ln in lines if ln]
     if not lines or not lines[0].upper().startswith("OFF"):
@@ -117,7 +117,7 @@ def _read_obj(path, name):
     """OBJ vertices and polygons in file order; every 'v' line is kept (trimesh drops trailing unused ones)."""
     vertices, faces = [], []
     last = None
-    with open(path, "r", encoding="utf-8-sig", errors="replace") as fh:  # (-sig: a BOM is not vertex 1's)
+    with open(path, encoding="utf-8-sig", errors="replace") as fh:  # (-sig: a BOM is not vertex 1's)
         for line in fh:
             parts = line.split("#", 1)[0].split()
             if not parts:
@@ -225,7 +225,7 @@ class Mesh:
 
     # ------------------------------------------------------------------ loading
     @classmethod
-    def load(cls, path, name: str | None = None) -> "Mesh":
+    def load(cls, path, name: str | None = None) -> Mesh:
         """Read OBJ, OFF, PLY (anything trimesh reads) keeping every vertex in file order."""
         path = os.fspath(path)
         name = name or os.path.basename(path)
@@ -362,7 +362,7 @@ class Mesh:
             self._hash = (self.vertices, self.faces, h.hexdigest())
         return self._hash[2]
 
-    def transformed(self, matrix=None, scale: float = 1.0, translate=(0.0, 0.0, 0.0)) -> "Mesh":
+    def transformed(self, matrix=None, scale: float = 1.0, translate=(0.0, 0.0, 0.0)) -> Mesh:
         """A copy moved by a 3x3 matrix, scale and translation (faces shared)."""
         v = self.vertices
         if matrix is not None:

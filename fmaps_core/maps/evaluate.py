@@ -9,8 +9,8 @@ from scipy.sparse.linalg import splu
 
 from ..errors import MapError
 from ..geometry.differential import face_normals, gradient_matrix
-from ..spectral.laplacian import laplacian
 from ..geometry.mesh import Mesh
+from ..spectral.laplacian import laplacian
 
 __all__ = ["HeatGeodesics", "geodesic_errors", "cumulative_curve"]
 

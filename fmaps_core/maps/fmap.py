@@ -13,8 +13,8 @@ import numbers
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..spectral.basis import Basis
 from ..errors import MapError, OptionError
+from ..spectral.basis import Basis
 from .pointwise import fmap_from_pointwise, pointwise_from_fmap
 
 __all__ = ["FunctionalMap", "interpolate", "same_basis"]

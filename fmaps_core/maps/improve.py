@@ -12,11 +12,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..spectral.basis import Basis
 from ..errors import MapError, OptionError
-from .pointwise import fmap_from_pointwise
 from ..geometry.neighbors import nearest_neighbors
-from .refine import procrustes, sampled_rows, random_subset
+from ..spectral.basis import Basis
+from .pointwise import fmap_from_pointwise
+from .refine import procrustes, random_subset, sampled_rows
 
 __all__ = ["improve_point_map"]
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..spectral.basis import Basis
 from ..errors import MapError
-
 from ..geometry.neighbors import nearest_neighbors
+from ..spectral.basis import Basis
 
 __all__ = ["pointwise_from_fmap", "fmap_from_pointwise"]
 

@@ -6,9 +6,9 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
 
-from ..spectral.basis import Basis
 from ..errors import OptionError
 from ..geometry.neighbors import nearest_neighbors
+from ..spectral.basis import Basis
 from .pointwise import pointwise_from_fmap
 
 __all__ = ["icp", "zoomout", "procrustes", "random_subset", "sampled_rows"]

@@ -10,8 +10,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..spectral.basis import Basis
 from ..errors import MapError
+from ..spectral.basis import Basis
 from .fmap import FunctionalMap, same_basis
 
 __all__ = ["SegmentTransfer", "as_fmap", "coordinate_colors", "transfer_coordinates", "transfer_function", "transfer_segmentation"]

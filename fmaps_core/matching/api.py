@@ -1,5 +1,6 @@
 """``fmaps_core.match``: options checked once (options.py), then the route for the meshes: the paper's 2012
-pipeline, multi-part meshes part by part, large meshes on proxies, or the direct pipeline."""
+pipeline, multi-part meshes part by part, large meshes on proxies, or the direct pipeline.
+"""
 
 from __future__ import annotations
 
@@ -9,9 +10,15 @@ from ..geometry.mesh import as_mesh
 from ..spectral.basis import Basis
 from .large import match_single
 from .multipart import match_parts
-from .options import (BasisOptions as _B, CandidateOptions as _C, DescriptorOptions as _D, EnergyOptions as _E,
-                      MatchOptions, ProxyOptions as _P, RefineOptions as _R, SelectionOptions as _S,
-                      VerificationOptions as _V)
+from .options import BasisOptions as _B
+from .options import CandidateOptions as _C
+from .options import DescriptorOptions as _D
+from .options import EnergyOptions as _E
+from .options import MatchOptions
+from .options import ProxyOptions as _P
+from .options import RefineOptions as _R
+from .options import SelectionOptions as _S
+from .options import VerificationOptions as _V
 from .paper2012 import match as match_paper2012
 from .quality import attach as attach_quality
 from .result import Match

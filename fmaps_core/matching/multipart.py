@@ -75,7 +75,8 @@ def _part_inputs(landmarks, regions, src, tgt, ps, pt):
 def match_parts(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=None, parts=None):
     """:func:`fmaps_core.match` for meshes in several parts; ``info["parts"]`` says how each target part was mapped.
 
-    Whole-mesh bases are not used: each pair of parts gets its own."""
+    Whole-mesh bases are not used: each pair of parts gets its own.
+    """
     src_parts, tgt_parts = parts if parts is not None else (split_parts(src), split_parts(tgt))
     a_s = sum(p.area for p in src_parts)
     a_t = sum(p.area for p in tgt_parts)

@@ -23,7 +23,8 @@ class Option:
     """How one option is declared: its kind ("int", "real", "bool", "choice", "path" or "ints": a whole
     number or a list of them), its default, a one-line doc, an inclusive lower bound ``low`` (or an
     exclusive one, ``above``), the allowed ``choices`` (value -> one-line doc), whether None is allowed
-    (``none``: what None means), and the range interfaces offer (``ui``, within the allowed one)."""
+    (``none``: what None means), and the range interfaces offer (``ui``, within the allowed one).
+    """
 
     kind: str
     default: object
@@ -263,7 +264,7 @@ class MatchOptions(_Checked):
             raise OptionError(f"k_init={list(k_init)} is not allowed with k={k}: need 2 <= k_init <= k.")
 
     @classmethod
-    def from_keywords(cls, **keywords) -> "MatchOptions":
+    def from_keywords(cls, **keywords) -> MatchOptions:
         """The options from :func:`fmaps_core.match`'s keyword names (unnamed ones at their defaults)."""
         unknown = set(keywords) - set(_owner())
         if unknown:
@@ -281,13 +282,13 @@ class MatchOptions(_Checked):
             out.update({f.name: getattr(group, f.name) for f in fields(group)})
         return out
 
-    def with_keywords(self, **keywords) -> "MatchOptions":
+    def with_keywords(self, **keywords) -> MatchOptions:
         """These options with some changed, by keyword name."""
         return MatchOptions.from_keywords(**{**self.keywords(), **keywords})
 
 
 def _owner() -> dict:
-    """keyword name -> the dataclass declaring it."""
+    """Keyword name -> the dataclass declaring it."""
     out = {f.name: MatchOptions for f in fields(MatchOptions) if "option" in f.metadata}
     for group in _GROUPS.values():
         out.update({f.name: group for f in fields(group)})

@@ -16,16 +16,15 @@ import time
 
 import numpy as np
 
-from ..spectral.basis import Basis
-from ..spectral.descriptors import landmark_functions, normalize_functions, region_functions, wks
 from ..errors import OptionError
-from .result import Match
 from ..geometry.mesh import as_mesh
-from ..spectral.basis import unit_bases
 from ..geometry.neighbors import nearest_neighbors
 from ..maps.refine import icp
-from ..spectral.segment import Segmentation, segment
 from ..maps.solve import solve_linear
+from ..spectral.basis import Basis, unit_bases
+from ..spectral.descriptors import landmark_functions, normalize_functions, region_functions, wks
+from ..spectral.segment import Segmentation, segment
+from .result import Match
 
 __all__ = ["match", "segment_descriptors", "segment_pairs", "segment_functions"]
 

@@ -17,7 +17,8 @@ from .options import MatchOptions
 from .refinement import refined
 from .result import Match
 from .selection import scored_candidates, select
-from .sides import landmark_pairs, sides as side_stage
+from .sides import landmark_pairs
+from .sides import sides as side_stage
 from .verification import TURN_SHARE, contenders, verified_maps, verify_reason
 
 __all__ = ["match_direct"]

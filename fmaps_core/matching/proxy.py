@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ..spectral.basis import Basis
 from ..errors import MeshError
 from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
 from ..geometry.triangles import closest_on_triangles
+from ..spectral.basis import Basis
 from .options import ProxyOptions
 
 __all__ = ["DEFAULT_ABOVE", "DEFAULT_VERTICES", "LEGACY_VERTICES", "Proxy", "check_proxy", "cluster_proxy", "lift_basis",
@@ -125,14 +125,16 @@ def cluster_proxy(mesh: Mesh, n_vertices: int = DEFAULT_VERTICES) -> Proxy:
 
 def same_connectivity(a: Mesh, b: Mesh) -> bool:
     """Whether two meshes have the same faces on the same vertex indices (poses or sculpts of one base mesh)
-    and the same coincident vertices (welded alike: lips closed in one pose only are not the same surface)."""
+    and the same coincident vertices (welded alike: lips closed in one pose only are not the same surface).
+    """
     return (a.n_vertices == b.n_vertices and a.faces.shape == b.faces.shape and bool(np.array_equal(a.faces, b.faces))
             and bool(np.array_equal(a.weld_map(), b.weld_map())))
 
 
 def shared_proxy(proxy: Proxy, mesh: Mesh) -> Proxy:
     """``proxy`` of a mesh with ``mesh``'s faces, moved to ``mesh``'s positions: the same seeds, cells and
-    triangles (see :func:`proxies` for why)."""
+    triangles (see :func:`proxies` for why).
+    """
     if mesh.n_vertices != len(proxy.cluster):
         raise MeshError(f"mesh {mesh.name!r} has {mesh.n_vertices} vertices, the mesh of this proxy {len(proxy.cluster)}: "
                         "a proxy is shared only between meshes with the same faces (see same_connectivity).")
@@ -144,7 +146,8 @@ def shared_proxy(proxy: Proxy, mesh: Mesh) -> Proxy:
 
 def proxies(src: Mesh, tgt: Mesh, size: int, above: int, shared: bool = True):
     """(source proxy or None, target proxy or None, whether they are one proxy): a proxy for each mesh above
-    ``above`` vertices; with ``shared``, two meshes of the same connectivity get one, moved to each."""
+    ``above`` vertices; with ``shared``, two meshes of the same connectivity get one, moved to each.
+    """
     # Two proxies built apart are two samplings of the surfaces, and their discrete bases differ by more than
     # the pose does; one proxy leaves the pose as the only difference, as between the full meshes.
     ps = cluster_proxy(src, size) if src.n_vertices > above else None
@@ -196,7 +199,8 @@ def lift_point_map(T_proxy, src: Mesh, ps: Proxy | None, tgt: Mesh, pt: Proxy | 
     """target_to_source on every vertex from the map between the proxies (or a proxy and a full mesh).
 
     Where the images of a face's corners are more than ``tear`` grid cells apart the map tears there
-    and the heaviest corner's image is used instead of the barycentric mean."""
+    and the heaviest corner's image is used instead of the barycentric mean.
+    """
     T_proxy = np.asarray(T_proxy, dtype=np.int64)
     src_points = ps.mesh.vertices if ps else src.vertices
     if pt is None:

@@ -99,7 +99,8 @@ _WORDS = {
 
 def _main_surface(mesh: Mesh, mass) -> np.ndarray:
     """Vertices on the main parts: connected by faces, with mass, in parts of at least MAIN_PART_SHARE of
-    the largest part's mass."""
+    the largest part's mass.
+    """
     n = mesh.n_vertices
     f = mesh.faces
     e = f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
@@ -110,7 +111,8 @@ def _main_surface(mesh: Mesh, mass) -> np.ndarray:
 
 def _robust_variance(F, w):
     """Weighted variance of each column after clipping it to its weighted 1st-99th percentiles, so that a few
-    wild vertices (fin tips, spikes) do not set the scale."""
+    wild vertices (fin tips, spikes) do not set the scale.
+    """
     out = np.empty(F.shape[1])
     for c in range(F.shape[1]):
         o = np.argsort(F[:, c])
@@ -123,7 +125,8 @@ def _robust_variance(F, w):
 
 def _function_misfit(Ft, Fs_pulled, w):
     """Per-vertex squared misfit relative to each function's (robust) variance on the target, averaged over
-    the functions, clipped at MISFIT_CLIP; and its weighted mean (0: preserved, about 2: unrelated)."""
+    the functions, clipped at MISFIT_CLIP; and its weighted mean (0: preserved, about 2: unrelated).
+    """
     per = np.minimum(((Ft - Fs_pulled) ** 2 / _robust_variance(Ft, w)).mean(axis=1), MISFIT_CLIP)
     return per, float(w @ per)
 
@@ -131,7 +134,8 @@ def _function_misfit(Ft, Fs_pulled, w):
 def _heights(normals, basis: Basis, x, main, seed: int = 0):
     """Mean height of the surface above the plane through each vertex within balls of HEIGHT_RADII, / r, as
     :func:`fmaps_core.spectral.descriptors.height_functions` but with the plane's normal averaged over the
-    ball, so vertex noise (which tilts single normals) barely changes it; fitted in the basis."""
+    ball, so vertex noise (which tilts single normals) barely changes it; fitted in the basis.
+    """
     live = np.flatnonzero(main)
     rng = np.random.default_rng(seed)
     queries = np.sort(rng.choice(live, size=min(HEIGHT_QUERIES, len(live)), replace=False))
@@ -168,7 +172,8 @@ def _smooth(values, basis: Basis, radius_sq_area: float):
 
 def _orientation_balance(ys, xt, ns, nt, faces, keep):
     """Area-weighted share of image triangles keeping their side minus the share flipping it: ``ys`` and
-    ``ns`` are the (smoothed) image points and source normals at each target vertex."""
+    ``ns`` are the (smoothed) image points and source normals at each target vertex.
+    """
     f = faces[keep[faces].all(axis=1)]
     if not len(f):
         return 0.0
@@ -194,7 +199,8 @@ def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_bas
            orientation: str = "preserving"):
     """(quality, confidence) of a map: ``quality`` = {"verdict", "reasons", figures...}, ``confidence``
     (n_target,) in [0, 1]. ``orientation`` as asked of the match: with "reversing" a mirrored map is the
-    wanted one, with "any" orientation is not judged."""
+    wanted one, with "any" orientation is not judged.
+    """
     T = np.asarray(target_to_source, dtype=np.int64)
     ms, mt = np.asarray(source_basis.mass, float), np.asarray(target_basis.mass, float)
     main_s, main_t = _main_surface(source_mesh, ms), _main_surface(target_mesh, mt)
@@ -271,7 +277,8 @@ def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_bas
 
 def verdict(figures) -> dict:
     """{"verdict", "reasons"} from the figures of :func:`assess` and THRESHOLDS: "failed" if any figure
-    is past its failed bar, "doubtful" if any is past its doubtful bar, else "good"."""
+    is past its failed bar, "doubtful" if any is past its doubtful bar, else "good".
+    """
     level, reasons = 0, []
     for key, (doubt, fail) in THRESHOLDS.items():
         v = figures.get(key)

@@ -16,7 +16,8 @@ def grow(candidate, sides: Sides, options: MatchOptions) -> tuple:
     """ZoomOut of a candidate's start to size k: (C of shape (k, k), target_to_source).
 
     The start is grown to k_orient one band at a time, then to k in steps of zoomout_step with
-    n_samples vertices: finer than going on from the candidate's cheap k_select map."""
+    n_samples vertices: finer than going on from the candidate's cheap k_select map.
+    """
     r = options.refine
     C = zoomout(candidate["C0"], sides.bs, sides.bt, k_final=sides.k_orient, n_samples=500, point_map=False)
     return zoomout(C, sides.bs, sides.bt, k_final=sides.k, step=r.zoomout_step, n_samples=r.n_samples,
@@ -25,7 +26,8 @@ def grow(candidate, sides: Sides, options: MatchOptions) -> tuple:
 
 def padded(C, k: int) -> np.ndarray:
     """C as the leading block of a (k, k) matrix, zeros elsewhere: the same point map (the extra target
-    coordinates add the same distance to every source vertex) and the same transfer of the first functions."""
+    coordinates add the same distance to every source vertex) and the same transfer of the first functions.
+    """
     out = np.zeros((k, k))
     out[: C.shape[0], : C.shape[1]] = C
     return out
@@ -33,7 +35,8 @@ def padded(C, k: int) -> np.ndarray:
 
 def refined(candidate, sides: Sides, options: MatchOptions) -> tuple:
     """The chosen candidate's (C of shape (k, k), target_to_source) by options.refine.refine: ZoomOut from
-    its start, spectral ICP at size k from its point map, or ("none") its k_select map as it is."""
+    its start, spectral ICP at size k from its point map, or ("none") its k_select map as it is.
+    """
     r = options.refine
     if r.refine == "zoomout":
         return grow(candidate, sides, options)

@@ -29,7 +29,7 @@ def orientation_residual(C, Os, Ot) -> float:
 
 
 def orientation_penalty(candidate, wanted: float, weight: float) -> float:
-    """weight x the orientation residual (x (2 - residual) when the mirror is wanted; 0 for any orientation)."""
+    """Weight x the orientation residual (x (2 - residual) when the mirror is wanted; 0 for any orientation)."""
     ori = candidate["orientation_residual"]
     return 0.0 if wanted == 0 else weight * (ori if wanted > 0 else 2.0 - ori)
 
@@ -65,7 +65,8 @@ def score_candidates(ctx: dict, starts) -> list:
 
 def scored_candidates(src: Mesh, tgt: Mesh, sides: Sides, starts, options: MatchOptions, samples) -> list:
     """All starts refined to k_select and measured (:func:`score_candidates`), each with its "score":
-    relative descriptor misfit + orientation penalty + w_rigid x patch rigidity (lower is better)."""
+    relative descriptor misfit + orientation penalty + w_rigid x patch rigidity (lower is better).
+    """
     sel = options.selection
     ss, st = samples
     Ds = sides.Ds

@@ -33,7 +33,8 @@ def descriptor_functions(basis: Basis, kind: str, n_descriptors: int, step: int)
 
 def sizes(k: int, k_inits, k_select: int) -> tuple:
     """The sizes of the stages for k eigenfunctions: the k_init values (at most k), the largest of them
-    (k_top), the candidate comparison's k_select and the orientation score's k_orient (smooth, cheap operators)."""
+    (k_top), the candidate comparison's k_select and the orientation score's k_orient (smooth, cheap operators).
+    """
     k_inits = sorted({min(x, k) for x in k_inits})
     k_top = k_inits[-1]
     k_select = max(min(k_select, k), k_top)

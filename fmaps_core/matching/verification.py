@@ -50,7 +50,8 @@ def contenders(chosen, candidates, n: int, radius: float, wanted: float) -> list
     """The chosen candidate and the next best-scoring ones whose maps differ from all taken (mean sample
     image distance at least ``radius``), at most n in all; with an orientation wanted, only candidates on
     its side of the orientation residual's midpoint 1 (0: commutes, 2: anticommutes with the orientation
-    operators), since heights cannot tell a map from its mirror. The chosen one alone if it is not."""
+    operators), since heights cannot tell a map from its mirror. The chosen one alone if it is not.
+    """
     def right_way(c):
         return wanted == 0 or (c["orientation_residual"] - 1.0) * wanted < 0
 
@@ -73,7 +74,8 @@ def _area_weights(mass) -> np.ndarray:
 def height_misfit(heights_source, heights_target, target_to_source, target_mass) -> float:
     """How badly a point map preserves functions: mass-weighted squared misfit of each pulled-back
     function relative to its variance on the target (0 exact, about 1 or more for an unrelated map),
-    averaged over the functions."""
+    averaged over the functions.
+    """
     w = _area_weights(target_mass)
     Ht = np.asarray(heights_target, float)
     diff = Ht - np.asarray(heights_source, float)[target_to_source]
@@ -85,7 +87,8 @@ def verdict(misfits, scores, shares, seams) -> tuple:
     """(index of the refined map to return, why: "kept", "heights" or "seam"). 0 is the score's pick; a map
     is ruled out when one that differs from it on most of the surface (``shares[i][j]``, the share of the
     area sent apart) has a height misfit more than VERIFY_MARGIN lower, and the best-scoring map left is
-    taken; then a map left that differs from it on part of the surface and has a clearly shorter seam wins."""
+    taken; then a map left that differs from it on part of the surface and has a clearly shorter seam wins.
+    """
     n = len(misfits)
     ruled_out = [any(shares[i][j] > TURN_SHARE and misfits[j] < (1.0 - VERIFY_MARGIN) * misfits[i] for j in range(n))
                  for i in range(n)]
@@ -101,7 +104,8 @@ def verdict(misfits, scores, shares, seams) -> tuple:
 
 def apart(point_maps, source_points, target_mass, radius: float) -> list:
     """shares[i][j]: the share of the target's area that refined point maps i and j send more than
-    ``radius`` apart (over TURN_SHARE: a turn of the whole body; less: a swapped limb, say)."""
+    ``radius`` apart (over TURN_SHARE: a turn of the whole body; less: a swapped limb, say).
+    """
     w = _area_weights(target_mass)
     images = [source_points[T] for T in point_maps]
     return [[float(w @ (np.linalg.norm(a - b, axis=1) > radius)) for b in images] for a in images]
@@ -109,7 +113,8 @@ def apart(point_maps, source_points, target_mass, radius: float) -> list:
 
 def seam(point_map, source_points, target_points, target_edges) -> float:
     """Summed length of the target edges whose ends the point map sends more than SEAM_RADIUS apart: how
-    much the map tears (points in units of sqrt(area), so the length is too)."""
+    much the map tears (points in units of sqrt(area), so the length is too).
+    """
     a, b = target_edges[:, 0], target_edges[:, 1]
     torn = np.linalg.norm(source_points[point_map[a]] - source_points[point_map[b]], axis=1) > SEAM_RADIUS
     return float(np.linalg.norm(target_points[a[torn]] - target_points[b[torn]], axis=1).sum())
@@ -119,7 +124,8 @@ def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: Matc
     """Refine each contender to k (:func:`grow`) and judge them (:func:`verdict`).
 
     Returns {"index": the winner's index in ``contenders_``, "why", "maps": [(height misfit, candidate, C,
-    target_to_source)], "apart": shares between the maps, "seams"}."""
+    target_to_source)], "apart": shares between the maps, "seams"}.
+    """
     bs, bt = sides.bs, sides.bt
     heights = dict(radii=VERIFY_RADII, k=sides.k, n_queries=VERIFY_QUERIES, n_probes=VERIFY_PROBES)
     Hs = height_functions(src.vertices, src.faces, bs, **heights)

@@ -12,10 +12,10 @@ import scipy.sparse.linalg as sla
 
 from ..errors import BasisError, MapError, OptionError
 from ..geometry.clean import operator_surface
-from .laplacian import laplacian
 from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
 from ..parallel import fork_map
+from .laplacian import laplacian
 
 __all__ = ["Basis", "compute_basis", "compute_bases"]
 
@@ -52,7 +52,7 @@ class Basis:
     def area(self) -> float:
         return float(self.mass.sum())
 
-    def truncate(self, k: int) -> "Basis":
+    def truncate(self, k: int) -> Basis:
         """The first k eigenpairs."""
         if k > self.k:
             raise MapError(f"basis has {self.k} eigenfunctions, {k} were asked for.")
@@ -70,7 +70,7 @@ class Basis:
         a = np.asarray(coefficients, float)
         return self.evecs[:, : a.shape[0]] @ a
 
-    def scaled_to_unit_area(self) -> "Basis":
+    def scaled_to_unit_area(self) -> Basis:
         """The same basis for the mesh scaled to unit area: scale-free eigenvalues and descriptors."""
         a = self.area
         return Basis(self.evals * a, self.evecs * np.sqrt(a), self.mass / a)
@@ -91,7 +91,7 @@ class Basis:
         np.savez(path, evals=self.evals, evecs=self.evecs, mass=self.mass, version=_CACHE_VERSION, meta=meta)
 
     @classmethod
-    def load(cls, path, built_from: dict | None = None) -> "Basis":
+    def load(cls, path, built_from: dict | None = None) -> Basis:
         """The basis :meth:`save` wrote, checked: checksum, finite values, and ``built_from`` if given.
 
         Raises MapError for anything that does not match (another mesh's entry, fewer eigenpairs than

@@ -7,10 +7,10 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .basis import Basis
 from ..errors import OptionError
 from ..geometry.differential import face_normals
 from ..geometry.grid import radius_pairs
+from .basis import Basis
 from .operators import orientation_sign
 
 __all__ = ["hks", "wks", "landmark_functions", "region_functions", "normalize_functions", "height_functions",

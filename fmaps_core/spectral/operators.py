@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .basis import Basis
 from ..geometry.differential import face_average_matrix, face_normals, gradient_matrix
+from .basis import Basis
 
 __all__ = ["multiplication_operators", "normalize_operators", "orientation_operators", "orientation_sign"]
 

@@ -17,11 +17,11 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
-from .basis import Basis, compute_basis
-from .descriptors import wks
 from ..errors import OptionError
 from ..geometry.mesh import Mesh, as_mesh
 from ..geometry.neighbors import nearest_neighbors
+from .basis import Basis, compute_basis
+from .descriptors import wks
 
 __all__ = ["Segmentation", "segment", "persistence_clusters"]
 

@@ -1,8 +1,7 @@
 """Building and reading Blender objects in the add-on tests (small meshes only: some reads loop in Python)."""
 
-import numpy as np
-
 import bpy
+import numpy as np
 
 
 def new_object(name, mesh):

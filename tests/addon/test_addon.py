@@ -1,21 +1,22 @@
 """The Blender add-on in a bpy session: operators on generated characters, stored maps, bad selections."""
 
 import json
-import os
 import sys
 from pathlib import Path
 
+import bpy  # noqa: E402  (bpy==5.0.1 from PyPI, installed by make test)
 import numpy as np
 import pytest
-
-import bpy  # noqa: E402  (bpy==5.0.1 from PyPI, installed by make test)
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "sample_scenes"))
 sys.path.insert(0, str(ROOT))
+from bpy_helpers import group_weights as _target_weights  # noqa: E402
+from bpy_helpers import new_object as _object
+from bpy_helpers import paint
+from bpy_helpers import point_attribute as _attribute  # noqa: E402
+from bpy_helpers import select as _select
 from make_pair import make_pair  # noqa: E402
-from bpy_helpers import group_weights as _target_weights, new_object as _object, paint  # noqa: E402
-from bpy_helpers import point_attribute as _attribute, select as _select  # noqa: E402
 
 import fmaps_addon  # noqa: E402
 from fmaps_addon import api  # noqa: E402

@@ -8,10 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import bpy
 import numpy as np
 import pytest
-
-import bpy
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "sample_scenes"))
@@ -21,8 +20,8 @@ from bpy_helpers import group_weights, new_object, paint, select  # noqa: E402
 from fake_ui import FakeOperator, fake_context  # noqa: E402
 from make_pair import make_pair  # noqa: E402
 
-import fmaps_core as fc  # noqa: E402
 import fmaps_addon  # noqa: E402
+import fmaps_core as fc  # noqa: E402
 from fmaps_addon import api, operators  # noqa: E402
 
 K = 30

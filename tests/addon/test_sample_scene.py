@@ -6,9 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
-
 import bpy
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "sample_scenes"))
@@ -45,7 +44,6 @@ def test_posed_characters_are_smooth_deformations():
     """Posing bends the characters without tearing or folding them (the posing weights once dropped all but the
     strongest four bones and jumped where those changed: edges stretched 4.5x, folds of 176 degrees)."""
     import trimesh
-
     from characters import PROPORTIONS, make_character, surface
 
     for name, (n, props, pose, seed, _) in CHARACTERS.items():

@@ -7,10 +7,9 @@ import json
 import sys
 from pathlib import Path
 
+import bpy
 import numpy as np
 import pytest
-
-import bpy
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests" / "core"))

@@ -6,10 +6,9 @@ import sys
 import warnings
 from pathlib import Path
 
+import bpy
 import numpy as np
 import pytest
-
-import bpy
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "sample_scenes"))
@@ -17,8 +16,8 @@ sys.path.insert(0, str(ROOT))
 from bpy_helpers import group_weights, new_object, paint, select  # noqa: E402
 from make_pair import creature, make_pair, sphere_mesh  # noqa: E402
 
-import fmaps_core as fc  # noqa: E402
 import fmaps_addon  # noqa: E402
+import fmaps_core as fc  # noqa: E402
 from fmaps_addon import api, maps, mesh_io, preview  # noqa: E402
 
 N_SOURCE, N_TARGET = 1500, 1700

@@ -2,9 +2,9 @@
 
 import pytest
 from hypothesis import settings
+from shapes import K, bend_strip, bend_z, creature, grid, icosphere, known_map, rotation, tube
 
 import fmaps_core as fc
-from shapes import K, bend_strip, bend_z, creature, grid, icosphere, known_map, rotation, tube
 
 # Property tests draw the same examples on every run: no flaky CI, failures reproduce.
 settings.register_profile("fmaps-core", deadline=None, derandomize=True)

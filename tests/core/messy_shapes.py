@@ -2,9 +2,9 @@
 
 import numpy as np
 import trimesh
+from shapes import bend_z, creature, permuted, rotation
 
 import fmaps_core as fc
-from shapes import bend_z, creature, permuted, rotation
 
 
 def sphere_band_evals(n):

@@ -20,6 +20,7 @@ import pytest
 
 import fmaps_core as fc
 from fmaps_core import cli
+
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "sample_scenes"))
 from make_pair import make_pair  # noqa: E402

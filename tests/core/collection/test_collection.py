@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 from scipy.stats import ortho_group
+from shapes import bend_z, creature, permuted, rotation
 
 import fmaps_core as fc
 from fmaps_core import OptionError, cli
 from fmaps_core.collection.collection import map_collection
 from fmaps_core.collection.consistency import confidences, cycle_scores, diffuse_maps, icsm
-from shapes import bend_z, creature, permuted, rotation
 
 ROOT = Path(__file__).resolve().parents[3]
 K = 30

@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+from shapes import rotation
 
 from fmaps_core.geometry.align import rigid_alignments
-from shapes import rotation
 
 
 @pytest.mark.parametrize("rotvec", [(0.3, 0.6, 0.9), (2.5, -0.4, 1.0), (0.0, 0.0, np.pi)])

@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+from messy_shapes import ball, character, posed, seam_split
+from shapes import creature, tube
 
 import fmaps_core as fc
 from fmaps_core.geometry.components import split_parts
-from messy_shapes import ball, character, posed, seam_split
-from shapes import creature, tube
 
 OPTS = dict(k=30, k_init=15)
 

@@ -5,6 +5,8 @@ import pytest
 
 from fmaps_core.geometry import grid
 from fmaps_core.geometry.grid import close_pairs, radius_pairs
+
+
 def direct(q, p, r):
     d = np.linalg.norm(q[:, None] - p[None], axis=2)
     i, j = np.nonzero(d <= r)

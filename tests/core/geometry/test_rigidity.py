@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
+from shapes import grid, rotation
 
 from fmaps_core import OptionError
 from fmaps_core.geometry.rigidity import PatchRigidity, patch_rigidity
-from shapes import grid, rotation
 
 
 def curled_strip():
@@ -83,8 +83,9 @@ def test_bent_shape_true_map_is_more_rigid_than_its_mirror(bilateral_pair):
 
 
 def test_match_reports_and_can_skip_the_rigidity_term(bilateral_pair, bilateral_bases):
-    from fmaps_core import match
     from shapes import K
+
+    from fmaps_core import match
 
     bs, bt = bilateral_bases
     kw = dict(k=K, source_basis=bs, target_basis=bt)

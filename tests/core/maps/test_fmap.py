@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 from scipy.stats import special_ortho_group
+from shapes import K, creature
 
 import fmaps_core as fc
 from fmaps_core import Basis, FunctionalMap, MapError, Match
-from shapes import K, creature
 
 
 @pytest.fixture(scope="module")

@@ -6,12 +6,12 @@ import io
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
+from shapes import K, tube
 
 import fmaps_core as fc
 from fmaps_core import MapError, OptionError, cli, improve_point_map
-from fmaps_core.maps.improve import _CellIndex
 from fmaps_core.geometry.neighbors import nearest_neighbors
-from shapes import K, tube
+from fmaps_core.maps.improve import _CellIndex
 
 
 @pytest.fixture(scope="module")

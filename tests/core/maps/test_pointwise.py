@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from shapes import K
 
 import fmaps_core as fc
 from fmaps_core import compute_basis, fmap_from_pointwise, pointwise_from_fmap
 from fmaps_core.geometry.neighbors import nearest_neighbors
-from shapes import K
 
 
 def band_share(C, width):

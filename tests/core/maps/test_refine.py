@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 from scipy.linalg import expm
+from shapes import K
 
 import fmaps_core as fc
 from fmaps_core import compute_basis, fmap_from_pointwise, icp, pointwise_from_fmap, zoomout
-from shapes import K
 
 
 def bases(pair, k=K):

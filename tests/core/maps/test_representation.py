@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+from shapes import K
 
 from fmaps_core import compute_basis, fmap_from_pointwise, pointwise_from_fmap
-from shapes import K
 
 NS = (5, 10, 20, K)
 

@@ -1,11 +1,11 @@
 """The energy solve and the extrinsic height descriptors that feed it."""
 
 import numpy as np
+from shapes import K, rotation
 
 import fmaps_core as fc
-from fmaps_core.spectral.descriptors import height_functions
 from fmaps_core.maps.solve import solve_energy
-from shapes import K, rotation
+from fmaps_core.spectral.descriptors import height_functions
 
 
 def _energy_problem(seed, k=8, d=12):

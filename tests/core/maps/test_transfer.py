@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+from shapes import K
 
 import fmaps_core as fc
 from fmaps_core import FunctionalMap, MapError
 from fmaps_core.maps.transfer import transfer_coordinates, transfer_function, transfer_segmentation
-from shapes import K
 
 
 @pytest.fixture(scope="module")

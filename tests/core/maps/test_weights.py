@@ -3,12 +3,19 @@ combinations, limiting and normalising influences, and blending with weights alr
 
 import numpy as np
 import pytest
+from shapes import grid
 
 import fmaps_core as fc
 from fmaps_core.geometry.neighbors import nearest_neighbors
-from fmaps_core.maps.weights import (BLEND_MODES, TRANSFER_METHODS, barycentric_points, blend, clip_unit,
-                                     limit_and_normalize, pull_back_barycentric)
-from shapes import grid
+from fmaps_core.maps.weights import (
+    BLEND_MODES,
+    TRANSFER_METHODS,
+    barycentric_points,
+    blend,
+    clip_unit,
+    limit_and_normalize,
+    pull_back_barycentric,
+)
 
 
 @pytest.fixture(scope="module")

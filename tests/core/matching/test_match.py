@@ -4,11 +4,11 @@ import importlib
 
 import numpy as np
 import pytest
+from shapes import K, rotation
 
 import fmaps_core as fc
-from fmaps_core import Match, MapError, OptionError, compute_basis, match
+from fmaps_core import MapError, Match, OptionError, compute_basis, match
 from fmaps_core.matching import verification
-from shapes import K, rotation
 
 OPTS = dict(k=K, k_init=20)
 GOOD = 0.06  # mean geodesic error / sqrt(area) of a correct map (measured about 0.03)

@@ -4,11 +4,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from shapes import icosphere
 
 import fmaps_core as fc
 from fmaps_core import MatchOptions, OptionError
 from fmaps_core.matching.options import BasisOptions, CandidateOptions, ProxyOptions, declared
-from shapes import icosphere
 
 
 @pytest.fixture(scope="module")

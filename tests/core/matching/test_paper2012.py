@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+from shapes import bend_z, known_map, protrusion_body, rotation
 
 import fmaps_core as fc
 from fmaps_core import Match, OptionError, cli, match
 from fmaps_core.matching import paper2012 as p12
-from shapes import bend_z, known_map, protrusion_body, rotation
 
 K = 40
 GOOD = 0.06  # mean geodesic error / sqrt(area) of a correct map (measured 0.028 on the bent pair)

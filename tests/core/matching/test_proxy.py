@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+from messy_shapes import posed
+from shapes import bend_z, creature, grid, rotation
 
 import fmaps_core as fc
 from fmaps_core.matching.proxy import cluster_proxy, lift_point_map, proxies, same_connectivity, shared_proxy
-from messy_shapes import posed
-from shapes import bend_z, creature, grid, rotation
 
 
 @pytest.fixture(scope="module")

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
+from shapes import K, grid
 
 from fmaps_core import MatchOptions, fmap_from_pointwise, pointwise_from_fmap
 from fmaps_core.matching import candidates, refinement, selection, sides, verification
-from shapes import K, grid
 
 OPTIONS = MatchOptions.from_keywords(k=K, k_init=20)
 

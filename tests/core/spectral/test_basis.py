@@ -4,10 +4,10 @@ import os
 
 import numpy as np
 import pytest
+from shapes import K, grid, rotation
 
 import fmaps_core as fc
 from fmaps_core import Basis, Mesh, compute_basis
-from shapes import K, grid, rotation
 
 
 def gram(basis):

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
+from shapes import K, rotation
 
 import fmaps_core as fc
 from fmaps_core import compute_basis, hks, landmark_functions, region_functions, wks
-from shapes import K, rotation
 
 
 @pytest.fixture(scope="module")

@@ -4,6 +4,8 @@ import numpy as np
 
 from fmaps_core import blas as _blas
 from fmaps_core.spectral.operators import orientation_operators
+
+
 def test_orientation_operators_per_function_size(asym, asym_basis):
     rng = np.random.default_rng(0)
     f = asym_basis.evecs[:, 1:4] @ rng.normal(size=(3, 3))

@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 import trimesh
+from messy_shapes import fin, seam_split, sliver_sphere, sphere_band_evals
+from shapes import grid, icosphere
 
 import fmaps_core as fc
 from fmaps_core.geometry.clean import choose_weights
@@ -11,8 +13,6 @@ from fmaps_core.geometry.mesh import weld_duplicates
 from fmaps_core.spectral import delaunay, robust
 from fmaps_core.spectral.cotangent import weights_from_cotangents
 from fmaps_core.spectral.robust import intrinsic_delaunay, robust_laplacian, tufted_cover
-from messy_shapes import fin, seam_split, sliver_sphere, sphere_band_evals
-from shapes import grid, icosphere
 
 
 def spectrum(L, mass, n):

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from shapes import ARM_DIRECTIONS, body_directions, direction_map, permuted, protrusion_body, rotation
 
 import fmaps_core as fc
 from fmaps_core import OptionError, segment
 from fmaps_core.spectral.segment import persistence_clusters
-from shapes import ARM_DIRECTIONS, body_directions, direction_map, permuted, protrusion_body, rotation
 
 
 @pytest.fixture(scope="module")
