@@ -4,7 +4,7 @@ VENV := .venv
 VENV_NP2 := .venv-np2
 DEMO_OUT := demo_out
 
-.PHONY: all demo test test-core bench bench-basis bench-collection bench-large bench-messy bench-blender extension clean
+.PHONY: all demo test test-core bench bench-basis bench-collection bench-large bench-messy bench-blender bench-damage extension clean
 
 all: test
 
@@ -103,6 +103,8 @@ bench-large: $(VENV)/.ready
 bench-messy: $(VENV)/.ready
 	$(VENV)/bin/python benchmarks/laplacian_robustness.py
 	$(VENV)/bin/python benchmarks/camels.py --data $(DATA)
+bench-damage: $(VENV)/.ready
+	OPENBLAS_NUM_THREADS=1 $(VENV)/bin/python benchmarks/damage.py --data $(DATA)
 bench-blender: $(VENV)/.ready
 	$(VENV)/bin/python benchmarks/data_transfer.py --data $(DATA)
 
