@@ -63,7 +63,7 @@ def run_pair(source, target, source_bases, target_bases, ns, sample, keep_n=100)
     geo = fc.HeatGeodesics(source)
     err = fc.geodesic_errors(source, np.concatenate([T[sample] for T in maps]), np.tile(truth[sample], len(maps)),
                              geodesics=geo).reshape(len(maps), len(sample))
-    for row, e, T in zip(rows, err, maps):
+    for row, e, T in zip(rows, err, maps, strict=True):
         row["error_mean"] = float(e.mean())
         row["error_median"] = float(np.median(e))
         row["exact_share"] = float(np.mean(T[sample] == truth[sample]))
@@ -97,7 +97,7 @@ def plot(results, ns, ref, out, keep_n):
     colors = {"cotangent": "tab:blue", "uniform": "tab:orange"}
     for w in LAPLACIANS:
         per_pair = np.array([[r["error_mean"] for r in rows if r["laplacian"] == w] for rows in results.values()])
-        for pair, e in zip(results, per_pair):
+        for e in per_pair:
             ax.plot(ns, e, ":", color=colors[w], lw=1, alpha=0.7)
         ax.plot(ns, per_pair.mean(axis=0), "o-", color=colors[w], label=f"{w} Laplacian (mean of {len(results)} pairs)")
     ax.axhline(ref, color="gray", ls="--", lw=1, label="mean edge length")
@@ -115,7 +115,7 @@ def plot(results, ns, ref, out, keep_n):
 
     pair = next(iter(results))
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.8), layout="constrained")
-    for ax, w in zip(axes, LAPLACIANS):
+    for ax, w in zip(axes, LAPLACIANS, strict=True):
         r = next(r for r in results[pair] if r["laplacian"] == w and r["n"] == keep_n)
         im = draw_fmap(ax, r["C"], title=f"{w} Laplacian: {r['share_above']:.1%} of entries > {THRESHOLD}")
     fig.suptitle(f"|C| of the ground-truth map {pair}, {keep_n} x {keep_n} eigenfunctions")
@@ -159,7 +159,7 @@ def main():
         results[f"{s} -> {t}"] = rows = run_pair(source, target, bases[s], bases[t], ns, sample, keep_n)
         print(f"{s} -> {t}: {time.perf_counter() - tp:.1f} s; mean error by n (cotangent / uniform): "
               + ", ".join(f"{n}: {a['error_mean']:.4f}/{b['error_mean']:.4f}"
-                          for n, a, b in zip(ns, rows[: len(ns)], rows[len(ns):])), flush=True)
+                          for n, a, b in zip(ns, rows[: len(ns)], rows[len(ns):], strict=True)), flush=True)
 
     ref = float(np.mean([mean_edge_length(m) / np.sqrt(m.area) for m in meshes.values()]))
     plot(results, ns, ref, args.out, keep_n)

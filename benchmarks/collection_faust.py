@@ -110,7 +110,7 @@ def plots_faust(errs, res, out):
 
     pairs = sorted(errs["initial"], key=lambda p: errs["initial"][p].mean())
     fig, ax = plt.subplots(figsize=(9, 4))
-    for st, style in zip(STAGES, ("o", "s", "^")):
+    for st, style in zip(STAGES, ("o", "s", "^"), strict=True):
         ax.plot(range(len(pairs)), [100 * errs[st][p].mean() for p in pairs], style, ms=4, label=LABELS[st])
     ax.set_xlabel("map (sorted by the pairwise map's error)")
     ax.set_ylabel("mean geodesic error x100")

@@ -82,7 +82,7 @@ def damage(mesh, kind, rng):
         at = rng.choice(len(v), 5, replace=False)
         r = 0.015 * s
         offset = np.array([0.5, 0.5, 0.5, 2.5, 3.0])[:, None] * r
-        v2, f2 = _append(v, f, [_sphere(v[a] + normals[a] * o, r) for a, o in zip(at, offset)])
+        v2, f2 = _append(v, f, [_sphere(v[a] + normals[a] * o, r) for a, o in zip(at, offset, strict=True)])
         if kind == "parts":
             return v2, f2
         # combo: parts + loose + noise + inflation + rigid motion

@@ -64,7 +64,7 @@ def refined_pair(path_a, path_b, n_vertices):
     a, b, c = f[pick].T
     faces = np.vstack([f[keep], np.column_stack([a, b, p]), np.column_stack([b, c, p]), np.column_stack([c, a, p])])
     out = []
-    for m, name in zip(meshes, ("a", "b")):
+    for m, name in zip(meshes, ("a", "b"), strict=True):
         v = np.vstack([m.vertices, m.vertices[f[pick]].mean(axis=1)])
         out.append(fc.Mesh(v, faces, name=f"{os.path.basename(path_a if name == 'a' else path_b)}-refined"))
     return out

@@ -66,5 +66,5 @@ def blas_threads(n: int):
             setter(int(n))
         yield
     finally:
-        for (setter, _), old in zip(controls, before):
+        for (setter, _), old in zip(controls, before, strict=True):
             setter(int(old))

@@ -104,7 +104,7 @@ def fork_map(fn, items, n_jobs: int = 1) -> list:
                 if not ok:
                     error = error or value
                     continue
-                for i, v in zip(indices, value):
+                for i, v in zip(indices, value, strict=True):
                     results[i] = v
             if error is not None:
                 raise error

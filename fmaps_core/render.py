@@ -70,7 +70,7 @@ def render_match(source, target, result, out_dir):
         panels.append(("target: through C only", target, np.clip(result.transfer(colors), 0, 1)))
     panels.append(("target: through the point map", target, colors[result.target_to_source]))
     fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 5))
-    for ax, (title, mesh, col) in zip(np.atleast_1d(axes), panels):
+    for ax, (title, mesh, col) in zip(np.atleast_1d(axes), panels, strict=True):
         draw_mesh(ax, mesh.vertices, mesh.faces, col, view=(20, 10))
         ax.set_title(title)
     fig.tight_layout()

@@ -73,7 +73,7 @@ def icsm(maps: dict, scores: dict, n: int):
                 path.append(int(pred[i, path[-1]]))
             path.reverse()
             C = maps[(path[0], path[1])]
-            for a, b in zip(path[1:-1], path[2:]):
+            for a, b in zip(path[1:-1], path[2:], strict=True):
                 C = maps[(a, b)] @ C
             new[(i, j)], paths[(i, j)], costs[(i, j)] = C, path, float(dist[i, j])
     return new, paths, costs

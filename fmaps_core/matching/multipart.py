@@ -120,7 +120,7 @@ def match_parts(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, reg
                 d = np.linalg.norm(c - src_parts[j].centroid) / scale
                 cost[a, b] = d + abs(np.log(max(src_parts[j].area, 1e-300) / max(tgt_parts[i].area * area_ratio, 1e-300)))
         rows, cols = linear_sum_assignment(cost)
-        return {t_idx[r]: s_idx[c] for r, c in zip(rows, cols) if cost[r, c] <= PAIR_COST}
+        return {t_idx[r]: s_idx[c] for r, c in zip(rows, cols, strict=True) if cost[r, c] <= PAIR_COST}
 
     s_rest = list(range(1, len(src_parts)))
     t_major = [i for i in range(1, len(tgt_parts)) if is_major(tgt_parts[i], mt)]

@@ -63,7 +63,7 @@ def segment_pairs(desc_source, desc_target, ratio: float = 0.5):
     d = np.linalg.norm(ls[:, None, :] - lt[None, :, :], axis=2)
     tol = 1.0 + ratio
     ok = (d <= tol * d.min(axis=1, keepdims=True) + 1e-12) & (d <= tol * d.min(axis=0, keepdims=True) + 1e-12)
-    pairs = [(int(i), int(j), float(d[i, j])) for i, j in zip(*np.nonzero(ok))]
+    pairs = [(int(i), int(j), float(d[i, j])) for i, j in zip(*np.nonzero(ok), strict=True)]
     return sorted(pairs, key=lambda p: p[2])
 
 

@@ -64,7 +64,7 @@ def creature(symmetric, subdivisions=3):
         centers.append((-0.7, 0.3, 0.2))
         heights.append(0.25)
     r = np.ones(len(v))
-    for c, h in zip(centers, heights):
+    for c, h in zip(centers, heights, strict=True):
         c = np.asarray(c, float) / np.linalg.norm(c)
         r += h * np.exp(-np.sum((v - c) ** 2, axis=1) / 0.16)
     name = "bilateral" if symmetric else "asymmetric"
@@ -117,7 +117,7 @@ def protrusion_body(n_arms, sphere="ico3"):
     s = trimesh.creation.uv_sphere(count=[30, 30]) if sphere == "uv" else trimesh.creation.icosphere(int(sphere[-1]))
     u = np.asarray(s.vertices) / np.linalg.norm(s.vertices, axis=1)[:, None]
     r = np.ones(len(u))
-    for d, h in zip(ARM_DIRECTIONS[:n_arms], ARM_LENGTHS):
+    for d, h in zip(ARM_DIRECTIONS[:n_arms], ARM_LENGTHS, strict=False):
         r += h * np.exp(-np.sum((u - d) ** 2, axis=1) / 0.06)
     return fc.Mesh(u * r[:, None] * [1.0, 0.9, 1.1], s.faces, name=f"body{n_arms}-{sphere}")
 

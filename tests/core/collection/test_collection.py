@@ -224,7 +224,7 @@ def test_dask_local_cluster_gives_the_local_maps(family, monkeypatch):
         for p, m in pool.maps[stage].items():
             np.testing.assert_array_equal(remote.maps[stage][p].target_to_source, m.target_to_source)
             np.testing.assert_allclose(remote.maps[stage][p].C, m.C, atol=1e-12)
-    assert all(np.allclose(a.evecs, b.evecs) for a, b in zip(remote.bases, pool.bases))
+    assert all(np.allclose(a.evecs, b.evecs) for a, b in zip(remote.bases, pool.bases, strict=True))
 
 
 # ------------------------------------------------------------------------------- command line

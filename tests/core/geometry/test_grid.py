@@ -24,7 +24,7 @@ def test_radius_pairs_equal_all_distances(monkeypatch, brute, shift):
     for r in (0.02, 0.1, 0.35):
         got = radius_pairs(q, p, r)
         want = direct(q, p, r)
-        for a, b in zip(got, want):
+        for a, b in zip(got, want, strict=True):
             np.testing.assert_allclose(a, b, atol=1e-9)
 
 

@@ -23,7 +23,7 @@ def test_closest_point_matches_a_dense_sampling_in_3d_and_higher_dimensions():
         assert np.all(bary >= 0) and np.allclose(bary.sum(axis=1), 1.0)
         q = bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c
         np.testing.assert_allclose(((q - p) ** 2).sum(axis=1), d2, atol=1e-12)
-        brute = np.array([_brute(*x) for x in zip(p, a, b, c)])
+        brute = np.array([_brute(*x) for x in zip(p, a, b, c, strict=True)])
         assert np.all(d2 <= brute + 1e-12) and np.all(brute - d2 < 1e-2 * (1 + brute))
 
 

@@ -23,7 +23,7 @@ def test_recovered_map_error_falls_as_n_grows(bent_pair, bent_bases):
         T = pointwise_from_fmap(C, bs, bt)
         errors.append(bent_pair.error(T, every=1))
         exact.append(np.mean(T == bent_pair.truth))
-    assert all(a > b for a, b in zip(errors, errors[1:])), errors
+    assert all(a > b for a, b in zip(errors, errors[1:], strict=False)), errors
     assert errors[0] > 0.01  # five functions cannot tell the vertices apart
     assert errors[-1] < 1e-3 and exact[-1] > 0.99  # forty functions nearly recover the map (642 vertices)
 

@@ -36,7 +36,7 @@ def test_stacked_targets_solve_like_one_at_a_time():
     B2 = B[::-1].copy()
     both = solve_energy(A, np.stack([B, B2]), evals, evals, dcomm_source=ops, dcomm_target=ops)
     assert both.shape == (2, 8, 8)
-    for Bi, Ci in zip((B, B2), both):
+    for Bi, Ci in zip((B, B2), both, strict=True):
         np.testing.assert_allclose(Ci, solve_energy(A, Bi, evals, evals, dcomm_source=ops, dcomm_target=ops),
                                    atol=1e-10)
 
@@ -79,5 +79,5 @@ def test_commutator_normal_equals_its_kronecker_form():
     from fmaps_core.maps.solve import _commutator_normal
     rng = np.random.default_rng(5)
     Ps, Pt = rng.normal(size=(4, 3, 3)), rng.normal(size=(4, 5, 5))
-    K = [np.kron(p.T, np.eye(5)) - np.kron(np.eye(3), t) for p, t in zip(Ps, Pt)]
+    K = [np.kron(p.T, np.eye(5)) - np.kron(np.eye(3), t) for p, t in zip(Ps, Pt, strict=True)]
     np.testing.assert_allclose(_commutator_normal(Ps, Pt), sum(k.T @ k for k in K), atol=1e-12)

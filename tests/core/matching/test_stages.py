@@ -285,7 +285,7 @@ def test_contenders_are_distinct_and_keep_the_orientation():
     module = verification
     rng = np.random.default_rng(0)
     cands = _candidates(rng, [(0.1, 0.0), (0.2, 0.001), (0.3, 0.5), (0.4, 1.0), (0.5, 2.0)])
-    for c, ori in zip(cands, [0.3, 0.3, 1.6, 0.4, 0.2]):
+    for c, ori in zip(cands, [0.3, 0.3, 1.6, 0.4, 0.2], strict=True):
         c["orientation_residual"] = ori
     names = lambda taken: [c["start"] for c in taken]  # noqa: E731
     # c1 reaches c0's map; c2 is a mirror (anticommutes with the orientation operators).

@@ -31,5 +31,5 @@ def test_blas_threads_are_restored():
             assert all(get() == 1 for _, get in controls)
         assert all(get() == 2 for _, get in controls)
     finally:
-        for (set_, _), n in zip(controls, original):
+        for (set_, _), n in zip(controls, original, strict=True):
             set_(n)
