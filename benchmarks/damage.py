@@ -30,11 +30,12 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
-from faust_accuracy import faust, template_symmetry
+# These imports need the sys.path entries above (the script runs from a checkout, not an install).
+from faust_accuracy import faust, template_symmetry  # noqa: E402
 
-import fmaps_core as fc
-from fmaps_core.matching.quality import THRESHOLDS, verdict
-from fmaps_core.spectral.descriptors import vertex_normals
+import fmaps_core as fc  # noqa: E402
+from fmaps_core.matching.quality import THRESHOLDS, verdict  # noqa: E402
+from fmaps_core.spectral.descriptors import vertex_normals  # noqa: E402
 
 BANDS = ((0, 5, "< 5"), (5, 10, "5-10"), (10, np.inf, "> 10"))
 

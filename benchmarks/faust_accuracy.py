@@ -120,7 +120,7 @@ def main():
             scale = np.sqrt(src.area)
             cols = np.arange(len(sample))
 
-            def score(T):
+            def score(T, d_true=d_true, d_mirror=d_mirror, cols=cols, scale=scale):  # bound now, not at call time
                 e = d_true[T[sample], cols] / scale
                 em = d_mirror[T[sample], cols] / scale
                 return 100 * float(e.mean()), bool(em.mean() < e.mean())

@@ -35,10 +35,10 @@ def cycle_scores(maps: dict, n: int, *, k_cycle: int | None = 30) -> dict:
     out = {}
     for (i, j), C_ij in maps.items():
         res = []
-        for l in range(n):
-            if l in (i, j) or (j, l) not in maps or (l, i) not in maps:
+        for third in range(n):
+            if third in (i, j) or (j, third) not in maps or (third, i) not in maps:
                 continue
-            P = maps[(l, i)] @ (maps[(j, l)] @ C_ij)
+            P = maps[(third, i)] @ (maps[(j, third)] @ C_ij)
             m = min(P.shape) if k_cycle is None else min(k_cycle, *P.shape)
             res.append(np.linalg.norm(P[:m, :m] - np.eye(m)) / np.sqrt(m))
         out[(i, j)] = float(np.median(res)) if res else float("nan")

@@ -9,7 +9,7 @@ import fmaps_core as fc
 
 def sphere_band_evals(n):
     """Eigenvalues l(l+1) of the unit sphere with multiplicities 2l+1, the first n."""
-    return np.array([l * (l + 1) for l in range(20) for _ in range(2 * l + 1)][:n], float)
+    return np.array([deg * (deg + 1) for deg in range(20) for _ in range(2 * deg + 1)][:n], float)
 
 
 def sliver_sphere(subdivisions=2, share=1.0, offset=1e-6, on_chord=False, seed=0):

@@ -167,7 +167,7 @@ def test_match_exposes_its_functional_map(bilateral_bases):
     f = bs.evecs[:, 3]
     np.testing.assert_allclose(m.transfer(f), fm.transfer(f))
     with pytest.raises(MapError, match="no bases"):
-        Match(C, m.target_to_source).fmap
+        _ = Match(C, m.target_to_source).fmap
     assert "FunctionalMap(40x40" in repr(fm)
 
 

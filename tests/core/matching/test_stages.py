@@ -104,10 +104,10 @@ def test_selection_picks_the_known_map_over_its_mirror(bilateral_pair, stage_sid
 
 def test_orientation_residual_and_penalty():
     rng = np.random.default_rng(0)
-    O = rng.normal(size=(5, 5))
-    O = O - O.T  # an orientation operator is antisymmetric
-    assert selection.orientation_residual(np.eye(5), O, O) == 0.0
-    assert np.isclose(selection.orientation_residual(np.eye(5), O, -O), 2.0)
+    op = rng.normal(size=(5, 5))
+    op = op - op.T  # an orientation operator is antisymmetric
+    assert selection.orientation_residual(np.eye(5), op, op) == 0.0
+    assert np.isclose(selection.orientation_residual(np.eye(5), op, -op), 2.0)
     c = {"orientation_residual": 0.4}
     assert selection.orientation_penalty(c, 1.0, 0.5) == 0.2 and selection.orientation_penalty(c, 0.0, 0.5) == 0.0
     assert np.isclose(selection.orientation_penalty(c, -1.0, 0.5), 0.8)

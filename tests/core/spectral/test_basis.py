@@ -47,11 +47,11 @@ def test_first_eigenpair_is_constant(request, which):
 def test_sphere_spectrum(sphere_basis):
     """Eigenvalues l(l+1)/r^2 with multiplicity 2l+1 on a radius-2 sphere."""
     r = 2.0
-    ls = np.concatenate([[l] * (2 * l + 1) for l in range(5)])
+    ls = np.concatenate([[deg] * (2 * deg + 1) for deg in range(5)])
     expected = ls * (ls + 1) / r**2
     np.testing.assert_allclose(sphere_basis.evals[1:], expected[1:], rtol=0.02)
-    for l in range(1, 5):  # the gap to the next band is far larger than the spread inside one
-        band = sphere_basis.evals[ls == l]
+    for deg in range(1, 5):  # the gap to the next band is far larger than the spread inside one
+        band = sphere_basis.evals[ls == deg]
         assert np.ptp(band) < 0.01 * band.mean()
 
 

@@ -57,7 +57,10 @@ def test_tufted_cover_glues_sheets_in_angular_order():
     src, dst = tris.ravel(), tris[:, [1, 2, 0]].ravel()
     assert np.array_equal(twin[twin], np.arange(len(twin))) and np.array_equal(src[twin], dst)
     spine = np.flatnonzero(np.minimum(src, dst) + 2 * np.maximum(src, dst) == 2)  # halfedges 0-1, 1-0
-    sheet = lambda h: h // 6 // 2  # halfedge -> cover triangle -> face -> sheet
+
+    def sheet(h):  # halfedge -> cover triangle -> face -> sheet
+        return h // 6 // 2
+
     glued = {frozenset((int(sheet(h)), int(sheet(twin[h])))) for h in spine}
     assert glued == {frozenset(p) for p in [(0, 2), (2, 1), (1, 3), (3, 0)]}
 
