@@ -69,7 +69,8 @@ def main():
     for f in failures:
         print("  FAILED", *f)
     print(f"bases: {t_bases:.1f} s for {len(meshes)} meshes; match with bases given: median {np.median(times):.2f} s")
-    print(f"round trip a->b->a: mean {rt.mean():.2f}, median {np.median(rt):.2f}, worst {rt.max():.2f}, above 10: {(rt > 10).sum()} of {len(rt)}")
+    print(f"round trip a->b->a: mean {rt.mean():.2f}, median {np.median(rt):.2f}, worst {rt.max():.2f}, "
+          f"above 10: {(rt > 10).sum()} of {len(rt)}")
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "camels.json"), "w") as fh:
         json.dump({"pairs": len(maps), "failures": failures, "round_trip": round_trip, "match_s": times}, fh)

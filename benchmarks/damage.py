@@ -128,7 +128,8 @@ def main():
     ap.add_argument("--samples", type=int, default=500)
     ap.add_argument("--kinds", default=",".join(KINDS))
     ap.add_argument("--no-unrelated", action="store_true", help="skip the pairs without correspondence")
-    ap.add_argument("--rescore", default=None, help="damage_seed*.json files of earlier runs (comma list): their maps assessed again, the tables printed")
+    ap.add_argument("--rescore", default=None,
+                    help="damage_seed*.json files of earlier runs (comma list): their maps assessed again, the tables printed")
     ap.add_argument("--report", default=None, help="a damage_rescored.json or damage_seed*.json: the tables of its figures")
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
@@ -152,7 +153,8 @@ def main():
                 src, tgt = fc.Mesh(d["sv"], d["sf"]), fc.Mesh(d["tv"], d["tf"])
                 bs, bt = match_bases(src, tgt, max(d["C"].shape))  # as the match had them
                 q, _ = assess(src, tgt, d["C"], d["T"], bs, bt)
-            r.update(verdict=q["verdict"], reasons=q["reasons"], quality={k: v for k, v in q.items() if k not in ("verdict", "reasons")})
+            r.update(verdict=q["verdict"], reasons=q["reasons"],
+                     quality={k: v for k, v in q.items() if k not in ("verdict", "reasons")})
         with open(os.path.join(args.out, "damage_rescored.json"), "w") as fh:
             json.dump(rows, fh, indent=1)
         report(rows)
@@ -182,7 +184,8 @@ def main():
         np.savez(row["maps"], C=m.C, T=m.target_to_source, sv=src.vertices, sf=src.faces, tv=tgt.vertices, tf=tgt.faces)
         rows.append(row)
         q = row["quality"]
-        print(f"{name:28s} {kind:12s} " + (f"error {row['error']:6.2f}{' MIRROR' if row['mirror'] else '       '}" if truth_ok else " " * 19)
+        print(f"{name:28s} {kind:12s} "
+              + (f"error {row['error']:6.2f}{' MIRROR' if row['mirror'] else '       '}" if truth_ok else " " * 19)
               + f" {row['verdict']:8s} h {q['height_misfit']:.2f} d {q['descriptor_misfit']:.2f} o {q['ortho_error']:.2f} "
               f"t {q['tear']:.3f} c {q['coverage']:.2f} or {q['orientation']:.2f} low {q['low_confidence_share']:.2f} "
               f"({sec:.1f}s, quality {row['quality_seconds']:.2f}s)", flush=True)
@@ -222,7 +225,8 @@ def report(rows):
         base = np.array([clean[r["pair"]]["error"] for r in sel])
         v = [r["verdict"] for r in sel]
         print(f"{kind:12s} {len(sel):6d} {e.mean():11.2f} {base.mean():10.2f} {e.mean() / base.mean():6.2f} "
-              f"{sum(r['mirror'] for r in sel):8d} {int((e > 10).sum()):5d} {v.count('good'):6d} {v.count('doubtful'):9d} {v.count('failed'):7d}")
+              f"{sum(r['mirror'] for r in sel):8d} {int((e > 10).sum()):5d} "
+              f"{v.count('good'):6d} {v.count('doubtful'):9d} {v.count('failed'):7d}")
     bad = [r for r in truth if r["mirror"] or r["error"] > 10]
     if bad:
         print("\nmirrored or error > 10:")

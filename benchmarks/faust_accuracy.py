@@ -157,8 +157,8 @@ def main():
             print(f"\n{group}: {len(sel)} pairs")
             for k in ks:
                 e = np.array([r[f"k{k}_error"] for r in sel])
-                print(f"  fmaps k={k}: mean {e.mean():.2f}, median {np.median(e):.2f}, flips {sum(r[f'k{k}_flip'] for r in sel)}, "
-                      f"pairs above 10: {(e > 10).sum()}")
+                print(f"  fmaps k={k}: mean {e.mean():.2f}, median {np.median(e):.2f}, "
+                      f"flips {sum(r[f'k{k}_flip'] for r in sel)}, pairs above 10: {(e > 10).sum()}")
             for m in others:
                 e = np.array([r[f"{m}_error"] for r in sel])
                 print(f"  {m} k=100: mean {e.mean():.2f}, median {np.median(e):.2f}, flips {sum(r[f'{m}_flip'] for r in sel)}, "
@@ -176,7 +176,8 @@ def main():
             ("5k: camel-gallop-01 -> 02", os.path.join(args.data, "pyfm", "camel_gallop", "camel-gallop-01.off"),
              os.path.join(args.data, "pyfm", "camel_gallop", "camel-gallop-02.off")),
             ("7-8k: lps 012 -> faust 025", faust(args.data, 12, True), faust(args.data, 25)),
-            ("28k: TOSCA cat0 -> cat6", os.path.join(args.data, "tosca", "cat0.off"), os.path.join(args.data, "tosca", "cat6.off")),
+            ("28k: TOSCA cat0 -> cat6", os.path.join(args.data, "tosca", "cat0.off"),
+             os.path.join(args.data, "tosca", "cat6.off")),
         ]
         speed = {}
         for name, s, t in cases:

@@ -116,7 +116,8 @@ def main():
             sel = [r for r in rows if r["perturbation"] == kind]
             med = {m: float(np.median([r[m] for r in sel])) for m in methods}
             worse = sum(r["improved (default)"] > r["input"] for r in sel)
-            print(f"| {kind} | " + " | ".join(f"{med[m]:.2f}" for m in methods) + f" |  (default worse than input on {worse} of {len(sel)})")
+            print(f"| {kind} | " + " | ".join(f"{med[m]:.2f}" for m in methods)
+                  + f" |  (default worse than input on {worse} of {len(sel)})")
             summary[kind] = med
         summary["rows"] = rows
 

@@ -41,7 +41,8 @@ def main():
     for name, mesh in cases:
         for w in ("cotangent", "robust"):
             b = fc.compute_basis(mesh, 36, weights=w)
-            L, _ = fc.laplacian(mesh.vertices, mesh.faces[~mesh.degenerate_faces()] if w == "cotangent" else mesh.faces, weights=w)
+            faces = mesh.faces[~mesh.degenerate_faces()] if w == "cotangent" else mesh.faces
+            L, _ = fc.laplacian(mesh.vertices, faces, weights=w)
             err = np.mean(np.abs(b.evals[1:] - want) / want)
             print(f"| {name} | {w} | {100 * err:.2f} % | {negative_weights(L)} |")
     m = fin()

@@ -76,7 +76,8 @@ def child(args):
     pred0 = cKDTree(src0.vertices).query(src.vertices[pred])[1]
     err = fc.geodesic_errors(src0, pred0, np.arange(tgt0.n_vertices)) * 100
     print(json.dumps({
-        "pair": args.pair, "levels": args.levels, "direct": args.direct, "separate": args.separate, "vertices": [src.n_vertices, tgt.n_vertices],
+        "pair": args.pair, "levels": args.levels, "direct": args.direct, "separate": args.separate,
+        "vertices": [src.n_vertices, tgt.n_vertices],
         "load_s": t_load, "match_s": t_match, "peak_mib": peak, "mean_error": float(err.mean()),
         "median_error": float(np.median(err)), "proxy": m.info.get("proxy"), "timings": m.timings,
     }))
@@ -92,7 +93,8 @@ def main():
     ap.add_argument("--direct-levels", default="2", help="levels also matched directly, without a proxy ('' for none)")
     ap.add_argument("--separate-levels", default="2", help="levels at which pairs of the same connectivity are also matched "
                     "with a proxy of each mesh ('' for none)")
-    ap.add_argument("--reuse", default=None, help="large_mesh.json of an earlier run: its cases of the pairs run are taken from it, "
+    ap.add_argument("--reuse", default=None,
+                    help="large_mesh.json of an earlier run: its cases of the pairs run are taken from it, "
                     "not rerun (direct matches take minutes each and are deterministic); proxy cases of a run "
                     "from before proxies could be shared are not")
     ap.add_argument("--direct", action="store_true", help=argparse.SUPPRESS)
@@ -143,9 +145,11 @@ def main():
                 continue
             r = json.loads(out.stdout.strip().splitlines()[-1])
             rows.append(r)
-            print(f"FAUST {pair} subdivided x{lev} ({r['vertices'][0]} / {r['vertices'][1]} vertices): match {r['match_s']:.1f} s, "
+            print(f"FAUST {pair} subdivided x{lev} ({r['vertices'][0]} / {r['vertices'][1]} vertices): "
+                  f"match {r['match_s']:.1f} s, "
                   f"peak {r['peak_mib']:.0f} MiB, error mean {r['mean_error']:.2f} median {r['median_error']:.2f}"
-                  + (f", {how(r)} {r['proxy']['source_vertices']} / {r['proxy']['target_vertices']} vertices" if r["proxy"] else f" ({how(r)})"),
+                  + (f", {how(r)} {r['proxy']['source_vertices']} / {r['proxy']['target_vertices']} vertices"
+                     if r["proxy"] else f" ({how(r)})"),
                   flush=True)
 
     with open(os.path.join(args.out, "large_mesh.json"), "w") as fh:
@@ -162,7 +166,8 @@ def main():
         vs_direct = f"{r['mean_error'] / direct(r)['mean_error']:.2f}x" if direct(r) and r["proxy"] else "–"
         peak = "–" if r["peak_mib"] is None else f"{r['peak_mib']:.0f} MiB"
         when = " (earlier run)" if r.get("reused") else ""
-        print(f"| FAUST {r['pair']} x{r['levels']} | {r['vertices'][0]:,} / {r['vertices'][1]:,} | {how(r)} | {r['match_s']:.1f} s{when} | "
+        print(f"| FAUST {r['pair']} x{r['levels']} | {r['vertices'][0]:,} / {r['vertices'][1]:,} | {how(r)} | "
+              f"{r['match_s']:.1f} s{when} | "
               f"{peak} | {r['mean_error']:.2f} | {r['mean_error'] / original(r)['mean_error']:.2f}x | {vs_direct} |")
     # Per pair, a match's error varies by tens of percent with any change of sampling (the direct matches on
     # subdivided meshes are 0.70-1.73x the originals'), so the summary also pools the pairs.

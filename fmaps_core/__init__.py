@@ -26,8 +26,8 @@ from .maps.improve import improve_point_map  # noqa: E402
 from .maps.transfer import transfer_coordinates, transfer_function, transfer_segmentation  # noqa: E402
 from .maps.weights import barycentric_points, limit_and_normalize, pull_back_barycentric  # noqa: E402
 
-__all__ += ["FunctionalMap", "improve_point_map", "interpolate", "transfer_coordinates", "transfer_function", "transfer_segmentation",
-            "barycentric_points", "limit_and_normalize", "pull_back_barycentric"]
+__all__ += ["FunctionalMap", "improve_point_map", "interpolate", "transfer_coordinates", "transfer_function",
+            "transfer_segmentation", "barycentric_points", "limit_and_normalize", "pull_back_barycentric"]
 from .collection.collection import CollectionResult, map_collection  # noqa: E402
 
 __all__ += ["CollectionResult", "map_collection"]

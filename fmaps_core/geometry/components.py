@@ -77,7 +77,8 @@ def split_parts(mesh: Mesh) -> list[Part]:
     f = rep[mesh.faces]
     good = ~Mesh(mesh.vertices, f, name=mesh.name).degenerate_faces()
     if not good.any():
-        raise MeshError(f"{mesh.name}: every face has zero area or a repeated vertex; there is no surface to match. Fix the faces.")
+        raise MeshError(f"{mesh.name}: every face has zero area or a repeated vertex; "
+                        "there is no surface to match. Fix the faces.")
     import scipy.sparse as sp
 
     n = mesh.n_vertices

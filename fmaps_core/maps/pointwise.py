@@ -76,7 +76,8 @@ def fmap_from_pointwise(target_to_source: ArrayLike, source_basis: Basis, target
     """
     T = np.asarray(target_to_source)
     if T.shape != (target_basis.n_vertices,):
-        raise MapError(f"target_to_source must have one entry per target vertex ({target_basis.n_vertices}), got shape {T.shape}.")
+        raise MapError(f"target_to_source must have one entry per target vertex ({target_basis.n_vertices}), "
+                       f"got shape {T.shape}.")
     if T.min() < 0 or T.max() >= source_basis.n_vertices:
         raise MapError(f"target_to_source holds indices outside the source (0..{source_basis.n_vertices - 1}).")
     ks = source_basis.k if k_source is None else k_source
@@ -85,5 +86,6 @@ def fmap_from_pointwise(target_to_source: ArrayLike, source_basis: Basis, target
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
             raise MapError(f"{nm} must be a positive whole number, got {k!r}.")
     if ks > source_basis.k or kt > target_basis.k:
-        raise MapError(f"asked for a {kt}x{ks} map but the bases have {target_basis.k} (target) and {source_basis.k} (source) functions.")
+        raise MapError(f"asked for a {kt}x{ks} map but the bases have {target_basis.k} (target) "
+                       f"and {source_basis.k} (source) functions.")
     return target_basis.project(source_basis.evecs[T, :ks], kt)

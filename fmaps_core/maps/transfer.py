@@ -14,7 +14,8 @@ from ..errors import MapError
 from ..spectral.basis import Basis
 from .fmap import FunctionalMap, same_basis
 
-__all__ = ["SegmentTransfer", "as_fmap", "coordinate_colors", "transfer_coordinates", "transfer_function", "transfer_segmentation"]
+__all__ = ["SegmentTransfer", "as_fmap", "coordinate_colors", "transfer_coordinates", "transfer_function",
+           "transfer_segmentation"]
 
 
 def as_fmap(C, source_basis: Basis | None = None, target_basis: Basis | None = None) -> FunctionalMap:

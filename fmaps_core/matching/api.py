@@ -201,7 +201,8 @@ def match(
                               f"instead (options.with_keywords({changed[0]}=...)).")
     if options.method == "paper2012":
         if landmarks is not None or regions is not None:
-            raise OptionError("method='paper2012' finds its own segment constraints; landmarks and regions are for method='default'.")
+            raise OptionError("method='paper2012' finds its own segment constraints; "
+                              "landmarks and regions are for method='default'.")
     src = as_mesh(source, "source")
     tgt = as_mesh(target, "target")
     for mesh in (src, tgt):

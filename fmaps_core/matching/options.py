@@ -45,7 +45,8 @@ class Option:
             text = "a folder path"
         else:
             what = "a number" if self.kind == "real" else "a whole number"
-            bound = f" of at least {self.low:g}" if self.low is not None else f" above {self.above:g}" if self.above is not None else ""
+            bound = (f" of at least {self.low:g}" if self.low is not None
+                     else f" above {self.above:g}" if self.above is not None else "")
             text = what + bound + (" or a non-empty list of them" if self.kind == "ints" else "")
         return text + (f" (or None: {self.none})" if self.none else "")
 

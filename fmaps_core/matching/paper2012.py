@@ -188,8 +188,10 @@ def match(
     tried = []
     for choice in choices:
         if choice:
-            Fs = w_segments * normalize_functions(segment_functions(bs, seg_s, [p[0] for p in choice], heat_times, seed_radius), bs.mass)
-            Ft = w_segments * normalize_functions(segment_functions(bt, seg_t, [p[1] for p in choice], heat_times, seed_radius), bt.mass)
+            Fs = w_segments * normalize_functions(
+                segment_functions(bs, seg_s, [p[0] for p in choice], heat_times, seed_radius), bs.mass)
+            Ft = w_segments * normalize_functions(
+                segment_functions(bt, seg_t, [p[1] for p in choice], heat_times, seed_radius), bt.mass)
         else:
             Fs, Ft = np.zeros((bs.n_vertices, 0)), np.zeros((bt.n_vertices, 0))
         A = np.hstack([A_w, bs.project(Fs, k_solve)])

@@ -18,8 +18,8 @@ nothing. The figures:
   (outward normals), i.e. whether left and right are kept: a mirrored map of a body scores near -1.
 
 The confidence of a target vertex falls with the tearing, the stretch or collapse of the map and the
-descriptor misfit around it (heights are too noisy vertex by vertex), smoothed over about SMOOTH_RADIUS by heat diffusion in the target
-basis. Vertices off the main surface take the confidence of their nearest main-surface vertex.
+descriptor misfit around it (heights are too noisy vertex by vertex), smoothed over about SMOOTH_RADIUS
+by heat diffusion in the target basis. Vertices off the main surface take the confidence of their nearest main-surface vertex.
 """
 
 from __future__ import annotations

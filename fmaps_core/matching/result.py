@@ -70,7 +70,8 @@ class Match:
         n_hit = len(np.unique(self.target_to_source))
         coverage = n_hit / max(self.info.get("source_vertices", n_t), 1)
         lines = [
-            f"C: {kt} x {ks}, orthonormality error {ortho:.3f}, diagonal share {np.sum(np.diag(C)**2) / max(np.sum(C**2), 1e-300):.2f}",
+            f"C: {kt} x {ks}, orthonormality error {ortho:.3f}, "
+            f"diagonal share {np.sum(np.diag(C)**2) / max(np.sum(C**2), 1e-300):.2f}",
             f"point map: {n_t} target vertices -> {n_hit} distinct source vertices ({100 * coverage:.0f}% of the source)",
         ]
         if "chosen" in self.info:

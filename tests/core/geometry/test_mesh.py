@@ -252,11 +252,13 @@ def test_load_ply_and_off_polygons_keep_order(tmp_path):
 
 def _report(vertices, faces):
     r = Mesh(vertices, faces).report()
-    return {key: r[key] for key in ("degenerate_faces", "unreferenced_vertices", "components", "boundary_edges", "non_manifold_edges")}
+    keys = ("degenerate_faces", "unreferenced_vertices", "components", "boundary_edges", "non_manifold_edges")
+    return {key: r[key] for key in keys}
 
 
 def test_report_closed_tetrahedron():
-    assert _report(TET_V, TET_F) == dict(degenerate_faces=0, unreferenced_vertices=0, components=1, boundary_edges=0, non_manifold_edges=0)
+    assert _report(TET_V, TET_F) == dict(degenerate_faces=0, unreferenced_vertices=0, components=1, boundary_edges=0,
+                                         non_manifold_edges=0)
 
 
 def test_report_grid_boundary(strip):

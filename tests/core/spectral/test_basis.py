@@ -122,7 +122,8 @@ def test_needs_a_mesh(asym):
 def test_loose_vertex_gets_zero_mass_and_nearest_value(asym, asym_basis):
     j = 17
     extra = asym.vertices[j] + 1e-3 * np.array([1.0, -1.0, 0.5])
-    loose = Mesh(np.vstack([asym.vertices[:5], [extra], asym.vertices[5:]]), np.where(asym.faces >= 5, asym.faces + 1, asym.faces))
+    loose = Mesh(np.vstack([asym.vertices[:5], [extra], asym.vertices[5:]]),
+                 np.where(asym.faces >= 5, asym.faces + 1, asym.faces))
     b = compute_basis(loose, K)
     assert b.n_vertices == asym.n_vertices + 1
     assert b.mass[5] == 0.0
