@@ -1,6 +1,7 @@
-"""Command line: ``fmaps match SOURCE TARGET --out OUT.npz``, ``fmaps improve SOURCE TARGET --map IN.txt --out OUT.txt``,
-``fmaps collection DIR --out maps/``
-(also ``python -m fmaps_core``).
+"""The ``fmaps`` command line (also ``python -m fmaps_core``).
+
+``fmaps match SOURCE TARGET --out OUT.npz``, ``fmaps improve SOURCE TARGET --map IN.txt --out OUT.txt``,
+``fmaps collection DIR --out maps/``.
 """
 
 from __future__ import annotations

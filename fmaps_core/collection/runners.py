@@ -1,5 +1,7 @@
-"""Where a collection's jobs run: in this process, a local process pool, or a Dask cluster. Each job (a
-basis, a match, an ICP or a point map of one pair) returns (key, result, error, seconds) and never raises.
+"""Where a collection's jobs run: in this process, a local process pool, or a Dask cluster.
+
+Each job (a basis, a match, an ICP or a point map of one pair) returns (key, result, error, seconds) and
+never raises.
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
-"""Per-vertex weights (skin weights, masks) from source to target: through the point map, at each target
-vertex's point on a source triangle or at its matched vertex, or through C; then limited, normalised and
-blended with the weights already on the target.
+"""Per-vertex weights (skin weights, masks) from source to target.
+
+They go through the point map, at each target vertex's point on a source triangle or at its matched
+vertex, or through C; then they are limited, normalised and blended with the weights already on the target.
 """
 
 from __future__ import annotations

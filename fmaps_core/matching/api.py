@@ -1,5 +1,7 @@
-"""``fmaps_core.match``: options checked once (options.py), then the route for the meshes: the paper's 2012
-pipeline, multi-part meshes part by part, large meshes on proxies, or the direct pipeline.
+"""``fmaps_core.match``: options checked once (options.py), then the route for the meshes.
+
+The routes: the paper's 2012 pipeline, multi-part meshes part by part, large meshes on proxies, or the
+direct pipeline.
 """
 
 from __future__ import annotations

@@ -39,8 +39,9 @@ def sign_candidates(A, B, n_modes: int, n_keep: int) -> list:
 
 
 def sample_vertices(bs, bt) -> tuple:
-    """(source, target) sorted samples of at most 1000 vertices each, the same on every run: the rigid
-    alignments and the candidate scores are computed on them.
+    """(source, target) sorted samples of at most 1000 vertices each, the same on every run.
+
+    The rigid alignments and the candidate scores are computed on them.
     """
     rng = np.random.default_rng(1)
     ss = np.sort(rng.choice(bs.n_vertices, min(bs.n_vertices, 1000), replace=False))
@@ -49,8 +50,9 @@ def sample_vertices(bs, bt) -> tuple:
 
 
 def candidate_starts(src: Mesh, tgt: Mesh, sides: Sides, options: MatchOptions, samples) -> list:
-    """[(label, C0)]: energy solves (§5.2-5.3) at each k_init and orientation, sign-flip starts and
-    rigid-alignment starts, C0 of shape (k_init, k_init) or (k_top, k_top) (target x source).
+    """[(label, C0)]: energy solves (§5.2-5.3) at each k_init and orientation, sign-flip and rigid-alignment starts.
+
+    C0 is of shape (k_init, k_init) or (k_top, k_top) (target x source).
     """
     e, c = options.energy, options.candidates
     bs, bt, A, B, k_top = sides.bs, sides.bt, sides.A, sides.B, sides.k_top

@@ -18,8 +18,9 @@ __all__ = ["match_single", "match_proxy"]
 
 def match_single(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=None, source_basis=None,
                  target_basis=None) -> Match:
-    """Two single-part meshes: through proxies when either has more than ``options.proxy.proxy_above``
-    vertices, else directly.
+    """Match two single-part meshes: through proxies when either is large, else directly.
+
+    Large means more than ``options.proxy.proxy_above`` vertices.
     """
     above = options.proxy.proxy_above
     if above is not None and max(src.n_vertices, tgt.n_vertices) > above:
@@ -28,8 +29,9 @@ def match_single(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, re
 
 
 def match_proxy(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=None) -> Match:
-    """:func:`fmaps_core.match` through proxies for the meshes above ``options.proxy.proxy_above`` vertices;
-    landmarks and regions are carried to the proxies.
+    """:func:`fmaps_core.match` through proxies for the meshes above ``options.proxy.proxy_above`` vertices.
+
+    Landmarks and regions are carried to the proxies.
     """
     t0 = time.perf_counter()
     p = options.proxy

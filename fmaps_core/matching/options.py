@@ -20,7 +20,9 @@ __all__ = ["BasisOptions", "CandidateOptions", "DescriptorOptions", "EnergyOptio
 
 @dataclass(frozen=True)
 class Option:
-    """How one option is declared: its kind ("int", "real", "bool", "choice", "path" or "ints": a whole
+    """How one option is declared.
+
+    Its kind ("int", "real", "bool", "choice", "path" or "ints": a whole
     number or a list of them), its default, a one-line doc, an inclusive lower bound ``low`` (or an
     exclusive one, ``above``), the allowed ``choices`` (value -> one-line doc), whether None is allowed
     (``none``: what None means), and the range interfaces offer (``ui``, within the allowed one).

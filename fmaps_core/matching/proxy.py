@@ -124,16 +124,19 @@ def cluster_proxy(mesh: Mesh, n_vertices: int = DEFAULT_VERTICES) -> Proxy:
 
 
 def same_connectivity(a: Mesh, b: Mesh) -> bool:
-    """Whether two meshes have the same faces on the same vertex indices (poses or sculpts of one base mesh)
-    and the same coincident vertices (welded alike: lips closed in one pose only are not the same surface).
+    """Whether two meshes have the same faces on the same vertex indices and the same coincident vertices.
+
+    Such meshes are poses or sculpts of one base mesh, welded alike (lips closed in one pose only are not
+    the same surface).
     """
     return (a.n_vertices == b.n_vertices and a.faces.shape == b.faces.shape and bool(np.array_equal(a.faces, b.faces))
             and bool(np.array_equal(a.weld_map(), b.weld_map())))
 
 
 def shared_proxy(proxy: Proxy, mesh: Mesh) -> Proxy:
-    """``proxy`` of a mesh with ``mesh``'s faces, moved to ``mesh``'s positions: the same seeds, cells and
-    triangles (see :func:`proxies` for why).
+    """``proxy`` of a mesh with ``mesh``'s faces, moved to ``mesh``'s positions.
+
+    The same seeds, cells and triangles (see :func:`proxies` for why).
     """
     if mesh.n_vertices != len(proxy.cluster):
         raise MeshError(f"mesh {mesh.name!r} has {mesh.n_vertices} vertices, the mesh of this proxy {len(proxy.cluster)}: "
@@ -145,8 +148,10 @@ def shared_proxy(proxy: Proxy, mesh: Mesh) -> Proxy:
 
 
 def proxies(src: Mesh, tgt: Mesh, size: int, above: int, shared: bool = True):
-    """(source proxy or None, target proxy or None, whether they are one proxy): a proxy for each mesh above
-    ``above`` vertices; with ``shared``, two meshes of the same connectivity get one, moved to each.
+    """(source proxy or None, target proxy or None, whether they are one proxy).
+
+    A proxy for each mesh above ``above`` vertices; with ``shared``, two meshes of the same connectivity
+    get one, moved to each.
     """
     # Two proxies built apart are two samplings of the surfaces, and their discrete bases differ by more than
     # the pose does; one proxy leaves the pose as the only difference, as between the full meshes.

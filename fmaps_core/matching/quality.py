@@ -1,5 +1,7 @@
-"""How far to trust a map: a verdict ("good", "doubtful", "failed") with its reasons and figures, and a
-confidence in [0, 1] per target vertex.
+"""How far to trust a map.
+
+A verdict ("good", "doubtful", "failed") with its reasons and figures, and a confidence in [0, 1] per
+target vertex.
 
 Everything is measured on the main surface of each mesh (the connected parts of at least MAIN_PART_SHARE
 of the largest part's area, by the bases' lumped masses), in units of the square root of that area, so
@@ -19,7 +21,8 @@ nothing. The figures:
 
 The confidence of a target vertex falls with the tearing, the stretch or collapse of the map and the
 descriptor misfit around it (heights are too noisy vertex by vertex), smoothed over about SMOOTH_RADIUS
-by heat diffusion in the target basis. Vertices off the main surface take the confidence of their nearest main-surface vertex.
+by heat diffusion in the target basis. Vertices off the main surface take the confidence of their nearest
+main-surface vertex.
 """
 
 from __future__ import annotations
@@ -98,8 +101,9 @@ _WORDS = {
 
 
 def _main_surface(mesh: Mesh, mass) -> np.ndarray:
-    """Vertices on the main parts: connected by faces, with mass, in parts of at least MAIN_PART_SHARE of
-    the largest part's mass.
+    """Vertices on the main parts.
+
+    Connected by faces, with mass, in parts of at least MAIN_PART_SHARE of the largest part's mass.
     """
     n = mesh.n_vertices
     f = mesh.faces
@@ -110,8 +114,9 @@ def _main_surface(mesh: Mesh, mass) -> np.ndarray:
 
 
 def _robust_variance(F, w):
-    """Weighted variance of each column after clipping it to its weighted 1st-99th percentiles, so that a few
-    wild vertices (fin tips, spikes) do not set the scale.
+    """Weighted variance of each column after clipping it to its weighted 1st-99th percentiles.
+
+    The clipping keeps a few wild vertices (fin tips, spikes) from setting the scale.
     """
     out = np.empty(F.shape[1])
     for c in range(F.shape[1]):
@@ -124,16 +129,19 @@ def _robust_variance(F, w):
 
 
 def _function_misfit(Ft, Fs_pulled, w):
-    """Per-vertex squared misfit relative to each function's (robust) variance on the target, averaged over
-    the functions, clipped at MISFIT_CLIP; and its weighted mean (0: preserved, about 2: unrelated).
+    """Per-vertex squared misfit relative to each function's (robust) variance on the target, and its weighted mean.
+
+    The misfit is averaged over the functions and clipped at MISFIT_CLIP; the mean is 0 for preserved
+    functions, about 2 for unrelated ones.
     """
     per = np.minimum(((Ft - Fs_pulled) ** 2 / _robust_variance(Ft, w)).mean(axis=1), MISFIT_CLIP)
     return per, float(w @ per)
 
 
 def _heights(normals, basis: Basis, x, main, seed: int = 0):
-    """Mean height of the surface above the plane through each vertex within balls of HEIGHT_RADII, / r, as
-    :func:`fmaps_core.spectral.descriptors.height_functions` but with the plane's normal averaged over the
+    """Mean height of the surface above the plane through each vertex within balls of HEIGHT_RADII, / r.
+
+    As :func:`fmaps_core.spectral.descriptors.height_functions` but with the plane's normal averaged over the
     ball, so vertex noise (which tilts single normals) barely changes it; fitted in the basis.
     """
     live = np.flatnonzero(main)
@@ -171,8 +179,9 @@ def _smooth(values, basis: Basis, radius_sq_area: float):
 
 
 def _orientation_balance(ys, xt, ns, nt, faces, keep):
-    """Area-weighted share of image triangles keeping their side minus the share flipping it: ``ys`` and
-    ``ns`` are the (smoothed) image points and source normals at each target vertex.
+    """Area-weighted share of image triangles keeping their side minus the share flipping it.
+
+    ``ys`` and ``ns`` are the (smoothed) image points and source normals at each target vertex.
     """
     f = faces[keep[faces].all(axis=1)]
     if not len(f):
@@ -197,7 +206,9 @@ def attach(match, source_mesh: Mesh, target_mesh: Mesh, orientation: str = "pres
 
 def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_basis: Basis, target_basis: Basis,
            orientation: str = "preserving"):
-    """(quality, confidence) of a map: ``quality`` = {"verdict", "reasons", figures...}, ``confidence``
+    """(quality, confidence) of a map.
+
+    ``quality`` = {"verdict", "reasons", figures...}, ``confidence``
     (n_target,) in [0, 1]. ``orientation`` as asked of the match: with "reversing" a mirrored map is the
     wanted one, with "any" orientation is not judged.
     """
@@ -276,8 +287,9 @@ def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_bas
 
 
 def verdict(figures) -> dict:
-    """{"verdict", "reasons"} from the figures of :func:`assess` and THRESHOLDS: "failed" if any figure
-    is past its failed bar, "doubtful" if any is past its doubtful bar, else "good".
+    """{"verdict", "reasons"} from the figures of :func:`assess` and THRESHOLDS.
+
+    "failed" if any figure is past its failed bar, "doubtful" if any is past its doubtful bar, else "good".
     """
     level, reasons = 0, []
     for key, (doubt, fail) in THRESHOLDS.items():

@@ -86,9 +86,11 @@ class Match:
         return "\n".join(lines)
 
     def basis_options(self) -> dict:
-        """What :func:`match_bases` needs to rebuild the bases C is expressed in: k, proxy_vertices,
-        proxy_above and proxy_shared, as recorded, else as this match's ``info`` implies (a proxy match
-        saved before the proxy size and sharing were recorded used 12000 vertices and a proxy of each mesh).
+        """What :func:`match_bases` needs to rebuild the bases C is expressed in.
+
+        k, proxy_vertices, proxy_above and proxy_shared, as recorded, else as this match's ``info`` implies
+        (a proxy match saved before the proxy size and sharing were recorded used 12000 vertices and a proxy
+        of each mesh).
         """
         if self._basis_options is not None:
             return dict(self._basis_options)
@@ -99,7 +101,7 @@ class Match:
                 "proxy_shared": bool(proxy.get("shared", False))}
 
     def to_dict(self, *, arrays: bool = True, point_map: bool = True) -> dict:
-        """This match as a plain dict (format version :data:`FORMAT_VERSION`; see :mod:`.stored` for the keys).
+        """The match as a plain dict (format version :data:`FORMAT_VERSION`; see :mod:`.stored` for the keys).
 
         ``arrays``: C and target_to_source as numpy arrays, else as lists (then the whole dict is JSON-able).
         ``point_map``: include target_to_source (the Blender add-on keeps it in a mesh attribute instead).
@@ -109,9 +111,11 @@ class Match:
 
     @classmethod
     def from_dict(cls, d, *, target_to_source=None, where: str = "stored match", remedy: str | None = None) -> Match:
-        """A Match from :meth:`to_dict`'s dict (or an npz's arrays), validated; ``target_to_source`` if the
-        dict has none. Raises one :class:`MapError` naming ``where``, what is wrong and what to do (``remedy``
-        instead of the default advice to save or compute the match again).
+        """A Match from :meth:`to_dict`'s dict (or an npz's arrays), validated.
+
+        ``target_to_source`` is used if the dict has none. Raises one :class:`MapError` naming ``where``,
+        what is wrong and what to do (``remedy`` instead of the default advice to save or compute the match
+        again).
         """
         return cls(**stored.from_dict(d, target_to_source=target_to_source, where=where, remedy=remedy))
 
@@ -122,13 +126,16 @@ class Match:
     @classmethod
     def load(cls, path) -> Match:
         """A saved Match without its bases (:meth:`rebuild_bases` rebuilds them); files of format version 1 too.
+
         A file that is not one gives one :class:`MapError` naming it and what is wrong.
         """
         return cls(**stored.load(path))
 
     def rebuild_bases(self, source, target, **options):
-        """Set and return the bases C is expressed in, e.g. after :meth:`load`: :func:`match_bases` with
-        :meth:`basis_options`. ``options``: laplacian_weights, cache_dir, n_jobs.
+        """Set and return the bases C is expressed in, e.g. after :meth:`load`.
+
+        They come from :func:`match_bases` with :meth:`basis_options`. ``options``: laplacian_weights,
+        cache_dir, n_jobs.
         """
         self.source_basis, self.target_basis = match_bases(source, target, **self.basis_options(), **options)
         return self.source_basis, self.target_basis

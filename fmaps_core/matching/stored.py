@@ -146,8 +146,9 @@ def _check_basis_options(opts, where):
 
 
 def from_dict(d, *, target_to_source=None, where: str = "stored match", remedy: str | None = None) -> dict:
-    """Check a stored dict (version 1 or 2) and return the keyword arguments of ``Match(...)``; ``remedy``
-    replaces the advice that ends each message.
+    """Check a stored dict (version 1 or 2) and return the keyword arguments of ``Match(...)``.
+
+    ``remedy`` replaces the advice that ends each message.
     """
     try:
         return _from_dict(d, target_to_source, where)
