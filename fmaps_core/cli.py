@@ -113,6 +113,7 @@ def _check_k(k, meshes):
 
 
 def run_match(args) -> int:
+    """``fmaps match``: match two meshes and write the match (and point map); exit status 0, or 3 for ``--require-good``."""
     import numpy as np
 
     from .blas import set_blas_threads
@@ -176,6 +177,7 @@ def _load_point_map(path, what, source, target):
 
 
 def run_improve(args) -> int:
+    """``fmaps improve``: refine a given point map between two meshes and write it; exit status 0."""
     import numpy as np
 
     from .blas import set_blas_threads
@@ -216,6 +218,7 @@ def run_improve(args) -> int:
 
 
 def run_collection(args) -> int:
+    """``fmaps collection``: map every pair of a collection of meshes and write the maps to a folder; exit status 0."""
     from .blas import set_blas_threads
     from .collection.collection import MESH_EXTENSIONS, collection_paths, map_collection
     from .collection.files import SUMMARY_FILES, pair_file_names
@@ -258,6 +261,11 @@ def run_collection(args) -> int:
 
 
 def main(argv=None) -> int:
+    """Run the ``fmaps`` command line on ``argv`` (default ``sys.argv[1:]``).
+
+    Returns the exit status: 0, 2 for an error, 3 for a map that is not good with ``--require-good``,
+    130 or 143 if interrupted or terminated.
+    """
     import signal
     import warnings
 

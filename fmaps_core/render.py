@@ -85,6 +85,7 @@ def render_match(source, target, result, out_dir):
 
 
 def main(argv=None):
+    """``python -m fmaps_core.render``: draw a saved match's pictures into ``--out``; the exit status (2 for an error)."""
     import sys
 
     from .geometry.mesh import Mesh

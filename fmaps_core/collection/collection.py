@@ -82,16 +82,20 @@ class CollectionResult:
 
     @property
     def n(self) -> int:
+        """Number of shapes in the collection."""
         return len(self.names)
 
     @property
     def final(self) -> dict:
+        """The maps of the last stage computed: {(i, j): Match}."""
         return self.maps[[s for s in STAGES if s in self.maps][-1]]
 
     def functional_maps(self, stage: str = "initial") -> dict:
+        """The functional maps of ``stage``: {(i, j): C}, C of shape (k_j, k_i) (target x source)."""
         return {p: m.C for p, m in self.maps[stage].items()}
 
     def status(self, pair) -> str:
+        """Status of a pair (i, j): "ok", "failed", or "composed" (failed but filled in by ICSM)."""
         if pair in self.failures:
             return "composed" if pair in self.final else "failed"
         return "ok"

@@ -97,6 +97,7 @@ class LocalRunner:
                                          initializer=_local_init, initargs=(self.meshes, bases))
 
     def run(self, tasks):
+        """Run the jobs here or in the pool; yields (key, result, error, seconds) per job, in completion order."""
         if self.n_jobs <= 1:
             for t in tasks:
                 yield _run_with(t, self.meshes, self.bases)
@@ -109,6 +110,7 @@ class LocalRunner:
             yield f.result()
 
     def set_bases(self, bases):
+        """Bases (one per shape) for the next jobs; a pool is restarted so that its workers get them once."""
         self.bases = bases
         if self.n_jobs > 1:
             self._start(bases)  # the next jobs need the bases: new workers receive them once
@@ -144,6 +146,7 @@ class DaskRunner:
         self.basis_futures = None
 
     def run(self, tasks):
+        """Run the jobs on the cluster; yields (key, result, error, seconds) per job, in completion order."""
         from dask.distributed import as_completed
 
         futures, keys = [], {}
@@ -170,6 +173,7 @@ class DaskRunner:
         return results
 
     def close(self, abort=False):
+        """Close the Dask client if this runner opened it (a client passed in stays open)."""
         if self._own:
             self.client.close()
 

@@ -275,10 +275,12 @@ class Mesh:
     # ------------------------------------------------------------------ properties
     @property
     def n_vertices(self) -> int:
+        """Number of vertices."""
         return len(self.vertices)
 
     @property
     def n_faces(self) -> int:
+        """Number of triangles."""
         return len(self.faces)
 
     def weld_map(self) -> np.ndarray:
@@ -290,12 +292,14 @@ class Mesh:
         return self._weld[1]
 
     def face_areas(self) -> np.ndarray:
+        """Area of each triangle, shape (n_faces,)."""
         v = self.vertices
         f = self.faces
         return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
 
     @property
     def area(self) -> float:
+        """Total surface area (sum of the triangle areas)."""
         return float(self.face_areas().sum())
 
     def degenerate_faces(self) -> np.ndarray:

@@ -62,6 +62,7 @@ class Match:
         return np.asarray(functions)[self.target_to_source]
 
     def summary(self) -> str:
+        """A few lines for people: the shape and orthonormality of C, the point map's coverage, the chosen candidate."""
         kt, ks = self.C.shape
         C = self.C
         sq = min(kt, ks)

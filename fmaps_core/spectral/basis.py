@@ -42,14 +42,17 @@ class Basis:
 
     @property
     def k(self) -> int:
+        """Number of eigenpairs."""
         return len(self.evals)
 
     @property
     def n_vertices(self) -> int:
+        """Number of mesh vertices (rows of ``evecs``)."""
         return len(self.mass)
 
     @property
     def area(self) -> float:
+        """Total area: the sum of the lumped masses."""
         return float(self.mass.sum())
 
     def truncate(self, k: int) -> Basis:
