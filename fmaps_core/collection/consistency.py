@@ -35,7 +35,7 @@ def cycle_scores(maps: dict, n: int, *, k_cycle: int | None = 30) -> dict:
     out = {}
     for (i, j), C_ij in maps.items():
         res = []
-        for third in range(n):
+        for third in range(n):  # l in the docstring
             if third in (i, j) or (j, third) not in maps or (third, i) not in maps:
                 continue
             P = maps[(third, i)] @ (maps[(j, third)] @ C_ij)
