@@ -64,7 +64,7 @@ def refined_pair(path_a, path_b, n_vertices):
     a, b, c = f[pick].T
     faces = np.vstack([f[keep], np.column_stack([a, b, p]), np.column_stack([b, c, p]), np.column_stack([c, a, p])])
     out = []
-    for m, name in zip(meshes, ("a", "b")):
+    for m, name in zip(meshes, ("a", "b"), strict=True):
         v = np.vstack([m.vertices, m.vertices[f[pick]].mean(axis=1)])
         out.append(fc.Mesh(v, faces, name=f"{os.path.basename(path_a if name == 'a' else path_b)}-refined"))
     return out
@@ -116,7 +116,8 @@ def main():
             sel = [r for r in rows if r["perturbation"] == kind]
             med = {m: float(np.median([r[m] for r in sel])) for m in methods}
             worse = sum(r["improved (default)"] > r["input"] for r in sel)
-            print(f"| {kind} | " + " | ".join(f"{med[m]:.2f}" for m in methods) + f" |  (default worse than input on {worse} of {len(sel)})")
+            print(f"| {kind} | " + " | ".join(f"{med[m]:.2f}" for m in methods)
+                  + f" |  (default worse than input on {worse} of {len(sel)})")
             summary[kind] = med
         summary["rows"] = rows
 

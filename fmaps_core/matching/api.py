@@ -1,5 +1,7 @@
-"""``fmaps_core.match``: options checked once (options.py), then the route for the meshes: the paper's 2012
-pipeline, multi-part meshes part by part, large meshes on proxies, or the direct pipeline.
+"""``fmaps_core.match``: options checked once (options.py), then the route for the meshes.
+
+The routes: the paper's 2012 pipeline, multi-part meshes part by part, large meshes on proxies, or the
+direct pipeline.
 """
 
 from __future__ import annotations
@@ -201,7 +203,8 @@ def match(
                               f"instead (options.with_keywords({changed[0]}=...)).")
     if options.method == "paper2012":
         if landmarks is not None or regions is not None:
-            raise OptionError("method='paper2012' finds its own segment constraints; landmarks and regions are for method='default'.")
+            raise OptionError("method='paper2012' finds its own segment constraints; "
+                              "landmarks and regions are for method='default'.")
     src = as_mesh(source, "source")
     tgt = as_mesh(target, "target")
     for mesh in (src, tgt):

@@ -63,7 +63,7 @@ def segment_pairs(desc_source, desc_target, ratio: float = 0.5):
     d = np.linalg.norm(ls[:, None, :] - lt[None, :, :], axis=2)
     tol = 1.0 + ratio
     ok = (d <= tol * d.min(axis=1, keepdims=True) + 1e-12) & (d <= tol * d.min(axis=0, keepdims=True) + 1e-12)
-    pairs = [(int(i), int(j), float(d[i, j])) for i, j in zip(*np.nonzero(ok))]
+    pairs = [(int(i), int(j), float(d[i, j])) for i, j in zip(*np.nonzero(ok), strict=True)]
     return sorted(pairs, key=lambda p: p[2])
 
 
@@ -188,8 +188,10 @@ def match(
     tried = []
     for choice in choices:
         if choice:
-            Fs = w_segments * normalize_functions(segment_functions(bs, seg_s, [p[0] for p in choice], heat_times, seed_radius), bs.mass)
-            Ft = w_segments * normalize_functions(segment_functions(bt, seg_t, [p[1] for p in choice], heat_times, seed_radius), bt.mass)
+            Fs = w_segments * normalize_functions(
+                segment_functions(bs, seg_s, [p[0] for p in choice], heat_times, seed_radius), bs.mass)
+            Ft = w_segments * normalize_functions(
+                segment_functions(bt, seg_t, [p[1] for p in choice], heat_times, seed_radius), bt.mass)
         else:
             Fs, Ft = np.zeros((bs.n_vertices, 0)), np.zeros((bt.n_vertices, 0))
         A = np.hstack([A_w, bs.project(Fs, k_solve)])

@@ -104,10 +104,10 @@ def test_selection_picks_the_known_map_over_its_mirror(bilateral_pair, stage_sid
 
 def test_orientation_residual_and_penalty():
     rng = np.random.default_rng(0)
-    O = rng.normal(size=(5, 5))
-    O = O - O.T  # an orientation operator is antisymmetric
-    assert selection.orientation_residual(np.eye(5), O, O) == 0.0
-    assert np.isclose(selection.orientation_residual(np.eye(5), O, -O), 2.0)
+    op = rng.normal(size=(5, 5))
+    op = op - op.T  # an orientation operator is antisymmetric
+    assert selection.orientation_residual(np.eye(5), op, op) == 0.0
+    assert np.isclose(selection.orientation_residual(np.eye(5), op, -op), 2.0)
     c = {"orientation_residual": 0.4}
     assert selection.orientation_penalty(c, 1.0, 0.5) == 0.2 and selection.orientation_penalty(c, 0.0, 0.5) == 0.0
     assert np.isclose(selection.orientation_penalty(c, -1.0, 0.5), 0.8)
@@ -285,7 +285,7 @@ def test_contenders_are_distinct_and_keep_the_orientation():
     module = verification
     rng = np.random.default_rng(0)
     cands = _candidates(rng, [(0.1, 0.0), (0.2, 0.001), (0.3, 0.5), (0.4, 1.0), (0.5, 2.0)])
-    for c, ori in zip(cands, [0.3, 0.3, 1.6, 0.4, 0.2]):
+    for c, ori in zip(cands, [0.3, 0.3, 1.6, 0.4, 0.2], strict=True):
         c["orientation_residual"] = ori
     names = lambda taken: [c["start"] for c in taken]  # noqa: E731
     # c1 reaches c0's map; c2 is a mirror (anticommutes with the orientation operators).
