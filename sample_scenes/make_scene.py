@@ -29,9 +29,9 @@ from characters import _PARENT, BONES, make_character, true_map  # noqa: E402
 SEGMENT_ATTRIBUTE = "body_part"
 TRUTH_ATTRIBUTE = "true_source_vertex"
 CHARACTERS = {  # name: (vertices, proportions, pose, seed, x offset)
-    "Body_A": (3000, "stocky", "rest", 1, 0.0),
-    "Body_B": (4000, "lanky", "wave", 2, 3.0),
-    "Body_C": (3500, "stocky", "crouch", 3, 6.0),
+    "Body_A": (3000, "average", "rest", 1, 0.0),
+    "Body_B": (4000, "lanky", "wave", 2, 3.2),
+    "Body_C": (3500, "stocky", "crouch", 3, 6.4),
 }
 SOURCE = "Body_A"
 
@@ -62,12 +62,13 @@ def build_scene():
     objects, params = {}, {}
     for name, (n, props, pose, seed, x) in CHARACTERS.items():
         v, f, p, segments, w = make_character(n, props, pose, seed)
-        obj = mesh_io.new_mesh_object(name, v, f, (x, 0.0, 0.0))
+        z = -float(v[:, 2].min())  # standing on the floor (z = 0), side by side along X
+        obj = mesh_io.new_mesh_object(name, v, f, (x, 0.0, z))
         objects[name], params[name] = obj, p
         if name == SOURCE:
             mesh_io.write_vertex_groups(obj, {b: w[:, j] for j, b in enumerate(BONES)})
             mesh_io.write_int_attribute(obj.data, SEGMENT_ATTRIBUTE, np.argmax(w, axis=1))
-            rig = _armature(bpy, "Rig_A", segments, (x, 0.0, 0.0))
+            rig = _armature(bpy, "Rig_A", segments, (x, 0.0, z))
             obj.parent = rig
             obj.location = (0.0, 0.0, 0.0)
             obj.modifiers.new("Armature", "ARMATURE").object = rig
