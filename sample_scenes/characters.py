@@ -28,7 +28,7 @@ _PARTS = {  # bump direction on the sphere
 }
 _BUMPS = {  # bump (height, width) per part
     "head": (0.95, 0.36), "arm.L": (1.1, 0.21), "arm.R": (1.1, 0.21), "leg.L": (0.95, 0.23),
-    "leg.R": (0.95, 0.23), "nose": (0.22, 0.12), "belly": (0.3, 0.45),
+    "leg.R": (0.95, 0.23), "nose": (0.3, 0.13), "belly": (0.4, 0.45),
 }
 # Limb directions after shaping, and the shaping itself per proportions: torso (x, y, z) scale, head size,
 # arm and leg stretch along their bones (1: as the bump), limb thickness across them.
