@@ -110,11 +110,12 @@ def _segment_distance(x, a, b):
     return np.linalg.norm(x - (a + t[:, None] * ab), axis=1)
 
 
-def skin_weights(vertices, bone_segments, falloff: float = 0.05, max_influences: int = 4):
+def skin_weights(vertices, bone_segments, falloff: float = 0.05, max_influences: int = 4, height=None):
     """Automatic-style skin weights (n, n_bones): softmax of minus the distance to each bone segment over
-    ``falloff`` (a fraction of the height), largest ``max_influences`` kept, rows summing to 1."""
+    ``falloff`` (a fraction of the height, by default the vertices'), largest ``max_influences`` kept, rows
+    summing to 1."""
     x = np.asarray(vertices, float)
-    height = np.ptp(x[:, 2])
+    height = np.ptp(x[:, 2]) if height is None else height
     d = np.column_stack([_segment_distance(x, *bone_segments[b]) for b in BONES])
     w = np.exp(-(d - d.min(axis=1, keepdims=True)) / (falloff * height))
     w[w < 1e-3] = 0.0
@@ -134,7 +135,10 @@ def _rest(params, proportions):
     base = _bump_surface(params, torso)
     tip = {p: _bump_surface(_unit(d)[None], torso)[0] for p, d in _PARTS.items()}
     segs = _segments(tip, torso[2])
-    w = skin_weights(base, segs, falloff=SHAPE_FALLOFF, max_influences=len(BONES))
+    # The height from the bump tips, not from the vertices: the shape is one function of the sphere parameter
+    # whatever the sampling (and bones() needs no vertices).
+    height = tip["head"][2] - tip["leg.L"][2]
+    w = skin_weights(base, segs, falloff=SHAPE_FALLOFF, max_influences=len(BONES), height=height)
     shaping = _shaping(segs, proportions)
     rest = _blend(base, w, shaping)
     bones = {b: (h, shaping[b][0] @ t + shaping[b][1]) for b, (h, t) in segs.items()}
