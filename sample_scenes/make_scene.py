@@ -1,11 +1,13 @@
 """Write the sample scene (a .blend) with bpy: three generated characters to transfer skin weights between.
 
-- ``Body_A`` (source): stocky proportions, rest pose, 3000 vertices, rigged: an armature ``Rig_A`` with
+Side by side along X, standing on the floor (z = 0).
+
+- ``Body_A`` (source): average proportions, rest pose, 3000 vertices, rigged: an armature ``Rig_A`` with
   bones spine, head, arm.L/R, leg.L/R, an Armature modifier, vertex groups named like the bones (skin
   weights from the distance to each bone segment, smooth falloff, at most 4 per vertex) and the
   segmentation as the INT point attribute ``body_part`` (index into BONES: the strongest bone).
-- ``Body_B``: lanky proportions (longer arms and legs, slimmer), "wave" pose, 4000 vertices.
-- ``Body_C``: stocky, "crouch" pose, 3500 vertices.
+- ``Body_B``: lanky proportions (taller, longer arms and legs, slimmer), "wave" pose, 4000 vertices.
+- ``Body_C``: stocky proportions (broad, short limbs), "crouch" pose (a stride, leaning forward), 3500 vertices.
 Targets carry no weights; their INT attribute ``true_source_vertex`` is the known correspondence (for
 tests and benchmarks). Same file every run: no randomness beyond fixed seeds.
 
