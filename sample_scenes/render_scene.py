@@ -6,7 +6,8 @@ Three rows of the same three characters, each coloured by its skin weights (each
 its weight on the vertex): the source's weights (on the targets: the source's weights at the true
 corresponding vertex, what a perfect transfer gives), the fmaps result (the batch command's), and Data
 Transfer's (``bpy.ops.object.data_transfer``, vertex groups by nearest face interpolated, on copies of the
-targets laid over the source as an artist would: it works by proximity). Writes ``scene.png``: the
+targets laid over the source as an artist would: it works by proximity). In the last two rows, red marks the
+vertices with less than 80% of their weight on the right part (``WRONG_BELOW``). Writes ``scene.png``: the
 Workbench renders composed with matplotlib, with the agreement figures written under each target.
 
 Agreement: the share of each target vertex's weight on the right body part, averaged over the target's
@@ -34,9 +35,11 @@ from characters import BONES  # noqa: E402
 from make_scene import SEGMENT_ATTRIBUTE, SOURCE, TRUTH_ATTRIBUTE  # noqa: E402
 
 GROUP_COLOR_ATTRIBUTE = "demo_group_color"
+WRONG_COLOUR = (0.85, 0.05, 0.05)
+WRONG_BELOW = 0.8
 ROWS = (("truth", "Source weights (on the targets: at the true corresponding vertex)"),
-        ("fmaps", "fmaps (python -m fmaps_addon.batch)"),
-        ("datatransfer", "Blender Data Transfer (nearest face interpolated, targets laid over the source)"))
+        ("fmaps", "fmaps (python -m fmaps_addon.batch); red: under 80% of the weight on the right part"),
+        ("datatransfer", "Blender Data Transfer (nearest face interpolated, targets laid over the source); red: as above"))
 
 
 def bone_colours():
@@ -130,6 +133,8 @@ def render(blend, out_dir, resolution=(1200, 560)):
         shown[tgt.name] = (tgt, dt, w)
         for row, _ in ROWS:
             rgb = w[row] @ colours + 0.5 * (1 - w[row].sum(axis=1, keepdims=True))  # no weight: grey
+            if row != "truth":  # red where less than WRONG_BELOW of the vertex's weight is on the right part
+                rgb[np.minimum(w[row], w["truth"]).sum(axis=1) < WRONG_BELOW] = WRONG_COLOUR
             mesh_io.write_color_attribute(tgt.data, f"{GROUP_COLOR_ATTRIBUTE}_{row}", rgb)
         dt.hide_render = True
     rgb = source_weights @ colours
