@@ -2,7 +2,7 @@
 
 import bpy
 
-from . import operators
+from . import doubtful, operators, properties
 from ._core import fc
 
 _K = fc.matching.options.declared("k")
@@ -20,7 +20,7 @@ class FMAPS_PG_settings(bpy.types.PropertyGroup):
                     "stored map keeps the size it was made with until it is computed again")
     orientation: bpy.props.EnumProperty(
         name="Orientation",
-        items=operators.ORIENTATION_ITEMS,
+        items=properties.ORIENTATION_ITEMS,
         default=fc.matching.options.declared("orientation").default,
     )
     group_pattern: bpy.props.StringProperty(name="Groups", default="*",
@@ -57,7 +57,9 @@ class FMAPS_PG_settings(bpy.types.PropertyGroup):
     )
     preview_image: bpy.props.PointerProperty(type=bpy.types.Image, name="C Matrix")
     # Defaults of the Transfer Vertex Groups operator's filters and locks.
-    lock_handling: bpy.props.EnumProperty(name="Locked Groups", items=operators.LOCK_ITEMS, default="skip")
+    lock_handling: bpy.props.EnumProperty(name="Locked Groups", items=properties.LOCK_ITEMS, default="skip")
+    allow_doubtful: properties.TransferProperties.__annotations__["allow_doubtful"]
+    write_confidence: properties.MapProperties.__annotations__["write_confidence"]
     deform_only: bpy.props.BoolProperty(
         name="Deform Bones Only", default=False,
         description="Only groups named after a deform bone of the source's armature (Armature modifier)")
@@ -74,12 +76,14 @@ class FMAPS_PT_main(bpy.types.Panel):
     bl_category = "FMaps"
 
     def draw(self, context):
+        """The settings and operators, then the active object's stored map (verdict, reasons, age) and C."""
         layout = self.layout
         settings = context.scene.fmaps
         layout.prop(settings, "k")
         layout.prop(settings, "proxy_vertices")
         layout.prop(settings, "orientation")
         layout.prop(settings, "evaluated")
+        layout.prop(settings, "write_confidence")
         layout.operator("object.fmaps_compute_map")
         row = layout.row(align=True)
         row.prop(settings, "refine_method", text="")
@@ -99,9 +103,11 @@ class FMAPS_PT_main(bpy.types.Panel):
         else:
             box.prop(settings, "mask_group")
         box.prop(settings, "lock_handling")
+        box.prop(settings, "allow_doubtful")
         box.operator("object.fmaps_transfer_vertex_groups")
         layout.operator("object.fmaps_transfer_coordinates")
         layout.operator("object.fmaps_transfer_segmentation")
+        doubtful.draw_stored_map(layout, context.active_object)
         box = layout.box()
         box.operator("object.fmaps_preview_map")
         img = operators.preview_image(target) or operators.preview_image(context.active_object) or settings.preview_image
@@ -109,16 +115,18 @@ class FMAPS_PT_main(bpy.types.Panel):
             box.template_icon(icon_value=img.preview_ensure().icon_id, scale=8.0)
 
 
-classes = (FMAPS_PG_settings, *operators.classes, FMAPS_PT_main)
+classes = (FMAPS_PG_settings, *operators.classes, *doubtful.classes, FMAPS_PT_main)
 
 
 def register():
+    """Register the settings, operators and panel, and ``scene.fmaps``."""
     for cls in classes:
         bpy.utils.register_class(cls)
     bpy.types.Scene.fmaps = bpy.props.PointerProperty(type=FMAPS_PG_settings)
 
 
 def unregister():
+    """Remove what :func:`register` added."""
     del bpy.types.Scene.fmaps
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import cache, maps, mesh_io, preview, store
+from . import cache, maps, mesh_io, preview, quality, store
 from ._core import fc
 
 weights = fc.maps.weights  # the weight maths (points on triangles, limits, blending) is the core's
@@ -135,8 +135,11 @@ def compute_map(source, target, *, k: int = fc.BasisOptions.k, orientation: str 
     coarser).
     With ``evaluated`` the meshes are taken with shape keys and deform modifiers applied. Everything is
     computed before anything is written, so a failure leaves the target as it was. ``meshes``: the two
-    fmaps_core meshes if already read. Returns the Match.
+    fmaps_core meshes if already read. Refuses meshes of fewer than 20 vertices or fewer than ``k``. Returns
+    the Match, with fmaps_core's verdict in ``info["quality"]`` and the per-vertex ``confidence``.
     """
+    for obj in (source, target):
+        quality.check_matchable(obj, k)  # too few vertices: refused with a clear message
     src, tgt = meshes or (as_core_mesh(source, evaluated), as_core_mesh(target, evaluated))
     hints = hint_constraints(source, target, src.vertices, tgt.vertices)
     result = maps.new_match(src, tgt, source.name, hints, k=k, orientation=orientation, evaluated=evaluated,

@@ -110,6 +110,7 @@ def new_match(src, tgt, source_name, hints, *, k, orientation, evaluated, proxy_
         "hint_key": hint_key(names, regions, landmarks),
         "refined": [],
         "seconds": time.perf_counter() - t,
+        "created": time.time(),  # seconds since the epoch: the panel shows the map's age
     }
     return result
 

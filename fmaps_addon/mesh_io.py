@@ -254,3 +254,28 @@ def write_color_attribute(mesh, name, rgb):
     rgba[:, :3] = np.clip(rgb, 0.0, 1.0)
     attr.data.foreach_set("color", rgba.ravel())
     return attr
+
+
+def read_float_attribute(mesh, name):
+    """Values (n,) float64 of a FLOAT point attribute, or None if the mesh has no such attribute."""
+    attr = mesh.attributes.get(name)
+    if attr is None or attr.data_type != "FLOAT" or attr.domain != "POINT":
+        return None
+    out = np.empty(len(mesh.vertices), dtype=np.float32)
+    attr.data.foreach_get("value", out)
+    return out.astype(np.float64)
+
+
+def write_float_attribute(mesh, name, values):
+    """Create or replace a FLOAT point attribute."""
+    if name in mesh.attributes:
+        mesh.attributes.remove(mesh.attributes[name])
+    attr = mesh.attributes.new(name, "FLOAT", "POINT")
+    attr.data.foreach_set("value", np.ascontiguousarray(values, dtype=np.float32))
+    return attr
+
+
+def remove_attribute(mesh, name):
+    """Remove the attribute ``name`` if the mesh has it."""
+    if name in mesh.attributes:
+        mesh.attributes.remove(mesh.attributes[name])

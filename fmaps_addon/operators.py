@@ -14,28 +14,13 @@ import time
 import warnings
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, StringProperty
 
-from . import api, tasks
+from . import api, properties, tasks
 from ._core import fc
 
 TIMER_SECONDS = 0.1
 
-_DECLARED = fc.matching.options.declared  # the defaults, ranges and choices of fmaps_core's options
-_K, _PROXY, _ORIENTATION = _DECLARED("k"), _DECLARED("proxy_vertices"), _DECLARED("orientation")
-_LABELS = {"preserving": "Keep Left/Right", "reversing": "Mirror", "any": "Any"}  # the panel's names
-ORIENTATION_ITEMS = [(v, _LABELS.get(v, v.title()), doc[:1].upper() + doc[1:]) for v, doc in _ORIENTATION.choices.items()]
-METHOD_ITEMS = [("barycentric", "Barycentric", "Source weights at each target vertex's point on a source triangle: "
-                 "stays in [0, 1], keeps borders sharp (default)"),
-                ("nearest", "Nearest", "Weights of the matched source vertex (point map only, fastest)"),
-                ("spectral", "Spectral", "Weights through C, clipped to [0, 1]: smooth, blurs borders")]
-BLEND_ITEMS = [("replace", "Replace", "Overwrite the transferred groups"),
-               ("mix", "Mix", "Blend: (1 - factor) existing + factor transferred"),
-               ("add", "Add", "Existing + factor transferred, clipped to 1")]
-LOCK_ITEMS = [("skip", "Skip Locked", "Locked target vertex groups keep their weights (default)"),
-              ("overwrite", "Overwrite", "Locked target vertex groups are replaced too (they stay locked)")]
-REFINE_ITEMS = [("icp", "ICP", "Spectral ICP on the stored map (§6.2)"),
-                ("zoomout", "ZoomOut", "ZoomOut from the leading 20x20 block back to full size")]
 
 
 def _interactive():
@@ -67,22 +52,10 @@ def _poll(cls, context):
     return True
 
 
-class _MapProperties:
-    k: IntProperty(name="Eigenfunctions", default=_K.default, min=_K.ui[0], max=_K.ui[1],
-                   description="Laplace-Beltrami eigenfunctions per mesh, for a new map (a stored one keeps its own)")
-    orientation: EnumProperty(name="Orientation", items=ORIENTATION_ITEMS, default=_ORIENTATION.default,
-                              description="Which maps are wanted, for a new map")
-    evaluated: BoolProperty(name="Shape Keys & Modifiers", default=False,
-                            description="Use the meshes as shown (shape keys, deform modifiers)")
-    proxy_vertices: IntProperty(name="Proxy Size", default=_PROXY.default, min=_PROXY.ui[0], max=_PROXY.ui[1],
-                                description=f"Meshes above {_DECLARED('proxy_above').default:,} vertices are matched "
-                                            "on proxies of about this many vertices, for a new map")
-
-
 class _Settings:
     """Operator properties with the panel's values as defaults."""
 
-    _options = ("k", "orientation", "evaluated", "proxy_vertices")
+    _options = ("k", "orientation", "evaluated", "proxy_vertices", "write_confidence")
 
     def _fill_from_scene(self, context):
         """Properties the caller did not set take the panel's values; set on the operator, so the redo
@@ -249,7 +222,7 @@ def _solve_in_worker(work, progress, outcome):
         outcome["error"] = f"the solve failed: {type(exc).__name__}: {exc}"
 
 
-class FMAPS_OT_compute_map(_MapProperties, _SolveOperator, bpy.types.Operator):
+class FMAPS_OT_compute_map(properties.MapProperties, _SolveOperator, bpy.types.Operator):
     """Compute the functional map from the active mesh to each selected mesh and store it on the target"""
 
     bl_idname = "object.fmaps_compute_map"
@@ -257,29 +230,13 @@ class FMAPS_OT_compute_map(_MapProperties, _SolveOperator, bpy.types.Operator):
     _kind = "compute"
 
 
-class FMAPS_OT_transfer_vertex_groups(_MapProperties, _SolveOperator, bpy.types.Operator):
+class FMAPS_OT_transfer_vertex_groups(properties.TransferProperties, properties.MapProperties, _SolveOperator, bpy.types.Operator):
     """Transfer the active mesh's vertex groups to each selected mesh through the functional map"""
 
     bl_idname = "object.fmaps_transfer_vertex_groups"
     bl_label = "Transfer Vertex Groups"
     _kind = "vertex_groups"
-    _options = _SolveOperator._options + ("group_pattern", "transfer_method", "max_influences", "normalize",
-                                          "blend_mode", "mix_factor", "lock_handling", "deform_only", "mask_group")
-
-    group_pattern: StringProperty(name="Groups", default="*", description="Vertex groups to transfer (glob pattern, e.g. *.L)")
-    deform_only: BoolProperty(name="Deform Bones Only", default=False,
-                              description="Only groups named after a deform bone of the source's armature (Armature modifier)")
-    transfer_method: EnumProperty(name="Method", items=METHOD_ITEMS, default="barycentric")
-    max_influences: IntProperty(name="Max Influences", default=4, min=0, max=32,
-                                description="Largest weights kept per vertex (0: all)")
-    normalize: BoolProperty(name="Normalize", default=True, description="Scale each vertex's transferred weights to sum 1")
-    blend_mode: EnumProperty(name="Mode", items=BLEND_ITEMS, default="replace")
-    mix_factor: bpy.props.FloatProperty(name="Factor", default=0.5, min=0.0, max=1.0,
-                                        description="Share of the transferred weights in Mix and Add")
-    lock_handling: EnumProperty(name="Locked Groups", items=LOCK_ITEMS, default="skip")
-    mask_group: StringProperty(name="Target Mask", default="",
-                               description="A target vertex group: weights are written only where it is painted "
-                                           "(blended by its weight); elsewhere the old weights stay. Empty: everywhere")
+    _options = _SolveOperator._options + properties.TRANSFER_OPTIONS
 
     def draw(self, context):
         """The redo panel: the transfer's settings, the mask picked among the first target's groups, then
@@ -290,7 +247,7 @@ class FMAPS_OT_transfer_vertex_groups(_MapProperties, _SolveOperator, bpy.types.
             layout.prop(self, name)
         if self.blend_mode != "replace":
             layout.prop(self, "mix_factor")
-        for name in ("max_influences", "normalize", "lock_handling"):
+        for name in ("max_influences", "normalize", "lock_handling", "allow_doubtful", "write_confidence"):
             layout.prop(self, name)
         target = next(iter(_targets(context)), None)
         if target is not None:
@@ -302,7 +259,7 @@ class FMAPS_OT_transfer_vertex_groups(_MapProperties, _SolveOperator, bpy.types.
             layout.prop(self, name)
 
 
-class FMAPS_OT_transfer_coordinates(_MapProperties, _SolveOperator, bpy.types.Operator):
+class FMAPS_OT_transfer_coordinates(properties.MapProperties, _SolveOperator, bpy.types.Operator):
     """Colour the meshes by the source's XYZ moved through the functional map alone (no point map)"""
 
     bl_idname = "object.fmaps_transfer_coordinates"
@@ -310,7 +267,7 @@ class FMAPS_OT_transfer_coordinates(_MapProperties, _SolveOperator, bpy.types.Op
     _kind = "coordinates"
 
 
-class FMAPS_OT_transfer_segmentation(_MapProperties, _SolveOperator, bpy.types.Operator):
+class FMAPS_OT_transfer_segmentation(properties.MapProperties, _SolveOperator, bpy.types.Operator):
     """Transfer the source's segments (strongest vertex group per vertex) through the functional map"""
 
     bl_idname = "object.fmaps_transfer_segmentation"
@@ -366,7 +323,7 @@ class FMAPS_OT_refine_map(_EachTarget, bpy.types.Operator):
     bl_label = "Refine Map"
     _options = ("refine_method", "evaluated")
 
-    refine_method: EnumProperty(name="Refine", items=REFINE_ITEMS, default="icp")
+    refine_method: EnumProperty(name="Refine", items=properties.REFINE_ITEMS, default="icp")
     evaluated: BoolProperty(name="Shape Keys & Modifiers", default=False,
                             description="The stored map was made from the meshes as shown")
 

@@ -2,8 +2,9 @@
 
 The custom property ``fmaps_map`` holds ``Match.to_dict(arrays=False, point_map=False)`` as JSON (format
 version 2; the keys are listed in fmaps_core/matching/stored.py), with the add-on's own record of what
-the map was made from in ``info["blender"]``; the INT point attribute ``fmaps_target_to_source`` holds the
-point map, where Blender keeps it with the vertices. Records written by the add-on before this format (a
+the map was made from in ``info["blender"]`` and fmaps_core's verdict in ``info["quality"]``; the INT point
+attribute ``fmaps_target_to_source`` holds the point map and the FLOAT point attribute ``fmaps_map_confidence``
+the per-vertex confidence (when the match has one), where Blender keeps them with the vertices. Records written by the add-on before this format (a
 JSON object with ``C`` flattened, ``shape`` and the add-on's keys side by side) are read too.
 """
 
@@ -16,10 +17,11 @@ import numpy as np
 from . import mesh_io
 from ._core import fc
 
-__all__ = ["MAP_KEY", "POINT_MAP_ATTRIBUTE", "read_match", "write_match"]
+__all__ = ["CONFIDENCE_VALUE_ATTRIBUTE", "MAP_KEY", "POINT_MAP_ATTRIBUTE", "read_match", "write_match"]
 
 MAP_KEY = "fmaps_map"
 POINT_MAP_ATTRIBUTE = "fmaps_target_to_source"
+CONFIDENCE_VALUE_ATTRIBUTE = "fmaps_map_confidence"  # FLOAT, per target vertex in [0, 1]
 _AGAIN = "compute the map again (Compute Functional Map) to replace it"
 # The keys of the earlier record that fmaps_core's format holds elsewhere (C, info, basis_options).
 _FORMER_CORE_KEYS = ("C", "shape", "proxy_vertices", "proxy_shared", "chosen")
@@ -35,8 +37,15 @@ def write_match(target, match) -> None:
     if T.shape != (len(target.data.vertices),):
         raise mesh_io.AddonError(f"{target.name}: the map has {len(T)} target vertices, the mesh "
                                  f"{len(target.data.vertices)}; {_AGAIN}.")
+    confidence = None if match.confidence is None else np.clip(np.asarray(match.confidence, float), 0.0, 1.0)
+    if confidence is not None and confidence.shape != T.shape:
+        confidence = None
     target[MAP_KEY] = text
     mesh_io.write_int_attribute(target.data, POINT_MAP_ATTRIBUTE, T)
+    if confidence is not None:
+        mesh_io.write_float_attribute(target.data, CONFIDENCE_VALUE_ATTRIBUTE, confidence)
+    else:  # a stale confidence would describe another map
+        mesh_io.remove_attribute(target.data, CONFIDENCE_VALUE_ATTRIBUTE)
 
 
 def _from_former_record(record, where):
@@ -76,6 +85,10 @@ def read_match(target):
     if isinstance(d, dict) and "format_version" not in d and "shape" in d:
         d = _from_former_record(d, where)
     try:
-        return fc.Match.from_dict(d, target_to_source=T, where=where, remedy=_AGAIN)
+        m = fc.Match.from_dict(d, target_to_source=T, where=where, remedy=_AGAIN)
     except fc.MapError as exc:
         raise mesh_io.AddonError(str(exc)) from None
+    confidence = mesh_io.read_float_attribute(target.data, CONFIDENCE_VALUE_ATTRIBUTE)
+    if m.confidence is None and confidence is not None and confidence.shape == m.target_to_source.shape:
+        m.confidence = np.clip(confidence, 0.0, 1.0)
+    return m

@@ -14,7 +14,7 @@ import threading
 
 import numpy as np
 
-from . import api, maps, mesh_io, store
+from . import api, maps, mesh_io, quality, store
 from ._core import fc
 
 weights = fc.maps.weights
@@ -130,6 +130,9 @@ def check(kind, source, targets, options):
         api.check_distinct(source, tgt)
     if not targets:
         raise api.AddonError("no target meshes: select the targets, then the source last (active).")
+    k = int(options.get("k", fc.BasisOptions.k))
+    for obj in (source, *targets):  # too small to match: refused before anything is read or solved
+        quality.check_matchable(obj, k)
     if kind == "vertex_groups":
         names = transfer_names(source, options)
         for tgt in targets:
@@ -153,7 +156,7 @@ def read(kind, source, targets, options):
         inputs["names"] = names
         inputs["weights"] = mesh_io.read_vertex_groups(source, names)
     elif kind == "segmentation":
-        inputs["labels"] = api.segment_labels(source, None, options.get("group_pattern") or "*")
+        inputs["labels"] = api.segment_labels(source, options.get("segment_attribute"), options.get("group_pattern") or "*")
     jobs = []
     for obj in targets:
         tgt = api.as_core_mesh(obj, evaluated)
@@ -292,18 +295,32 @@ def _again(bpy, name):
     return obj
 
 
+def used_maps(work, results):
+    """(target name, Match) of every job: the new map, or the stored one the job used."""
+    return [(job.name, out["map"] if out["map"] is not None else job.match)
+            for job, out in zip(work.jobs, results, strict=True)]
+
+
 def write(work, results, verify=True):
     """Write every job's results (main thread); returns report lines as (level, text), the notes of read()
-    first. With ``verify`` the objects are checked first to be as they were read (a background solve).
+    first, then per target its verdict's warning (if not good) and its INFO line. With ``verify`` the objects
+    are checked first to be as they were read (a background solve). A vertex-group transfer through a map
+    whose verdict is "failed" raises AddonError before anything is written, unless ``allow_doubtful``.
     """
     if verify:
         _unchanged(work)
+    if work.kind == "vertex_groups" and not work.options.get("allow_doubtful", False):
+        refusal = quality.failed(used_maps(work, results))
+        if refusal is not None:
+            raise refusal
     lines = list(work.notes)
     source = work.source
-    for job, out in zip(work.jobs, results):
+    for (job, out), (_, m) in zip(zip(work.jobs, results, strict=True), used_maps(work, results), strict=True):
         tgt = job.target
         if out["map"] is not None:
             store.write_match(tgt, out["map"])
+        if work.options.get("write_confidence", False) and m.confidence is not None:
+            quality.write_confidence_colours(tgt.data, m.confidence)
         if work.kind == "compute":
             what = f"{job.name} ({out['vertices']} vertices)"
         elif work.kind == "vertex_groups":
@@ -327,7 +344,8 @@ def write(work, results, verify=True):
                 what += f" (map recomputed: {job.reason})"
             else:
                 what += " (new map)"
-        lines.append(("INFO", what))
+        lines.extend(quality.report_lines(job.name, m))
+        lines.append(("INFO", f"{what}, verdict {quality.verdict(m)[0]}"))
     return lines
 
 

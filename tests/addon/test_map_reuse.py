@@ -33,6 +33,9 @@ def scene(tmp_path_factory):
     api.forget_bases()  # bases other modules left in memory would not reach the disk
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
+    # The small test pairs get a 'failed' verdict from the core; these tests are about other things, so their
+    # transfers write anyway (the panel's default; test_quality_ui.py tests the refusal).
+    bpy.context.scene.fmaps.allow_doubtful = True
     source, target, _ = make_pair(400, 450, bend=0.2)
     src, tgt = new_object("Source", source), new_object("Target", target)
     paint(src, "head", np.clip(source.vertices[:, 2], 0, 1))
@@ -192,7 +195,7 @@ src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
 for o in bpy.context.view_layer.objects:
     o.select_set(o in (src, tgt))
 bpy.context.view_layer.objects.active = src
-result = bpy.ops.object.fmaps_transfer_vertex_groups(k={K}, transfer_method="barycentric")
+result = bpy.ops.object.fmaps_transfer_vertex_groups(k={K}, transfer_method="barycentric", allow_doubtful=True)
 print(json.dumps({{"result": sorted(result), "eigensolves": len(calls)}}))
 """
     env = {**os.environ, api.BASES_CACHE_ENV: str(scene["cache"]), "OPENBLAS_NUM_THREADS": "1"}

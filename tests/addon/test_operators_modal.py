@@ -41,6 +41,9 @@ def pair(tmp_path_factory):
     os.environ[api.BASES_CACHE_ENV] = str(tmp_path_factory.mktemp("bases"))
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
+    # The small test pairs get a 'failed' verdict from the core; these tests are about other things, so their
+    # transfers write anyway (the panel's default; test_quality_ui.py tests the refusal).
+    bpy.context.scene.fmaps.allow_doubtful = True
     source, target, truth = make_pair(400, 450, bend=0.2)
     src = new_object("Source", source)
     _paint_weights(src, source.vertices)
@@ -219,6 +222,7 @@ def test_operator_record_is_the_record_of_api_compute_map(pair):
     ra, rb = json.loads(a[api.MAP_KEY]), json.loads(b[api.MAP_KEY])
     for r in (ra, rb):
         r["info"]["blender"].pop("seconds")
+        r["info"]["blender"].pop("created")  # when each was made
         r["info"].pop("target")  # the target object's name, the one difference
         r.pop("timings")
     np.testing.assert_allclose(ra.pop("C"), rb.pop("C"), atol=1e-9)

@@ -308,6 +308,9 @@ class _Layout:
     def template_icon(self, icon_value, scale=1.0):
         self.log.append(("icon", icon_value))
 
+    def label(self, text="", icon="NONE"):
+        self.log.append(("label", text))
+
     def box(self):
         return self
 
