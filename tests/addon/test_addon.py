@@ -209,7 +209,8 @@ def test_batch_entry_point_and_save_reload(scene, tmp_path):
            "--vertex-groups", "--k", "60", "--proxy-vertices", "30000", "--out", str(out)]
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 0, p.stderr
-    assert "Source -> Target: map, 3 vertex groups" in p.stdout
+    assert "Source -> Target: 3 groups (new map), verdict " in p.stdout
+    assert "Source -> Target: verdict " in p.stdout  # the batch report gives each target's verdict
     # Reload in a fresh process (opening a file here would invalidate this session's objects).
     check = f"""
 import json, bpy, numpy as np

@@ -66,7 +66,8 @@ def test_batch_on_the_sample_scene(tmp_path):
            "--vertex-groups", "--segmentation", SEGMENT_ATTRIBUTE, "--k", "60", "--evaluated", "--out", str(out)]
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 0, p.stderr
-    assert f"{SOURCE} -> Body_B: map, {len(BONES)} vertex groups, {len(BONES)} segments" in p.stdout
+    assert f"{SOURCE} -> Body_B: {len(BONES)} groups (new map), verdict " in p.stdout
+    assert f"{SOURCE} -> Body_B: {len(BONES)} segments (stored map, k 60), verdict " in p.stdout
     check = f"""
 import json, sys, bpy, numpy as np
 sys.path.insert(0, {str(ROOT)!r})
