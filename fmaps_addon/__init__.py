@@ -11,6 +11,8 @@ _ABOVE = fc.matching.options.declared("proxy_above").default
 
 
 class FMAPS_PG_settings(bpy.types.PropertyGroup):
+    """The panel's settings (``scene.fmaps``): the defaults of the operators' own properties."""
+
     k: bpy.props.IntProperty(name="Eigenfunctions", default=_K.default, min=_K.ui[0], max=_K.ui[1],
                              description="Laplace-Beltrami eigenfunctions per mesh (the paper uses 100)")
     proxy_vertices: bpy.props.IntProperty(
@@ -58,8 +60,8 @@ class FMAPS_PG_settings(bpy.types.PropertyGroup):
     preview_image: bpy.props.PointerProperty(type=bpy.types.Image, name="C Matrix")
     # Defaults of the Transfer Vertex Groups operator's filters and locks.
     lock_handling: bpy.props.EnumProperty(name="Locked Groups", items=properties.LOCK_ITEMS, default="skip")
-    allow_doubtful: properties.TransferProperties.__annotations__["allow_doubtful"]
-    write_confidence: properties.MapProperties.__annotations__["write_confidence"]
+    allow_doubtful: properties.ALLOW_DOUBTFUL
+    write_confidence: properties.WRITE_CONFIDENCE
     deform_only: bpy.props.BoolProperty(
         name="Deform Bones Only", default=False,
         description="Only groups named after a deform bone of the source's armature (Armature modifier)")
@@ -70,6 +72,8 @@ class FMAPS_PG_settings(bpy.types.PropertyGroup):
 
 
 class FMAPS_PT_main(bpy.types.Panel):
+    """The sidebar panel (N > FMaps): settings, operators, the active object's stored map and its C."""
+
     bl_label = "Functional Maps"
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"

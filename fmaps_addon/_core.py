@@ -1,5 +1,7 @@
-"""The fmaps_core the add-on uses: the copy vendored inside the installed extension (no pip at run time),
-else the standalone package (development, tests, ``python -m fmaps_addon.batch``).
+"""The fmaps_core the add-on uses.
+
+The copy vendored inside the installed extension (no pip at run time), else the standalone package (development,
+tests, ``python -m fmaps_addon.batch``).
 """
 
 import importlib.util

@@ -1,5 +1,6 @@
-"""Headless actions on Blender objects: compute, store, refine and preview a map; transfer vertex groups,
-coordinates and segments through it.
+"""Headless actions on Blender objects.
+
+Compute, store, refine and preview a map; transfer vertex groups, coordinates and segments through it.
 """
 
 from __future__ import annotations
@@ -36,9 +37,9 @@ def check_mesh_object(obj):
 
 
 def as_core_mesh(obj, evaluated=False):
-    """The object's mesh as an fmaps_core Mesh, in object space with only the stretch of the transform
-    (mesh_io.shape_matrix): moving, turning or scaling an object keeps its geometry key, so its stored map
-    and its cached bases.
+    """The object's mesh as an fmaps_core Mesh, in object space with only the stretch of the transform (mesh_io.shape_matrix).
+
+    Moving, turning or scaling an object keeps its geometry key, so its stored map and its cached bases.
     """
     check_mesh_object(obj)
     v, f = mesh_io.object_geometry(obj, evaluated, space="shape")
@@ -46,8 +47,9 @@ def as_core_mesh(obj, evaluated=False):
 
 
 def check_distinct(source, target):
-    """Raise AddonError when ``target`` is the source or shares its mesh data (a linked duplicate, Alt+D):
-    writing to it would change the source.
+    """Raise AddonError when ``target`` is the source or shares its mesh data (a linked duplicate, Alt+D).
+
+    Writing to it would change the source.
     """
     if target is source:
         raise AddonError(f"{target.name}: the source cannot be its own target.")
@@ -64,8 +66,9 @@ def _world_keys(source, target, evaluated):
 
 
 def map_status(source, target, evaluated: bool = False, meshes=None, hints=None):
-    """(Match, None) if the target's stored map from ``source`` can be used (the Match as
-    :func:`stored_match` gives it), else (None, why): the sentence a report gives for computing a new map.
+    """(Match, None) if the target's stored map from ``source`` can be used, else (None, why).
+
+    The Match is as :func:`stored_match` gives it; ``why`` is the sentence a report gives for computing a new map.
 
     Checked in order: a stored map at all, that it can be read (a record of an earlier format too), its
     source object, the source's and the target's geometry (object space: moving, turning or scaling either
@@ -149,10 +152,11 @@ def compute_map(source, target, *, k: int = fc.BasisOptions.k, orientation: str 
 
 
 def stored_match(source, target, evaluated: bool = False, meshes=None):
-    """The stored map as a ``fmaps_core.Match`` (C, point map, info; bases not set) if it was made from this
-    source, with both geometries, the evaluation setting and the hint groups unchanged (see
-    :func:`map_status`); None otherwise. ``meshes``: the two fmaps_core meshes if already read. A stored map
-    that cannot be read raises AddonError (compute the map again).
+    """The stored map as a ``fmaps_core.Match`` if it fits this source, else None.
+
+    The Match has C, the point map and info (bases not set); it fits when made from this source, with both
+    geometries, the evaluation setting and the hint groups unchanged (see :func:`map_status`). ``meshes``: the two
+    fmaps_core meshes if already read. A stored map that cannot be read raises AddonError (compute the map again).
     """
     if store.read_match(target) is None:
         return None
@@ -166,8 +170,10 @@ def stored_point_map(source, target, evaluated: bool = False):
 
 
 def _current_map(source, target, k, orientation, evaluated, proxy_vertices):
-    """(Match, source mesh, target mesh): the stored map if still valid, a freshly computed (and stored) one
-    otherwise. A stored map's bases are set when first needed (:func:`maps.bases`).
+    """(Match, source mesh, target mesh).
+
+    The stored map if still valid, a freshly computed (and stored) one otherwise. A stored map's bases are set
+    when first needed (:func:`maps.bases`).
     """
     src, tgt = as_core_mesh(source, evaluated), as_core_mesh(target, evaluated)
     m = stored_match(source, target, evaluated, (src, tgt))
@@ -178,8 +184,10 @@ def _current_map(source, target, k, orientation, evaluated, proxy_vertices):
 
 
 def select_groups(obj, names=None, pattern=None):
-    """Group names to transfer: the given names, or those matching a glob ``pattern``, or all (hint groups
-    ``fmaps:...`` are constraints, not weights, and are left out unless named).
+    """Group names to transfer.
+
+    The given names, or those matching a glob ``pattern``, or all (hint groups ``fmaps:...`` are constraints, not
+    weights, and are left out unless named).
     """
     import fnmatch
 
@@ -190,9 +198,11 @@ def select_groups(obj, names=None, pattern=None):
 
 
 def moved_weights(m, src, tgt, source_weights, method: str = "barycentric", cache_dir=None):
-    """Source weights (n_s, d) moved onto the target (n_t, d) through the Match ``m`` between the core meshes
-    ``src`` and ``tgt``, by one of weights.TRANSFER_METHODS (see :func:`transfer_vertex_groups`). Bases not
-    set on ``m`` are rebuilt (:func:`maps.bases`, ``cache_dir`` the bases on disk); no bpy involved.
+    """Source weights (n_s, d) moved onto the target (n_t, d) through the Match ``m``; no bpy involved.
+
+    ``src``, ``tgt``: the core meshes; ``method``: one of weights.TRANSFER_METHODS (see
+    :func:`transfer_vertex_groups`). Bases not set on ``m`` are rebuilt (:func:`maps.bases`, ``cache_dir`` the
+    bases on disk).
     """
     if method == "nearest":
         return m.pull_back(np.asarray(source_weights, float))
@@ -251,8 +261,10 @@ def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int =
 
 def refine_map(source, target, *, method: str = "icp", k_start: int = 20, icp_iterations: int = 20,
                evaluated: bool = False):
-    """Refine the stored map in place: spectral ICP on the whole C (§6.2), or ZoomOut restarted from its
-    leading ``k_start`` x ``k_start`` block and grown back to the full size (Melzi et al. 2019).
+    """Refine the stored map in place.
+
+    Spectral ICP on the whole C (§6.2), or ZoomOut restarted from its leading ``k_start`` x ``k_start`` block and
+    grown back to the full size (Melzi et al. 2019).
 
     Needs a valid stored map (compute one first). Updates C and the point map; returns (C, target_to_source).
     """
@@ -277,8 +289,9 @@ def refine_map(source, target, *, method: str = "icp", k_start: int = 20, icp_it
 
 
 def preview_map(target):
-    """The stored C as a heat map of |C| (like the paper's figures): an image datablock ``fmaps C <target>``,
-    one pixel per entry, row 0 of C at the top. Returns the image.
+    """The stored C as a heat map of |C| (like the paper's figures).
+
+    An image datablock ``fmaps C <target>``, one pixel per entry, row 0 of C at the top. Returns the image.
     """
     m = store.read_match(target)
     if m is None:
@@ -310,7 +323,6 @@ SEGMENT_COLOR_ATTRIBUTE = "fmaps_segment_color"
 
 def segment_labels(obj, attribute=None, groups_pattern=None):
     """Per-vertex segment ids of the source: an INT point attribute, or the strongest vertex group."""
-    n = len(obj.data.vertices)
     if attribute:
         labels = mesh_io.read_int_attribute(obj.data, attribute)
         if labels is None:
@@ -339,8 +351,8 @@ def transfer_segmentation(source, target, *, attribute=None, groups_pattern=None
     """The paper's Figure 12: source segments as indicator functions through C, argmax on the target.
 
     Segments come from an INT point attribute of the source or, by default, from its vertex groups (the
-    strongest group per vertex; -1 where a vertex is in none). Writes ``fmaps_segment`` (INT) and ``fmaps_segment_color`` (FLOAT_COLOR)
-    on both objects. Returns the target labels.
+    strongest group per vertex; -1 where a vertex is in none). Writes ``fmaps_segment`` (INT) and
+    ``fmaps_segment_color`` (FLOAT_COLOR) on both objects. Returns the target labels.
     """
     labels = segment_labels(source, attribute, groups_pattern)
     m, src, tgt = _current_map(source, target, k, orientation, evaluated, proxy_vertices)

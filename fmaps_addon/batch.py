@@ -1,5 +1,7 @@
-"""Pipeline entry point: ``python -m fmaps_addon.batch scene.blend --source A --targets B C --vertex-groups
---out result.blend`` (with the bpy module, or ``blender -b --python-expr`` calling :func:`main`).
+"""Pipeline entry point.
+
+``python -m fmaps_addon.batch scene.blend --source A --targets B C --vertex-groups --out result.blend`` (with the
+bpy module, or ``blender -b --python-expr`` calling :func:`main`).
 
 Opens the file, runs the operators' own all-or-nothing path (tasks.py: every target solved before any is
 written) for every target, prints each target's verdict and saves to --out (never over the input unless

@@ -1,5 +1,6 @@
-"""The Laplace-Beltrami bases cached on disk (fmaps_core's ``cache_dir``), keyed by geometry, so a reopened
-file or a new session does not pay the eigensolve again.
+"""The Laplace-Beltrami bases cached on disk (fmaps_core's ``cache_dir``), keyed by geometry.
+
+A reopened file or a new session does not pay the eigensolve again.
 """
 
 from __future__ import annotations
@@ -12,8 +13,9 @@ _bases_cache_folder = []  # the folder found on the first call (bpy is asked onc
 
 
 def basis_cache_dir():
-    """The folder the Laplace-Beltrami bases are cached in on disk (fmaps_core's ``cache_dir``), keyed by
-    geometry, so a reopened file or a new session does not pay the eigensolve again; None for no cache.
+    """The folder the bases are cached in on disk (fmaps_core's ``cache_dir``), or None for no cache.
+
+    Keyed by geometry, so a reopened file or a new session does not pay the eigensolve again.
 
     The extension's user directory (``bpy.utils.extension_path_user(..., path="bases")``) when installed as
     an extension, else (running from source, tests) ``fmaps_bases`` in the temporary folder; the
@@ -47,8 +49,9 @@ def _default_cache_folder():
 
 
 def prune_basis_cache(folder, limit_bytes=None):
-    """Delete the oldest cached bases (.npz, by modification time) in ``folder`` until the rest fit in
-    ``limit_bytes`` [BASES_CACHE_BYTES]. Returns the names deleted.
+    """Delete the oldest cached bases in ``folder`` until the rest fit in ``limit_bytes``; returns the names deleted.
+
+    Oldest by modification time, .npz files only; ``limit_bytes`` defaults to BASES_CACHE_BYTES.
     """
     import os
 

@@ -1,5 +1,7 @@
-"""The artist's view of a map's quality: the panel's rows for the active object's stored map (source, k,
-verdict, reasons, age) and the Select Doubtful Vertices operator.
+"""The artist's view of a map's quality.
+
+The panel's rows for the active object's stored map (source, k, verdict, reasons, age) and the Select Doubtful
+Vertices operator.
 """
 
 import bpy
@@ -9,8 +11,10 @@ from . import quality
 
 
 def draw_stored_map(layout, obj):
-    """The stored map's rows in the panel: source, k and age; the verdict (an alert row when not good) and
-    its reasons. Nothing when ``obj`` holds no map.
+    """The stored map's rows in the panel.
+
+    Source, k and age; the verdict (an alert row when not good) and its reasons. Nothing when ``obj`` holds no
+    map.
     """
     info = quality.summary(obj)
     if info is None:
@@ -33,7 +37,7 @@ def draw_stored_map(layout, obj):
 
 
 class FMAPS_OT_select_doubtful(bpy.types.Operator):
-    """Select the vertices of the active mesh where its stored map's confidence is below the threshold"""
+    """Select the vertices of the active mesh where its stored map's confidence is below the threshold"""  # noqa: D400 (a Blender tooltip)
 
     bl_idname = "object.fmaps_select_doubtful"
     bl_label = "Select Doubtful Vertices"

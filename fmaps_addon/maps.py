@@ -1,9 +1,10 @@
-"""The map's side that needs no Blender (numpy and fmaps_core only, so the background solve can run it off the
-main thread): a new Match with the add-on's record of what it was made from (``info["blender"]``), why a
-stored one no longer fits, the geometry and hint keys, and the bases kept in memory for this session.
+"""The map's side that needs no Blender (numpy and fmaps_core only, so the background solve can run it off the main thread).
 
-api.compute_map and the operators' background solve (tasks.py) both make their map with :func:`new_match`,
-so what they store cannot drift apart.
+A new Match with the add-on's record of what it was made from (``info["blender"]``), why a stored one no longer
+fits, the geometry and hint keys, and the bases kept in memory for this session.
+
+api.compute_map and the operators' background solve (tasks.py) both make their map with :func:`new_match`, so what
+they store cannot drift apart.
 """
 
 from __future__ import annotations
@@ -71,10 +72,11 @@ def remember(src, tgt, result, k):
 
 
 def bases(m, src, tgt, cache_dir=None):
-    """The bases ``m``'s C lives in, set on ``m``: the meshes' own, or their main parts' or proxies' (meshes in
-    several parts or above 50k vertices), rebuilt deterministically (or read from ``cache_dir``) when the map
-    was stored in an earlier session; with the basis options the map was made with, or C would be read in
-    other bases.
+    """The bases ``m``'s C lives in, set on ``m``.
+
+    The meshes' own, or their main parts' or proxies' (meshes in several parts or above 50k vertices), rebuilt
+    deterministically (or read from ``cache_dir``) when the map was stored in an earlier session; with the basis
+    options the map was made with, or C would be read in other bases.
     """
     if m.source_basis is None or m.target_basis is None:
         key = _pair_key(src, tgt, m)
@@ -87,9 +89,10 @@ def bases(m, src, tgt, cache_dir=None):
 
 
 def new_match(src, tgt, source_name, hints, *, k, orientation, evaluated, proxy_vertices, cache_dir=None):
-    """A fresh Match of the fmaps_core meshes ``src`` -> ``tgt`` with the hint constraints ``hints`` (names,
-    regions, landmarks), its bases set and ``info["blender"]`` saying what it was made from (to tell later
-    whether it still fits the objects, see :func:`mismatch`). Nothing is written.
+    """A fresh Match of the fmaps_core meshes ``src`` -> ``tgt``, its bases set; nothing is written.
+
+    ``hints``: the hint constraints (names, regions, landmarks). ``info["blender"]`` says what the map was made
+    from (to tell later whether it still fits the objects, see :func:`mismatch`) and when (``created``).
     """
     t = time.perf_counter()
     names, regions, landmarks = hints
@@ -116,10 +119,12 @@ def new_match(src, tgt, source_name, hints, *, k, orientation, evaluated, proxy_
 
 
 def mismatch(made, source_name, src, tgt, evaluated, hints, world_keys=None):
-    """None if a stored map whose ``info["blender"]`` is ``made`` fits the source ``source_name`` and the
-    meshes ``src``, ``tgt`` (read as api reads them), the evaluation setting and the hint constraints
-    ``hints``; else the sentence a report gives for computing a new map. ``world_keys``: a function giving the
-    two meshes' keys in world space, asked only when the keys differ (maps stored by earlier versions).
+    """None if a stored map still fits, else the sentence a report gives for computing a new map.
+
+    It fits when its ``info["blender"]`` (``made``) names the source ``source_name`` and the meshes ``src``,
+    ``tgt`` (read as api reads them), the evaluation setting and the hint constraints ``hints``. ``world_keys``:
+    a function giving the two meshes' keys in world space, asked only when the keys differ (maps stored by
+    earlier versions).
     """
     if made.get("source") != source_name:
         return f"the source changed (the stored map is from {made.get('source')})"

@@ -1,5 +1,6 @@
-"""Blender meshes in and out as numpy arrays, in bulk (foreach_get / foreach_set), in world space or in the
-object's own shape space (see :func:`shape_matrix`).
+"""Blender meshes in and out as numpy arrays, in bulk (foreach_get / foreach_set).
+
+In world space or in the object's own shape space (see :func:`shape_matrix`).
 """
 
 from __future__ import annotations
@@ -39,13 +40,15 @@ def _evaluated_coordinates(obj, n):
 
 
 def shape_matrix(matrix_world):
-    """The part of an object transform that changes the shape: its stretch (scale and shear, with a mirror
-    as one flipped axis) without the rotation, translation or overall size. None when the transform is a
-    similarity (moving, turning or scaling uniformly), so the shape is the object-space mesh itself.
+    """The part of an object transform that changes the shape.
 
-    With L = U S V^T (singular values S), the stretch is V S V^T / |det L|^(1/3): turning the object (R L)
-    leaves it unchanged. Rounded to 6 decimals so that the float noise of the decomposition does not
-    change a geometry key.
+    Its stretch (scale and shear, with a mirror as one flipped axis) without the rotation, translation or overall
+    size. None when the transform is a similarity (moving, turning or scaling uniformly), so the shape is the
+    object-space mesh itself.
+
+    With L = U S V^T (singular values S), the stretch is V S V^T / |det L|^(1/3): turning the object (R L) leaves
+    it unchanged. Rounded to 6 decimals so that the float noise of the decomposition does not change a geometry
+    key.
     """
     L = np.array(matrix_world, dtype=np.float64)[:3, :3]
     _, s, vt = np.linalg.svd(L)
@@ -193,10 +196,11 @@ def write_vertex_groups(obj, weights):
 
 
 def _reorder_vertex_groups(obj, order):
-    """Put the vertex groups in the order of the names ``order``: Blender can only sort them by name, so
-    each is renamed after its wanted place, sorted (object.vertex_group_sort, which remaps the weights),
-    then given its name back. Modifiers name their groups by string and renaming does not touch them; the
-    names come back unchanged.
+    """Put the vertex groups in the order of the names ``order``.
+
+    Blender can only sort them by name, so each is renamed after its wanted place, sorted
+    (object.vertex_group_sort, which remaps the weights), then given its name back. Modifiers name their groups by
+    string and renaming does not touch them; the names come back unchanged.
     """
     import bpy
 
@@ -205,7 +209,7 @@ def _reorder_vertex_groups(obj, order):
     rank = {name: r for r, name in enumerate(order)}
     for i, g in enumerate(groups):  # two passes, so no temporary name meets a real one
         g.name = f"{_TEMP}_a{i:06d}"
-    for g, name in zip(groups, current):
+    for g, name in zip(groups, current, strict=True):
         g.name = f"{_TEMP}_b{rank[name]:06d}"
     with bpy.context.temp_override(object=obj, active_object=obj):
         bpy.ops.object.vertex_group_sort(sort_type="NAME")

@@ -58,8 +58,9 @@ class _Settings:
     _options = ("k", "orientation", "evaluated", "proxy_vertices", "write_confidence")
 
     def _fill_from_scene(self, context):
-        """Properties the caller did not set take the panel's values; set on the operator, so the redo
-        panel shows (and repeats) what was used.
+        """Properties the caller did not set take the panel's values.
+
+        Set on the operator, so the redo panel shows (and repeats) what was used.
         """
         settings = getattr(context.scene, "fmaps", None)
         for name in self._options:
@@ -223,15 +224,16 @@ def _solve_in_worker(work, progress, outcome):
 
 
 class FMAPS_OT_compute_map(properties.MapProperties, _SolveOperator, bpy.types.Operator):
-    """Compute the functional map from the active mesh to each selected mesh and store it on the target"""
+    """Compute the functional map from the active mesh to each selected mesh and store it on the target"""  # noqa: D400 (a Blender tooltip)
 
     bl_idname = "object.fmaps_compute_map"
     bl_label = "Compute Functional Map"
     _kind = "compute"
 
 
-class FMAPS_OT_transfer_vertex_groups(properties.TransferProperties, properties.MapProperties, _SolveOperator, bpy.types.Operator):
-    """Transfer the active mesh's vertex groups to each selected mesh through the functional map"""
+class FMAPS_OT_transfer_vertex_groups(properties.TransferProperties, properties.MapProperties, _SolveOperator,
+                                      bpy.types.Operator):
+    """Transfer the active mesh's vertex groups to each selected mesh through the functional map"""  # noqa: D400 (a Blender tooltip)
 
     bl_idname = "object.fmaps_transfer_vertex_groups"
     bl_label = "Transfer Vertex Groups"
@@ -239,8 +241,9 @@ class FMAPS_OT_transfer_vertex_groups(properties.TransferProperties, properties.
     _options = _SolveOperator._options + properties.TRANSFER_OPTIONS
 
     def draw(self, context):
-        """The redo panel: the transfer's settings, the mask picked among the first target's groups, then
-        the settings of a new map.
+        """The redo panel.
+
+        The transfer's settings, the mask picked among the first target's groups, then the settings of a new map.
         """
         layout = self.layout
         for name in ("group_pattern", "deform_only", "transfer_method", "blend_mode"):
@@ -260,7 +263,7 @@ class FMAPS_OT_transfer_vertex_groups(properties.TransferProperties, properties.
 
 
 class FMAPS_OT_transfer_coordinates(properties.MapProperties, _SolveOperator, bpy.types.Operator):
-    """Colour the meshes by the source's XYZ moved through the functional map alone (no point map)"""
+    """Colour the meshes by the source's XYZ moved through the functional map alone (no point map)"""  # noqa: D400 (a Blender tooltip)
 
     bl_idname = "object.fmaps_transfer_coordinates"
     bl_label = "Transfer Coordinates as Colours"
@@ -268,7 +271,7 @@ class FMAPS_OT_transfer_coordinates(properties.MapProperties, _SolveOperator, bp
 
 
 class FMAPS_OT_transfer_segmentation(properties.MapProperties, _SolveOperator, bpy.types.Operator):
-    """Transfer the source's segments (strongest vertex group per vertex) through the functional map"""
+    """Transfer the source's segments (strongest vertex group per vertex) through the functional map"""  # noqa: D400 (a Blender tooltip)
 
     bl_idname = "object.fmaps_transfer_segmentation"
     bl_label = "Transfer Segmentation"
@@ -317,7 +320,7 @@ class _EachTarget(_Settings):
 
 
 class FMAPS_OT_refine_map(_EachTarget, bpy.types.Operator):
-    """Refine the map stored on each selected mesh (ICP or ZoomOut); updates C and the point map"""
+    """Refine the map stored on each selected mesh (ICP or ZoomOut); updates C and the point map"""  # noqa: D400 (a Blender tooltip)
 
     bl_idname = "object.fmaps_refine_map"
     bl_label = "Refine Map"
@@ -328,6 +331,7 @@ class FMAPS_OT_refine_map(_EachTarget, bpy.types.Operator):
                             description="The stored map was made from the meshes as shown")
 
     def run(self, context, src, tgt):
+        """Refine one target's map; the report's words for it."""
         C, _ = api.refine_map(src, tgt, method=self.refine_method, evaluated=self.evaluated)
         return f"{tgt.name} ({self.refine_method}, C {C.shape[0]}x{C.shape[1]})"
 
@@ -342,18 +346,19 @@ def preview_image(obj):
 
 
 class FMAPS_OT_preview_map(_EachTarget, bpy.types.Operator):
-    """Show the C matrix stored on each selected mesh as a heat-map image (|C|), one image per target"""
+    """Show the C matrix stored on each selected mesh as a heat-map image (|C|), one image per target"""  # noqa: D400 (a Blender tooltip)
 
     bl_idname = "object.fmaps_preview_map"
     bl_label = "Preview C Matrix"
     bl_options = {"REGISTER"}
 
     def run(self, context, src, tgt):
+        """Make one target's C image; the report's words for it."""
         img = api.preview_map(tgt)
         tgt[PREVIEW_KEY] = img  # each target keeps its own image (a user of it, so it is saved)
         context.scene.fmaps.preview_image = img
         return f"image {img.name!r} ({img.size[0]}x{img.size[1]})"
 
 
-classes = (FMAPS_OT_compute_map, FMAPS_OT_refine_map, FMAPS_OT_preview_map, FMAPS_OT_transfer_vertex_groups, FMAPS_OT_transfer_coordinates,
-           FMAPS_OT_transfer_segmentation)
+classes = (FMAPS_OT_compute_map, FMAPS_OT_refine_map, FMAPS_OT_preview_map, FMAPS_OT_transfer_vertex_groups,
+           FMAPS_OT_transfer_coordinates, FMAPS_OT_transfer_segmentation)

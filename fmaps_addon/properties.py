@@ -1,6 +1,8 @@
-"""The operators' properties and their choices, in one place: the operators (operators.py), the panel's
-settings (``scene.fmaps``) and the batch command (batch.py) take their defaults and choices from here and
-from fmaps_core's declared options (``fc.matching.options.declared``), never from copied literals.
+"""The operators' properties and their choices, in one place.
+
+The operators (operators.py), the panel's settings (``scene.fmaps``) and the batch command (batch.py) take their
+defaults and choices from here and from fmaps_core's declared options (``fc.matching.options.declared``), never
+from copied literals.
 """
 
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
@@ -24,6 +26,16 @@ REFINE_ITEMS = [("icp", "ICP", "Spectral ICP on the stored map (§6.2)"),
                 ("zoomout", "ZoomOut", "ZoomOut from the leading 20x20 block back to full size")]
 
 
+WRITE_CONFIDENCE = BoolProperty(
+    name="Confidence Colours", default=False,
+    description="Write the colour attribute fmaps_confidence on each target: red where the map is doubtful, "
+                "green where it is confident")
+ALLOW_DOUBTFUL = BoolProperty(
+    name="Write Anyway", default=False,
+    description="Write the weights even when a map's verdict is 'failed' (the shapes seem too unlike to match); "
+                "doubtful maps are always written, with a warning")
+
+
 def default(owner, name):
     """The default of the property ``name`` declared on the class ``owner`` (for the batch command)."""
     return owner.__annotations__[name].keywords["default"]
@@ -41,10 +53,7 @@ class MapProperties:
     proxy_vertices: IntProperty(name="Proxy Size", default=_PROXY.default, min=_PROXY.ui[0], max=_PROXY.ui[1],
                                 description=f"Meshes above {_DECLARED('proxy_above').default:,} vertices are matched "
                                             "on proxies of about this many vertices, for a new map")
-    write_confidence: BoolProperty(
-        name="Confidence Colours", default=False,
-        description="Write the colour attribute fmaps_confidence on each target: red where the map is doubtful, "
-                    "green where it is confident")
+    write_confidence: WRITE_CONFIDENCE
 
 
 class TransferProperties:
@@ -64,14 +73,12 @@ class TransferProperties:
     mask_group: StringProperty(name="Target Mask", default="",
                                description="A target vertex group: weights are written only where it is painted "
                                            "(blended by its weight); elsewhere the old weights stay. Empty: everywhere")
-    allow_doubtful: BoolProperty(
-        name="Write Anyway", default=False,
-        description="Write the weights even when a map's verdict is 'failed' (the shapes seem too unlike to match); "
-                    "doubtful maps are always written, with a warning")
+    allow_doubtful: ALLOW_DOUBTFUL
 
 
 TRANSFER_OPTIONS = ("group_pattern", "transfer_method", "max_influences", "normalize", "blend_mode", "mix_factor",
                     "lock_handling", "deform_only", "mask_group", "allow_doubtful")
 
-__all__ = ["BLEND_ITEMS", "LOCK_ITEMS", "METHOD_ITEMS", "ORIENTATION_ITEMS", "REFINE_ITEMS", "TRANSFER_OPTIONS",
+__all__ = ["ALLOW_DOUBTFUL", "BLEND_ITEMS", "LOCK_ITEMS", "METHOD_ITEMS", "ORIENTATION_ITEMS", "REFINE_ITEMS", "TRANSFER_OPTIONS",
+           "WRITE_CONFIDENCE",
            "MapProperties", "TransferProperties", "default"]

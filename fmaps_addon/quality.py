@@ -1,6 +1,8 @@
-"""How far to trust a map, for the artist: fmaps_core's verdict (``match.info["quality"]``: "good", "doubtful"
-or "failed" with its reasons) in the reports, the per-vertex confidence as colours and as a selection, the
-stored map's summary for the panel, and the refusal of targets too small to match.
+"""How far to trust a map, for the artist.
+
+The core's verdict (``match.info["quality"]``: "good", "doubtful" or "failed" with its reasons) in the reports,
+the per-vertex confidence as colours and as a selection, the stored map's summary for the panel, and the refusal
+of targets too small to match.
 """
 
 from __future__ import annotations
@@ -19,8 +21,9 @@ MIN_VERTICES = 20  # fewer vertices carry no shape a functional map could match
 
 
 def check_matchable(obj, k):
-    """Raise AddonError when the mesh object ``obj`` has too few vertices to be matched with ``k``
-    eigenfunctions (fewer than MIN_VERTICES or fewer than k).
+    """Raise AddonError when the mesh object ``obj`` has too few vertices to be matched with ``k`` eigenfunctions.
+
+    Too few: fewer than MIN_VERTICES or fewer than k.
     """
     n = len(obj.data.vertices)
     if n < max(MIN_VERTICES, int(k)):
@@ -30,16 +33,19 @@ def check_matchable(obj, k):
 
 
 def verdict(match):
-    """(verdict, reasons) of a Match: "good", "doubtful", "failed", or "unknown" for a map stored before
-    fmaps_core judged maps.
+    """(verdict, reasons) of a Match.
+
+    "good", "doubtful", "failed", or "unknown" for a map stored before fmaps_core judged maps.
     """
     q = (getattr(match, "info", None) or {}).get("quality") or {}
     return str(q.get("verdict", "unknown")), [str(r) for r in q.get("reasons", [])]
 
 
 def report_lines(name, match):
-    """The report lines of one target's map: a WARNING naming the target and the reasons when the verdict is
-    not good, nothing otherwise (the INFO line then says "verdict good").
+    """The report lines of one target's map.
+
+    A WARNING naming the target and the reasons when the verdict is not good, nothing otherwise (the INFO line
+    then says "verdict good").
     """
     v, reasons = verdict(match)
     if v in ("good", "unknown"):
@@ -80,8 +86,9 @@ def stored_confidence(obj):
 
 
 def select_below(obj, threshold):
-    """Select exactly the vertices whose stored confidence is below ``threshold``, the others deselected: in
-    Edit mode with the edges and faces between them, in Object mode as the vertices' selection flags. Returns
+    """Select exactly the vertices whose stored confidence is below ``threshold``, the others deselected.
+
+    In Edit mode with the edges and faces between them, in Object mode as the vertices' selection flags. Returns
     how many, or None when the object has no stored confidence.
     """
     import bpy
@@ -137,8 +144,9 @@ _SUMMARIES = {}  # (object name, stored JSON) -> summary: the panel redraws ofte
 
 
 def summary(obj):
-    """What the panel shows of the map stored on ``obj``: {"source", "k", "verdict", "reasons", "age"}, or None
-    when it has none; {"error": ...} when it cannot be read.
+    """What the panel shows of the map stored on ``obj``.
+
+    {"source", "k", "verdict", "reasons", "age"}, or None when it has none; {"error": ...} when it cannot be read.
     """
     raw = obj.get(store.MAP_KEY) if obj is not None and obj.type == "MESH" else None
     if not isinstance(raw, str):

@@ -4,8 +4,9 @@ The custom property ``fmaps_map`` holds ``Match.to_dict(arrays=False, point_map=
 version 2; the keys are listed in fmaps_core/matching/stored.py), with the add-on's own record of what
 the map was made from in ``info["blender"]`` and fmaps_core's verdict in ``info["quality"]``; the INT point
 attribute ``fmaps_target_to_source`` holds the point map and the FLOAT point attribute ``fmaps_map_confidence``
-the per-vertex confidence (when the match has one), where Blender keeps them with the vertices. Records written by the add-on before this format (a
-JSON object with ``C`` flattened, ``shape`` and the add-on's keys side by side) are read too.
+the per-vertex confidence (when the match has one), where Blender keeps them with the vertices. Records
+written by the add-on before this format (a JSON object with ``C`` flattened, ``shape`` and the add-on's keys
+side by side) are read too.
 """
 
 from __future__ import annotations

@@ -54,6 +54,7 @@ class Progress:
         return min(self.n, i + f)
 
     def text(self, target_names=()):
+        """The status bar's text: the stage and which target of how many."""
         with self._lock:
             i, text, _ = self._state
         name = f" {target_names[i]}" if i < len(target_names) else ""
@@ -79,6 +80,7 @@ class Work:
 
     @property
     def target_names(self):
+        """The targets' names, in the order of the jobs."""
         return [j.name for j in self.jobs]
 
 
@@ -144,8 +146,9 @@ def check(kind, source, targets, options):
 
 
 def read(kind, source, targets, options):
-    """Everything the solve needs, from Blender (main thread). Raises AddonError (or another FmapsError) on
-    bad input before anything is computed; nothing is written here.
+    """Everything the solve needs, from Blender (main thread).
+
+    Raises AddonError (or another FmapsError) on bad input before anything is computed; nothing is written here.
     """
     names = check(kind, source, targets, options)
     evaluated = bool(options.get("evaluated", False))
@@ -173,8 +176,9 @@ def read(kind, source, targets, options):
 
 
 def _read_target_groups(source, obj, names, options, notes):
-    """The target's side of a vertex-group transfer: which groups are written, and the old weights the
-    blend, the mask and the locked groups need.
+    """The target's side of a vertex-group transfer.
+
+    Which groups are written, and the old weights the blend, the mask and the locked groups need.
     """
     locked = [n for n in names if n in obj.vertex_groups and obj.vertex_groups[n].lock_weight]
     skip = locked if options.get("lock_handling", "skip") == "skip" else []
@@ -235,9 +239,10 @@ def _moved_groups(work, job, m):
 
 
 def solve(work, progress=None):
-    """The maps and the transferred values of every job (numpy and fmaps_core only; any thread). Returns
-    one dict per job: "map" (the new Match to store, or None when the stored one was used) and the outputs.
-    Raises Cancelled when ``progress.cancel`` is set at a stage boundary.
+    """The maps and the transferred values of every job (numpy and fmaps_core only, any thread).
+
+    Returns one dict per job: "map" (the new Match to store, or None when the stored one was used) and the
+    outputs. Raises Cancelled when ``progress.cancel`` is set at a stage boundary.
     """
     progress = progress or Progress(len(work.jobs))
     results = []
@@ -269,8 +274,9 @@ def solve(work, progress=None):
 
 
 def _unchanged(work):
-    """The objects, found again by name (a reference kept across an undo is not safe), still have the geometry
-    they were read with: the UI stays usable during a background solve.
+    """Check that the objects, found again by name, still have the geometry they were read with.
+
+    The UI stays usable during a background solve, and a reference kept across an undo is not safe.
     """
     import bpy
 
@@ -302,10 +308,12 @@ def used_maps(work, results):
 
 
 def write(work, results, verify=True):
-    """Write every job's results (main thread); returns report lines as (level, text), the notes of read()
-    first, then per target its verdict's warning (if not good) and its INFO line. With ``verify`` the objects
-    are checked first to be as they were read (a background solve). A vertex-group transfer through a map
-    whose verdict is "failed" raises AddonError before anything is written, unless ``allow_doubtful``.
+    """Write every job's results (main thread).
+
+    Returns report lines as (level, text), the notes of read() first, then per target its verdict's warning (if
+    not good) and its INFO line. With ``verify`` the objects are checked first to be as they were read (a
+    background solve). A vertex-group transfer through a map whose verdict is "failed" raises AddonError before
+    anything is written, unless ``allow_doubtful``.
     """
     if verify:
         _unchanged(work)

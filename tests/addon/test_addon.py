@@ -12,10 +12,10 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "sample_scenes"))
 sys.path.insert(0, str(ROOT))
 from bpy_helpers import group_weights as _target_weights  # noqa: E402
-from bpy_helpers import new_object as _object
-from bpy_helpers import paint
+from bpy_helpers import new_object as _object  # noqa: E402
+from bpy_helpers import paint  # noqa: E402
 from bpy_helpers import point_attribute as _attribute  # noqa: E402
-from bpy_helpers import select as _select
+from bpy_helpers import select as _select  # noqa: E402
 from make_pair import make_pair  # noqa: E402
 
 import fmaps_addon  # noqa: E402
@@ -83,7 +83,8 @@ def test_transfer_vertex_groups_matches_true_weights(scene):
     assert np.allclose(sums[sums > 0], 1.0, atol=1e-5)
     # Left stays left: the L group overlaps the true L weights, not the R ones.
     got_l = _target_weights(tgt, "side.L")
-    assert np.dot(got_l, scene["weights"]["side.L"][scene["truth"]]) > 5 * np.dot(got_l, scene["weights"]["side.R"][scene["truth"]])
+    true_l, true_r = scene["weights"]["side.L"][scene["truth"]], scene["weights"]["side.R"][scene["truth"]]
+    assert np.dot(got_l, true_l) > 5 * np.dot(got_l, true_r)
 
 
 def test_pattern_and_influence_limit_touch_only_the_asked_groups(scene):
@@ -204,7 +205,10 @@ def test_batch_entry_point_and_save_reload(scene, tmp_path):
     import subprocess
 
     blend, out = tmp_path / "scene.blend", tmp_path / "result.blend"
+    stored = scene["tgt"].pop(api.MAP_KEY, None)  # saved without a map: the batch makes one with its options
     bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
+    if stored is not None:
+        scene["tgt"][api.MAP_KEY] = stored
     cmd = [sys.executable, "-m", "fmaps_addon.batch", str(blend), "--source", "Source", "--targets", "Target",
            "--vertex-groups", "--k", "60", "--proxy-vertices", "30000", "--out", str(out)]
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
@@ -224,7 +228,8 @@ for v in tgt.data.vertices:
         if g.group == gi:
             head[v.index] = g.weight
 record = json.loads(tgt[api.MAP_KEY])
-print(json.dumps({{"shape": np.shape(record["C"]), "proxy": record["info"]["blender"]["proxy_vertices"], "fresh": api.stored_point_map(src, tgt) is not None,
+print(json.dumps({{"shape": np.shape(record["C"]), "proxy": record["info"]["blender"]["proxy_vertices"],
+                  "fresh": api.stored_point_map(src, tgt) is not None,
                   "head": head.tolist()}}))
 """
     r = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, cwd=ROOT)

@@ -42,7 +42,7 @@ def scene(tmp_path_factory):
     v = source.vertices
     z = (v[:, 2] - v[:, 2].min()) / np.ptp(v[:, 2])
     side = v[:, 0] / np.abs(v[:, 0]).max() * 2
-    for name, w in zip(NAMES, (np.clip((z - 0.7) / 0.3, 0, 1), np.clip(side, 0, 1), np.clip(-side, 0, 1))):
+    for name, w in zip(NAMES, (np.clip((z - 0.7) / 0.3, 0, 1), np.clip(side, 0, 1), np.clip(-side, 0, 1)), strict=True):
         paint(src, name, w)
     base = new_object("Base", target)
     api.compute_map(src, base, k=K)

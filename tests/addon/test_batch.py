@@ -108,7 +108,8 @@ def test_bad_input_is_one_line_exit_2_before_any_solve(blend, tmp_path, case):
         "missing out folder": ([blend, "--targets", "Twin", "--out", tmp_path / "nowhere" / "out.blend"],
                                f"--out {tmp_path / 'nowhere' / 'out.blend'}: no folder {tmp_path / 'nowhere'}."),
         "not a blend": ([text, "--targets", "Twin", "--out", out], f"{text}: not a .blend file."),
-        "no such file": ([tmp_path / "gone.blend", "--targets", "Twin", "--out", out], f"{tmp_path / 'gone.blend'}: no such file."),
+        "no such file": ([tmp_path / "gone.blend", "--targets", "Twin", "--out", out],
+                         f"{tmp_path / 'gone.blend'}: no such file."),
         "source as target": ([blend, "--targets", "Twin", "Body", "--out", out], "Body: the source cannot be its own target."),
         "not a mesh": ([blend, "--targets", "Empty", "--out", out], "Empty: not a mesh object; select mesh objects."),
         "no such object": ([blend, "--targets", "Nobody", "--out", out], f"{blend}: no object named Nobody."),
@@ -127,4 +128,5 @@ def test_bad_input_is_one_line_exit_2_before_any_solve(blend, tmp_path, case):
     assert seconds < 5.0  # refused before any solve
     if case == "not a blend":  # a file named .blend that is not one: refused as well
         p, _ = _run(fake, "--source", "Body", "--targets", "Twin", "--out", out)
-        assert p.returncode == 2 and p.stderr.strip() == f"fmaps batch: error: {fake}: not a .blend file (it does not start as one)."
+        assert p.returncode == 2
+        assert p.stderr.strip() == f"fmaps batch: error: {fake}: not a .blend file (it does not start as one)."

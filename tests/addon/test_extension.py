@@ -99,8 +99,9 @@ def test_installed_extension_runs_its_operators(extension_zip, tmp_path):
              target_f=target.faces, group_names=np.array(names), weights=np.column_stack(list(weights.values())),
              k=100)
     home = tmp_path / "home"  # Blender's user resources (extensions, config) go here, never into the real home
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "FMAPS_BASES_CACHE", "BLENDER_USER_CONFIG", "BLENDER_USER_SCRIPTS",
-                                                           "BLENDER_USER_EXTENSIONS", "BLENDER_USER_DATAFILES")}
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "FMAPS_BASES_CACHE", "BLENDER_USER_CONFIG",
+                                                            "BLENDER_USER_SCRIPTS", "BLENDER_USER_EXTENSIONS",
+                                                            "BLENDER_USER_DATAFILES")}
     env.update(HOME=str(home), BLENDER_USER_RESOURCES=str(home / "blender"), OPENBLAS_NUM_THREADS="1")
     session = Path(__file__).with_name("extension_session.py")
     p = subprocess.run([sys.executable, str(session), str(extension_zip), str(pair), str(out)], capture_output=True,
@@ -124,7 +125,8 @@ def test_installed_extension_runs_its_operators(extension_zip, tmp_path):
     assert got["compute_map"] == ["FINISHED"] and got["transfer_vertex_groups"] == ["FINISHED"]
     record = got["record"]
     assert np.shape(record["C"]) == (100, 100) and record["info"]["blender"]["source"] == "Source"
-    assert record["format_version"] == 2 and record["info"]["blender"]["version"] == fc.__version__ and got["point_map_type"] == "INT"
+    assert record["format_version"] == 2 and record["info"]["blender"]["version"] == fc.__version__
+    assert got["point_map_type"] == "INT"
     T = np.array(got["target_to_source"])
     assert T.shape == (len(target.vertices),)
     assert fc.geodesic_errors(source, T, truth).mean() < 0.05

@@ -71,7 +71,8 @@ def test_shape_matrix_ignores_moves_turns_and_uniform_scale():
     turn = Euler((0.3, -1.2, 2.0)).to_matrix().to_4x4()
     assert mesh_io.shape_matrix(Matrix.Translation((1, 2, 3)) @ turn @ Matrix.Scale(2.5, 4)) is None
     stretch = Matrix.Diagonal((1.0, 2.0, 1.0, 1.0))
-    a, b = mesh_io.shape_matrix(stretch), mesh_io.shape_matrix(Matrix.Translation((4, 0, 0)) @ turn @ stretch @ Matrix.Scale(3, 4))
+    moved = Matrix.Translation((4, 0, 0)) @ turn @ stretch @ Matrix.Scale(3, 4)
+    a, b = mesh_io.shape_matrix(stretch), mesh_io.shape_matrix(moved)
     np.testing.assert_allclose(a, b, atol=2e-6)
     assert abs(np.linalg.det(a) - 1.0) < 1e-5  # the overall size is left out
     mirror = mesh_io.shape_matrix(Matrix.Diagonal((-1.0, 1.0, 1.0, 1.0)))
@@ -132,7 +133,8 @@ def test_the_report_says_why_a_map_was_recomputed(scene):
     legacy.location = (2.0, 0.0, 0.0)
     bpy.context.view_layer.update()
     record = json.loads(legacy[api.MAP_KEY])
-    record["info"]["blender"]["source_geometry"], record["info"]["blender"]["target_geometry"] = _world_key(src), _world_key(legacy)
+    made = record["info"]["blender"]
+    made["source_geometry"], made["target_geometry"] = _world_key(src), _world_key(legacy)
     legacy[api.MAP_KEY] = json.dumps(record)
     assert api.map_status(src, legacy)[1] == "the stored map was keyed on world-space geometry (an earlier version of the add-on)"
 

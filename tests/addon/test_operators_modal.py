@@ -30,7 +30,7 @@ NAMES = ["head", "side.L", "side.R"]
 def _paint_weights(obj, v):
     z = (v[:, 2] - v[:, 2].min()) / np.ptp(v[:, 2])
     side = v[:, 0] / np.abs(v[:, 0]).max() * 2
-    for name, w in zip(NAMES, (np.clip((z - 0.7) / 0.3, 0, 1), np.clip(side, 0, 1), np.clip(-side, 0, 1))):
+    for name, w in zip(NAMES, (np.clip((z - 0.7) / 0.3, 0, 1), np.clip(side, 0, 1), np.clip(-side, 0, 1)), strict=True):
         paint(obj, name, w)
 
 

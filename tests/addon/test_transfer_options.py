@@ -130,7 +130,8 @@ def test_bad_options_and_names_write_nothing(pair):
     before = {g.name: group_weights(tgt, g.name) for g in tgt.vertex_groups}
     record = tgt[api.MAP_KEY]
     for kwargs, msg in ((dict(method="magic"), "transfer method"), (dict(mode="blend"), "mode must be"),
-                        (dict(mode="mix", factor=2.0), "factor in"), (dict(names=["head", "tail"]), "no vertex group named tail")):
+                        (dict(mode="mix", factor=2.0), "factor in"),
+                        (dict(names=["head", "tail"]), "no vertex group named tail")):
         with pytest.raises(api.AddonError, match=msg):
             api.transfer_vertex_groups(src, tgt, **kwargs)
     assert {g.name for g in tgt.vertex_groups} == set(before) and tgt[api.MAP_KEY] == record
@@ -139,7 +140,7 @@ def test_bad_options_and_names_write_nothing(pair):
 
 
 def test_refine_updates_the_stored_map_and_keeps_it_good(pair):
-    src, tgt, truth, source = pair["src"], pair["tgt"], pair["truth"], pair["source"]
+    src, tgt, truth = pair["src"], pair["tgt"], pair["truth"]
     mesh = fc.Mesh(*mesh_io.object_geometry(src))
     for method in ("icp", "zoomout"):
         before = api.stored_match(src, tgt)
