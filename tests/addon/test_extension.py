@@ -111,7 +111,7 @@ def test_installed_extension_runs_its_operators(extension_zip, tmp_path):
 
     ext_dir = Path(got["extensions_dir"])
     assert ext_dir == home / "blender" / "extensions" and got["enabled"] and got["install"] == ["FINISHED"]
-    assert got["operators"] == ["fmaps_compute_map", "fmaps_preview_map", "fmaps_refine_map",
+    assert got["operators"] == ["fmaps_compute_map", "fmaps_preview_map", "fmaps_refine_map", "fmaps_select_doubtful",
                                 "fmaps_transfer_coordinates", "fmaps_transfer_segmentation",
                                 "fmaps_transfer_vertex_groups"]
     # The add-on ran on the bundled wheels and its vendored fmaps_core, not on the development copies.
