@@ -14,7 +14,7 @@ import threading
 
 import numpy as np
 
-from . import api, maps, mesh_io, store
+from . import api, maps, mesh_io, quality, store
 from ._core import fc
 
 weights = fc.maps.weights
@@ -54,6 +54,7 @@ class Progress:
         return min(self.n, i + f)
 
     def text(self, target_names=()):
+        """The status bar's text: the stage and which target of how many."""
         with self._lock:
             i, text, _ = self._state
         name = f" {target_names[i]}" if i < len(target_names) else ""
@@ -79,6 +80,7 @@ class Work:
 
     @property
     def target_names(self):
+        """The targets' names, in the order of the jobs."""
         return [j.name for j in self.jobs]
 
 
@@ -130,6 +132,9 @@ def check(kind, source, targets, options):
         api.check_distinct(source, tgt)
     if not targets:
         raise api.AddonError("no target meshes: select the targets, then the source last (active).")
+    k = int(options.get("k", fc.BasisOptions.k))
+    for obj in (source, *targets):  # too small to match: refused before anything is read or solved
+        quality.check_matchable(obj, k)
     if kind == "vertex_groups":
         names = transfer_names(source, options)
         for tgt in targets:
@@ -141,8 +146,9 @@ def check(kind, source, targets, options):
 
 
 def read(kind, source, targets, options):
-    """Everything the solve needs, from Blender (main thread). Raises AddonError (or another FmapsError) on
-    bad input before anything is computed; nothing is written here.
+    """Everything the solve needs, from Blender (main thread).
+
+    Raises AddonError (or another FmapsError) on bad input before anything is computed; nothing is written here.
     """
     names = check(kind, source, targets, options)
     evaluated = bool(options.get("evaluated", False))
@@ -153,7 +159,7 @@ def read(kind, source, targets, options):
         inputs["names"] = names
         inputs["weights"] = mesh_io.read_vertex_groups(source, names)
     elif kind == "segmentation":
-        inputs["labels"] = api.segment_labels(source, None, options.get("group_pattern") or "*")
+        inputs["labels"] = api.segment_labels(source, options.get("segment_attribute"), options.get("group_pattern") or "*")
     jobs = []
     for obj in targets:
         tgt = api.as_core_mesh(obj, evaluated)
@@ -170,8 +176,9 @@ def read(kind, source, targets, options):
 
 
 def _read_target_groups(source, obj, names, options, notes):
-    """The target's side of a vertex-group transfer: which groups are written, and the old weights the
-    blend, the mask and the locked groups need.
+    """The target's side of a vertex-group transfer.
+
+    Which groups are written, and the old weights the blend, the mask and the locked groups need.
     """
     locked = [n for n in names if n in obj.vertex_groups and obj.vertex_groups[n].lock_weight]
     skip = locked if options.get("lock_handling", "skip") == "skip" else []
@@ -232,9 +239,10 @@ def _moved_groups(work, job, m):
 
 
 def solve(work, progress=None):
-    """The maps and the transferred values of every job (numpy and fmaps_core only; any thread). Returns
-    one dict per job: "map" (the new Match to store, or None when the stored one was used) and the outputs.
-    Raises Cancelled when ``progress.cancel`` is set at a stage boundary.
+    """The maps and the transferred values of every job (numpy and fmaps_core only, any thread).
+
+    Returns one dict per job: "map" (the new Match to store, or None when the stored one was used) and the
+    outputs. Raises Cancelled when ``progress.cancel`` is set at a stage boundary.
     """
     progress = progress or Progress(len(work.jobs))
     results = []
@@ -266,8 +274,9 @@ def solve(work, progress=None):
 
 
 def _unchanged(work):
-    """The objects, found again by name (a reference kept across an undo is not safe), still have the geometry
-    they were read with: the UI stays usable during a background solve.
+    """Check that the objects, found again by name, still have the geometry they were read with.
+
+    The UI stays usable during a background solve, and a reference kept across an undo is not safe.
     """
     import bpy
 
@@ -292,18 +301,34 @@ def _again(bpy, name):
     return obj
 
 
+def used_maps(work, results):
+    """(target name, Match) of every job: the new map, or the stored one the job used."""
+    return [(job.name, out["map"] if out["map"] is not None else job.match)
+            for job, out in zip(work.jobs, results, strict=True)]
+
+
 def write(work, results, verify=True):
-    """Write every job's results (main thread); returns report lines as (level, text), the notes of read()
-    first. With ``verify`` the objects are checked first to be as they were read (a background solve).
+    """Write every job's results (main thread).
+
+    Returns report lines as (level, text), the notes of read() first, then per target its verdict's warning (if
+    not good) and its INFO line. With ``verify`` the objects are checked first to be as they were read (a
+    background solve). A vertex-group transfer through a map whose verdict is "failed" raises AddonError before
+    anything is written, unless ``allow_doubtful``.
     """
     if verify:
         _unchanged(work)
+    if work.kind == "vertex_groups" and not work.options.get("allow_doubtful", False):
+        refusal = quality.failed(used_maps(work, results))
+        if refusal is not None:
+            raise refusal
     lines = list(work.notes)
     source = work.source
-    for job, out in zip(work.jobs, results):
+    for (job, out), (_, m) in zip(zip(work.jobs, results, strict=True), used_maps(work, results), strict=True):
         tgt = job.target
         if out["map"] is not None:
             store.write_match(tgt, out["map"])
+        if work.options.get("write_confidence", False) and m.confidence is not None:
+            quality.write_confidence_colours(tgt.data, m.confidence)
         if work.kind == "compute":
             what = f"{job.name} ({out['vertices']} vertices)"
         elif work.kind == "vertex_groups":
@@ -327,7 +352,8 @@ def write(work, results, verify=True):
                 what += f" (map recomputed: {job.reason})"
             else:
                 what += " (new map)"
-        lines.append(("INFO", what))
+        lines.extend(quality.report_lines(job.name, m))
+        lines.append(("INFO", f"{what}, verdict {quality.verdict(m)[0]}"))
     return lines
 
 

@@ -33,6 +33,9 @@ def scene(tmp_path_factory):
     api.forget_bases()  # bases other modules left in memory would not reach the disk
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
+    # The small test pairs get a 'failed' verdict from the core; these tests are about other things, so their
+    # transfers write anyway (the panel's default; test_quality_ui.py tests the refusal).
+    bpy.context.scene.fmaps.allow_doubtful = True
     source, target, _ = make_pair(400, 450, bend=0.2)
     src, tgt = new_object("Source", source), new_object("Target", target)
     paint(src, "head", np.clip(source.vertices[:, 2], 0, 1))
@@ -68,7 +71,8 @@ def test_shape_matrix_ignores_moves_turns_and_uniform_scale():
     turn = Euler((0.3, -1.2, 2.0)).to_matrix().to_4x4()
     assert mesh_io.shape_matrix(Matrix.Translation((1, 2, 3)) @ turn @ Matrix.Scale(2.5, 4)) is None
     stretch = Matrix.Diagonal((1.0, 2.0, 1.0, 1.0))
-    a, b = mesh_io.shape_matrix(stretch), mesh_io.shape_matrix(Matrix.Translation((4, 0, 0)) @ turn @ stretch @ Matrix.Scale(3, 4))
+    moved = Matrix.Translation((4, 0, 0)) @ turn @ stretch @ Matrix.Scale(3, 4)
+    a, b = mesh_io.shape_matrix(stretch), mesh_io.shape_matrix(moved)
     np.testing.assert_allclose(a, b, atol=2e-6)
     assert abs(np.linalg.det(a) - 1.0) < 1e-5  # the overall size is left out
     mirror = mesh_io.shape_matrix(Matrix.Diagonal((-1.0, 1.0, 1.0, 1.0)))
@@ -129,7 +133,8 @@ def test_the_report_says_why_a_map_was_recomputed(scene):
     legacy.location = (2.0, 0.0, 0.0)
     bpy.context.view_layer.update()
     record = json.loads(legacy[api.MAP_KEY])
-    record["info"]["blender"]["source_geometry"], record["info"]["blender"]["target_geometry"] = _world_key(src), _world_key(legacy)
+    made = record["info"]["blender"]
+    made["source_geometry"], made["target_geometry"] = _world_key(src), _world_key(legacy)
     legacy[api.MAP_KEY] = json.dumps(record)
     assert api.map_status(src, legacy)[1] == "the stored map was keyed on world-space geometry (an earlier version of the add-on)"
 
@@ -192,7 +197,7 @@ src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
 for o in bpy.context.view_layer.objects:
     o.select_set(o in (src, tgt))
 bpy.context.view_layer.objects.active = src
-result = bpy.ops.object.fmaps_transfer_vertex_groups(k={K}, transfer_method="barycentric")
+result = bpy.ops.object.fmaps_transfer_vertex_groups(k={K}, transfer_method="barycentric", allow_doubtful=True)
 print(json.dumps({{"result": sorted(result), "eigensolves": len(calls)}}))
 """
     env = {**os.environ, api.BASES_CACHE_ENV: str(scene["cache"]), "OPENBLAS_NUM_THREADS": "1"}

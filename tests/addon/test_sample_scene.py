@@ -137,7 +137,8 @@ def test_batch_on_the_sample_scene(tmp_path):
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 0, p.stderr
     for t in targets:
-        assert f"{SOURCE} -> {t}: map, {len(BONES)} vertex groups, {len(BONES)} segments" in p.stdout
+        assert f"{SOURCE} -> {t}: {len(BONES)} groups (new map), verdict " in p.stdout
+        assert f"{SOURCE} -> {t}: {len(BONES)} segments (stored map, k 60), verdict " in p.stdout
     check = f"""
 import json, sys, bpy, numpy as np
 sys.path.insert(0, {str(ROOT)!r}); sys.path.insert(0, {str(ROOT / "sample_scenes")!r})
