@@ -13,13 +13,14 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry.mesh import Mesh
+from ..parallel import fork_map, n_processes
 from ..spectral.descriptors import height_functions
 from .options import MatchOptions
 from .refinement import grow
 from .sides import Sides
 
 __all__ = ["PART_SHARE", "SEAM_MARGIN", "SEAM_RADIUS", "SEAM_RATIO", "TURN_SHARE", "VERIFY_MARGIN", "VERIFY_PROBES",
-           "VERIFY_QUERIES", "VERIFY_RADII", "apart", "contenders", "height_misfit", "seam", "verdict", "verified_maps",
+           "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "contenders", "height_misfit", "seam", "verdict", "verified_maps",
            "verify_reason"]
 
 # The heights that judge the refined contenders: ball radii (fractions of sqrt(area)) finer than the
@@ -41,14 +42,19 @@ TURN_SHARE = 0.5  # "most of the surface": the share of the target's area two ma
 # it and diagonals), so it compares maps of one pair, not meshes; right maps tear a little at the fingers
 # too, hence the clear margin.
 PART_SHARE = 0.02
+# Only maps that are close contenders are refined: a coarse score within VERIFY_WINDOW (relative, at least
+# VERIFY_WINDOW x 0.05, as the near tie of the selection) of the lowest. On 50 FAUST and FAUST-LPS pairs
+# the map the verification took scored at most 38% above the lowest; a map further off is not refined.
+VERIFY_WINDOW = 0.5
 SEAM_RADIUS = 0.1
 SEAM_RATIO = 2.0
 SEAM_MARGIN = 0.2
 
 
-def contenders(chosen, candidates, n: int, radius: float, wanted: float) -> list:
+def contenders(chosen, candidates, n: int, radius: float, wanted: float, window: float = VERIFY_WINDOW) -> list:
     """The chosen candidate and the next best-scoring ones whose maps differ from all taken (mean sample
-    image distance at least ``radius``), at most n in all; with an orientation wanted, only candidates on
+    image distance at least ``radius``), at most n in all, and only those whose score is within ``window``
+    of the lowest (relative, at least window x 0.05); with an orientation wanted, only candidates on
     its side of the orientation residual's midpoint 1 (0: commutes, 2: anticommutes with the orientation
     operators), since heights cannot tell a map from its mirror. The chosen one alone if it is not."""
     def right_way(c):
@@ -56,9 +62,11 @@ def contenders(chosen, candidates, n: int, radius: float, wanted: float) -> list
 
     if not right_way(chosen):
         return [chosen]
+    best = min(c["score"] for c in candidates)
+    limit = best + window * max(abs(best), 0.05)
     taken = [chosen]
     for c in sorted(candidates, key=lambda c: c["score"]):
-        if len(taken) >= n:
+        if len(taken) >= n or c["score"] > limit:
             break
         if right_way(c) and all(np.linalg.norm(c["images"] - t["images"], axis=1).mean() >= radius for t in taken):
             taken.append(c)
@@ -122,12 +130,19 @@ def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: Matc
     target_to_source)], "apart": shares between the maps, "seams"}."""
     bs, bt = sides.bs, sides.bt
     heights = dict(radii=VERIFY_RADII, k=sides.k, n_queries=VERIFY_QUERIES, n_probes=VERIFY_PROBES)
-    Hs = height_functions(src.vertices, src.faces, bs, **heights)
-    Ht = height_functions(tgt.vertices, tgt.faces, bt, **heights)
-    maps = []
-    for cand in contenders_:
-        C, T = grow(cand, sides, options)
-        maps.append((height_misfit(Hs, Ht, T, bt.mass), cand, C, T))
+    # The heights of each mesh and the grown maps are independent jobs: with n_jobs=2, two processes
+    # (each single-threaded then; the results do not depend on it).
+    jobs = [("heights", src, bs), ("heights", tgt, bt)] + [("grow", cand, None) for cand in contenders_]
+    threads = 1 if n_processes(options.n_jobs, len(jobs)) > 1 else options.n_jobs
+
+    def job(item):
+        kind, x, basis = item
+        if kind == "heights":
+            return height_functions(x.vertices, x.faces, basis, **heights)
+        return grow(x, sides, options, n_threads=threads)
+
+    Hs, Ht, *grown = fork_map(job, jobs, options.n_jobs)
+    maps = [(height_misfit(Hs, Ht, T, bt.mass), cand, C, T) for cand, (C, T) in zip(contenders_, grown)]
     unit_src = src.vertices / np.sqrt(max(src.area, 1e-300))
     shares = apart([v[3] for v in maps], unit_src, bt.mass, options.selection.consensus_radius)
     edges = tgt.edges()[0]

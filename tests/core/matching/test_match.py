@@ -1,5 +1,6 @@
 """The match() pipeline on shapes with a known map, its invariances, options and the Match object."""
 
+import functools
 import importlib
 
 import numpy as np
@@ -227,7 +228,7 @@ def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, m
     fixed = run(bilateral_pair, bilateral_bases)
     assert bilateral_pair.error(fixed.target_to_source) < GOOD
     verified = fixed.info["verified"]
-    assert len(verified) == 3 and verified[0]["start"] == wrong.info["chosen"]
+    assert len(verified) >= 2 and verified[0]["start"] == wrong.info["chosen"]  # the pick and close contenders
     misfits = [v["height_misfit"] for v in verified]
     assert (1 - verification.VERIFY_MARGIN) * misfits[0] > min(misfits)  # the wrong pick is ruled out
     picked = next(v for v in verified if v["start"] == fixed.info["chosen"])
@@ -235,8 +236,12 @@ def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, m
     assert "preserves the fine extrinsic heights clearly worse" in fixed.info["reason"]
 
 
-def test_verification_keeps_the_pick_without_clear_evidence(bilateral_pair, bilateral_bases):
-    """On the plain match the score's pick is right, and the refined contenders do not displace it."""
+def test_verification_keeps_the_pick_without_clear_evidence(bilateral_pair, bilateral_bases, monkeypatch):
+    """On the plain match the score's pick is right, and refined contenders do not displace it, even
+    those outside the window of close scores that are not refined by default."""
+    module = importlib.import_module("fmaps_core.matching.pipeline")
+    assert bilateral_pair.error(run(bilateral_pair, bilateral_bases).target_to_source) < GOOD
+    monkeypatch.setattr(module, "contenders", functools.partial(verification.contenders, window=np.inf))
     m = run(bilateral_pair, bilateral_bases)
     verified = m.info["verified"]
     assert len(verified) >= 2 and m.info["chosen"] == verified[0]["start"]

@@ -289,11 +289,13 @@ def test_contenders_are_distinct_and_keep_the_orientation():
         c["orientation_residual"] = ori
     names = lambda taken: [c["start"] for c in taken]  # noqa: E731
     # c1 reaches c0's map; c2 is a mirror (anticommutes with the orientation operators).
-    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0)) == ["c0", "c3", "c4"]
-    assert names(module.contenders(cands[0], cands, 3, 0.03, 0.0)) == ["c0", "c2", "c3"]
-    assert names(module.contenders(cands[2], cands, 3, 0.03, -1.0)) == ["c2"]
-    assert names(module.contenders(cands[3], cands, 2, 0.03, 1.0)) == ["c3", "c0"]
-    assert names(module.contenders(cands[2], cands, 3, 0.03, 1.0)) == ["c2"]  # a mirror pick is left to the score
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, np.inf)) == ["c0", "c3", "c4"]
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 0.0, np.inf)) == ["c0", "c2", "c3"]
+    assert names(module.contenders(cands[2], cands, 3, 0.03, -1.0, np.inf)) == ["c2"]
+    assert names(module.contenders(cands[3], cands, 2, 0.03, 1.0, np.inf)) == ["c3", "c0"]
+    assert names(module.contenders(cands[2], cands, 3, 0.03, 1.0, np.inf)) == ["c2"]  # a mirror pick is left to the score
+    # Only close contenders: scores within the window of the lowest (0.1 + 3 x 0.1 = 0.4 keeps c3, not c4).
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, 3.0)) == ["c0", "c3"]
 
 
 def test_height_misfit_is_zero_for_the_truth_and_about_one_for_an_unrelated_map(bilateral_pair, bilateral_bases):
