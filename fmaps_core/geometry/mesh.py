@@ -317,8 +317,11 @@ class Mesh:
         f = self.faces if include_degenerate else self.faces[~self.degenerate_faces()]
         e = np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
         e = e[e[:, 0] != e[:, 1]]
-        uniq, counts = np.unique(e, axis=0, return_counts=True)
-        return uniq, counts
+        # Unique rows through one int64 key per edge (the same order: a * n + b sorts as (a, b)); np.unique
+        # with axis=0 sorts rows as structured records, several times slower.
+        n = max(self.n_vertices, 1)
+        keys, counts = np.unique(e[:, 0].astype(np.int64) * n + e[:, 1], return_counts=True)
+        return np.stack([keys // n, keys % n], axis=1).astype(e.dtype, copy=False), counts
 
     def components(self) -> tuple[int, np.ndarray]:
         """Connected components over faces: (count, label per vertex); unreferenced vertices are their own."""
