@@ -93,7 +93,8 @@ def verdict(misfits, scores, shares, seams) -> tuple:
     """(index of the refined map to return, why: "kept", "heights" or "seam"). 0 is the score's pick; a map
     is ruled out when one that differs from it on most of the surface (``shares[i][j]``, the share of the
     area sent apart) has a height misfit more than VERIFY_MARGIN lower, and the best-scoring map left is
-    taken; then a map left that differs from it on part of the surface and has a clearly shorter seam wins."""
+    taken; then a map left that differs from it on part of the surface and has a clearly shorter seam wins.
+    A misfit is read only for a pair that differs on most of the surface (None elsewhere will do)."""
     n = len(misfits)
     ruled_out = [any(shares[i][j] > TURN_SHARE and misfits[j] < (1.0 - VERIFY_MARGIN) * misfits[i] for j in range(n))
                  for i in range(n)]
@@ -127,27 +128,26 @@ def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: Matc
     """Refine each contender to k (:func:`grow`) and judge them (:func:`verdict`).
 
     Returns {"index": the winner's index in ``contenders_``, "why", "maps": [(height misfit, candidate, C,
-    target_to_source)], "apart": shares between the maps, "seams"}."""
+    target_to_source)], "apart": shares between the maps, "seams"}; the misfits are None when no two maps
+    differ on most of the surface (the heights would not be consulted)."""
     bs, bt = sides.bs, sides.bt
-    heights = dict(radii=VERIFY_RADII, k=sides.k, n_queries=VERIFY_QUERIES, n_probes=VERIFY_PROBES)
-    # The heights of each mesh and the grown maps are independent jobs: with n_jobs=2, two processes
+    # The grown maps are independent jobs, and so are the two meshes' heights: with n_jobs=2, two processes
     # (each single-threaded then; the results do not depend on it).
-    jobs = [("heights", src, bs), ("heights", tgt, bt)] + [("grow", cand, None) for cand in contenders_]
-    threads = 1 if n_processes(options.n_jobs, len(jobs)) > 1 else options.n_jobs
-
-    def job(item):
-        kind, x, basis = item
-        if kind == "heights":
-            return height_functions(x.vertices, x.faces, basis, **heights)
-        return grow(x, sides, options, n_threads=threads)
-
-    Hs, Ht, *grown = fork_map(job, jobs, options.n_jobs)
-    maps = [(height_misfit(Hs, Ht, T, bt.mass), cand, C, T) for cand, (C, T) in zip(contenders_, grown)]
+    threads = 1 if n_processes(options.n_jobs, len(contenders_)) > 1 else options.n_jobs
+    grown = fork_map(lambda cand: grow(cand, sides, options, n_threads=threads), contenders_, options.n_jobs)
     unit_src = src.vertices / np.sqrt(max(src.area, 1e-300))
-    shares = apart([v[3] for v in maps], unit_src, bt.mass, options.selection.consensus_radius)
+    shares = apart([T for _, T in grown], unit_src, bt.mass, options.selection.consensus_radius)
     edges = tgt.edges()[0]
     unit_tgt = tgt.vertices / np.sqrt(max(tgt.area, 1e-300))
-    seams = [seam(v[3], unit_src, unit_tgt, edges) for v in maps]
+    seams = [seam(T, unit_src, unit_tgt, edges) for _, T in grown]
+    # The heights judge only maps that differ on most of the surface: computed only when two maps do.
+    misfits = [None] * len(grown)
+    if any(share > TURN_SHARE for row in shares for share in row):
+        heights = dict(radii=VERIFY_RADII, k=sides.k, n_queries=VERIFY_QUERIES, n_probes=VERIFY_PROBES)
+        Hs, Ht = fork_map(lambda side: height_functions(side[0].vertices, side[0].faces, side[1], **heights),
+                          [(src, bs), (tgt, bt)], options.n_jobs)
+        misfits = [height_misfit(Hs, Ht, T, bt.mass) for _, T in grown]
+    maps = [(m, cand, C, T) for m, cand, (C, T) in zip(misfits, contenders_, grown)]
     index, why = verdict([v[0] for v in maps], [v[1]["score"] for v in maps], shares, seams)
     return {"index": index, "why": why, "maps": maps, "apart": shares, "seams": seams}
 
@@ -163,6 +163,7 @@ def verify_reason(why: str, maps, seams) -> str:
         "seam": "a map that differs from the heights' choice on part of the surface tears clearly less (a "
                 "swapped limb is torn off): it is taken",
     }[why]
-    figures = ", ".join(f"{v[1]['start']} {v[0]:.3f}" for v in maps)
+    figures = ("height misfit: " + ", ".join(f"{v[1]['start']} {v[0]:.3f}" for v in maps) + "; "
+               if maps[0][0] is not None else "")
     torn = ", ".join(f"{v[1]['start']} {s:.2f}" for v, s in zip(maps, seams))
-    return f"; refined with the next best distinct maps, {text} (height misfit: {figures}; seam: {torn})"
+    return f"; refined with the next best distinct maps, {text} ({figures}seam: {torn})"

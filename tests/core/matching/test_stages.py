@@ -235,6 +235,10 @@ def test_verification_takes_the_map_without_a_torn_off_limb():
     args = [0.123, 0.092, 0.114], [0.216, 0.247, 0.584], shares
     assert verdict(*args, [1.02, 0.0, 1.25]) == (1, "seam")
     assert verdict(*args, [0.0, 0.0, 0.0]) == (0, "kept")
+    # No two maps differ on most of the surface: the heights are not computed, and not needed.
+    assert verdict([None] * 3, *args[1:], [1.02, 0.0, 1.25]) == (1, "seam")
+    maps = [(None, {"start": f"c{i}"}, None, None) for i in range(3)]
+    assert "height misfit" not in verification.verify_reason("seam", maps, [1.02, 0.0, 1.25])
     # Right maps tear at the fingers too: FAUST 003 -> 022 (6890 vertices), the pick 1.43 against 0.98 for a
     # map 16% apart, with mean errors 3.13 and 3.02: not clearly shorter, the pick stays.
     assert verdict([0.5, 0.5], [1.0, 1.1], [[0.0, 0.16], [0.16, 0.0]], [1.43, 0.98]) == (0, "kept")
