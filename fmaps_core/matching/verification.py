@@ -42,10 +42,10 @@ TURN_SHARE = 0.5  # "most of the surface": the share of the target's area two ma
 # it and diagonals), so it compares maps of one pair, not meshes; right maps tear a little at the fingers
 # too, hence the clear margin.
 PART_SHARE = 0.02
-# Only maps that are close contenders are refined: a coarse score within VERIFY_WINDOW (relative, at least
-# VERIFY_WINDOW x 0.05, as the near tie of the selection) of the lowest. On 50 FAUST and FAUST-LPS pairs
-# the map the verification took scored at most 38% above the lowest; a map further off is not refined.
-VERIFY_WINDOW = 0.5
+# Only close contenders are refined: a coarse score at most VERIFY_WINDOW above the lowest. Scores are in units
+# of relative descriptor misfit (0.3: 30% more misfit, or the like in penalties), so the window is absolute; on
+# 50 FAUST and FAUST-LPS pairs the map the verification took scored at most 0.14 above the lowest: twice that.
+VERIFY_WINDOW = 0.3
 SEAM_RADIUS = 0.1
 SEAM_RATIO = 2.0
 SEAM_MARGIN = 0.2
@@ -53,8 +53,8 @@ SEAM_MARGIN = 0.2
 
 def contenders(chosen, candidates, n: int, radius: float, wanted: float, window: float = VERIFY_WINDOW) -> list:
     """The chosen candidate and the next best-scoring ones whose maps differ from all taken (mean sample
-    image distance at least ``radius``), at most n in all, and only those whose score is within ``window``
-    of the lowest (relative, at least window x 0.05); with an orientation wanted, only candidates on
+    image distance at least ``radius``), at most n in all, and only those whose score is at most ``window``
+    above the lowest; with an orientation wanted, only candidates on
     its side of the orientation residual's midpoint 1 (0: commutes, 2: anticommutes with the orientation
     operators), since heights cannot tell a map from its mirror. The chosen one alone if it is not."""
     def right_way(c):
@@ -62,8 +62,7 @@ def contenders(chosen, candidates, n: int, radius: float, wanted: float, window:
 
     if not right_way(chosen):
         return [chosen]
-    best = min(c["score"] for c in candidates)
-    limit = best + window * max(abs(best), 0.05)
+    limit = min(c["score"] for c in candidates) + window
     taken = [chosen]
     for c in sorted(candidates, key=lambda c: c["score"]):
         if len(taken) >= n or c["score"] > limit:
