@@ -20,8 +20,8 @@ from .refinement import grow
 from .sides import Sides
 
 __all__ = ["PART_SHARE", "SEAM_MARGIN", "SEAM_RADIUS", "SEAM_RATIO", "TURN_SHARE", "VERIFY_MARGIN", "VERIFY_PROBES",
-           "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "contenders", "height_misfit", "seam", "verdict", "verified_maps",
-           "verify_reason"]
+           "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "contenders", "height_misfit", "seam", "verdict",
+           "verified_maps", "verify_reason"]
 
 # The heights that judge the refined contenders: ball radii (fractions of sqrt(area)) finer than the
 # descriptors' (0.04, 0.08, 0.16), to see noses and toes, and dense sampling, so that sampling noise in a
@@ -42,21 +42,21 @@ TURN_SHARE = 0.5  # "most of the surface": the share of the target's area two ma
 # it and diagonals), so it compares maps of one pair, not meshes; right maps tear a little at the fingers
 # too, hence the clear margin.
 PART_SHARE = 0.02
+SEAM_RADIUS = 0.1
+SEAM_RATIO = 2.0
+SEAM_MARGIN = 0.2
 # Only close contenders are refined: a coarse score at most VERIFY_WINDOW above the lowest. Scores are in units
 # of relative descriptor misfit (0.3: 30% more misfit, or the like in penalties), so the window is absolute; on
 # 50 FAUST and FAUST-LPS pairs the map the verification took scored at most 0.14 above the lowest: twice that.
 VERIFY_WINDOW = 0.3
-SEAM_RADIUS = 0.1
-SEAM_RATIO = 2.0
-SEAM_MARGIN = 0.2
 
 
 def contenders(chosen, candidates, n: int, radius: float, wanted: float, window: float = VERIFY_WINDOW) -> list:
     """The chosen candidate and the next best-scoring ones whose maps differ from all taken (mean sample
     image distance at least ``radius``), at most n in all, and only those whose score is at most ``window``
-    above the lowest; with an orientation wanted, only candidates on
-    its side of the orientation residual's midpoint 1 (0: commutes, 2: anticommutes with the orientation
-    operators), since heights cannot tell a map from its mirror. The chosen one alone if it is not."""
+    above the lowest; with an orientation wanted, only candidates on its side of the orientation residual's
+    midpoint 1 (0: commutes, 2: anticommutes with the orientation operators), since heights cannot tell a
+    map from its mirror. The chosen one alone if it is not."""
     def right_way(c):
         return wanted == 0 or (c["orientation_residual"] - 1.0) * wanted < 0
 
