@@ -81,8 +81,10 @@ def _info(src, tgt, sd, options, candidates, chosen, agreeing, verification) -> 
         "k": sd.k, "proxy_above": options.proxy.proxy_above, "k_init": sd.k_inits, "k_select": sd.k_select,
         "descriptors": options.descriptors.descriptors, "refine": options.refine.refine,
         "orientation": options.orientation, "chosen": chosen["start"],
-        "reason": (("lowest " if chosen["score"] <= best_score else "") + f"score {chosen['score']:.3f} = relative descriptor misfit "
-                   f"{chosen['descriptor_fit'] / max(best_fit, 1e-300) - 1.0:.3f} + {sel.w_orient_select:g} x orientation penalty "
+        "reason": (("lowest " if chosen["score"] <= best_score else "")
+                   + f"score {chosen['score']:.3f} = relative descriptor misfit "
+                   f"{chosen['descriptor_fit'] / max(best_fit, 1e-300) - 1.0:.3f} + {sel.w_orient_select:g} x "
+                   "orientation penalty "
                    f"(residual {chosen['orientation_residual']:.2f})"
                    + (f" + {sel.w_rigid:g} x patch rigidity {chosen['patch_rigidity']:.3f}" if sel.w_rigid else "")
                    + f" among {len(candidates)} candidates"

@@ -64,8 +64,9 @@ def score_candidates(ctx: dict, starts) -> list:
 
 
 def scored_candidates(src: Mesh, tgt: Mesh, sides: Sides, starts, options: MatchOptions, samples) -> list:
-    """All starts refined to k_select and measured (:func:`score_candidates`), each with its "score":
-    relative descriptor misfit + orientation penalty + w_rigid x patch rigidity (lower is better).
+    """All starts refined to k_select and measured (:func:`score_candidates`), each with its "score".
+
+    The score is the relative descriptor misfit + orientation penalty + w_rigid x patch rigidity (lower is better).
     """
     sel = options.selection
     ss, st = samples
@@ -102,8 +103,10 @@ def scored_candidates(src: Mesh, tgt: Mesh, sides: Sides, starts, options: Match
 
 
 def select(candidates, margin: float, radius: float) -> tuple:
-    """The lowest score, unless three or more candidates tie with it (score within ``margin`` of it,
-    relative, at least margin x 0.05): then the tied candidates are grouped by the map they reach (linked
+    """The candidate with the lowest score, unless a near tie is decided by the maps the candidates reach.
+
+    Three or more candidates tie with the lowest when their score is within ``margin`` of it (relative, at least
+    margin x 0.05): then the tied candidates are grouped by the map they reach (linked
     where the mean distance of their sample images is below ``radius``) and the lowest score wins among the
     members of the largest group that are close to at least half of the others in it. Returns (chosen,
     names of its group's other members when that overrode a lower score, else []).

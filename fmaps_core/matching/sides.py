@@ -32,8 +32,10 @@ def descriptor_functions(basis: Basis, kind: str, n_descriptors: int, step: int)
 
 
 def sizes(k: int, k_inits, k_select: int) -> tuple:
-    """The sizes of the stages for k eigenfunctions: the k_init values (at most k), the largest of them
-    (k_top), the candidate comparison's k_select and the orientation score's k_orient (smooth, cheap operators).
+    """The sizes of the stages for k eigenfunctions.
+
+    The k_init values (at most k), the largest of them (k_top), the candidate comparison's k_select and the
+    orientation score's k_orient (smooth, cheap operators).
     """
     k_inits = sorted({min(x, k) for x in k_inits})
     k_top = k_inits[-1]
@@ -60,7 +62,7 @@ def region_pairs(regions):
     if regions is None or not len(regions):
         return None, None
     try:
-        rs, rt = zip(*regions)
+        rs, rt = zip(*regions, strict=True)
     except (TypeError, ValueError):
         raise OptionError("regions must be (source_vertices, target_vertices) pairs.") from None
     return rs, rt

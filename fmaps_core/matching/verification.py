@@ -1,5 +1,4 @@
-"""Stage 4 of the direct pipeline: the best distinct maps refined to k and judged by fine surface heights
-and by how much they tear.
+"""Stage 4 of the direct pipeline: the best distinct maps refined to k and judged by heights and tears.
 
 A front/back turn of a body can score as well as the truth at k_select; refined, the turned map sends a
 face to the back of a head and toes to heels, which fine extrinsic heights see. Heights cannot tell a map
@@ -13,14 +12,15 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry.mesh import Mesh
+from ..parallel import fork_map, n_processes
 from ..spectral.descriptors import height_functions
 from .options import MatchOptions
 from .refinement import grow
 from .sides import Sides
 
 __all__ = ["PART_SHARE", "SEAM_MARGIN", "SEAM_RADIUS", "SEAM_RATIO", "TURN_SHARE", "VERIFY_MARGIN", "VERIFY_PROBES",
-           "VERIFY_QUERIES", "VERIFY_RADII", "apart", "contenders", "height_misfit", "seam", "verdict", "verified_maps",
-           "verify_reason"]
+           "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "contenders", "height_misfit", "seam", "verdict",
+           "verified_maps", "verify_reason"]
 
 # The heights that judge the refined contenders: ball radii (fractions of sqrt(area)) finer than the
 # descriptors' (0.04, 0.08, 0.16), to see noses and toes, and dense sampling, so that sampling noise in a
@@ -44,22 +44,29 @@ PART_SHARE = 0.02
 SEAM_RADIUS = 0.1
 SEAM_RATIO = 2.0
 SEAM_MARGIN = 0.2
+# Only close contenders are refined: a coarse score at most VERIFY_WINDOW above the lowest. Scores are in units
+# of relative descriptor misfit (0.3: 30% more misfit, or the like in penalties), so the window is absolute; on
+# 50 FAUST and FAUST-LPS pairs the map the verification took scored at most 0.14 above the lowest: twice that.
+VERIFY_WINDOW = 0.3
 
 
-def contenders(chosen, candidates, n: int, radius: float, wanted: float) -> list:
-    """The chosen candidate and the next best-scoring ones whose maps differ from all taken (mean sample
-    image distance at least ``radius``), at most n in all; with an orientation wanted, only candidates on
-    its side of the orientation residual's midpoint 1 (0: commutes, 2: anticommutes with the orientation
-    operators), since heights cannot tell a map from its mirror. The chosen one alone if it is not.
+def contenders(chosen, candidates, n: int, radius: float, wanted: float, window: float = VERIFY_WINDOW) -> list:
+    """The chosen candidate and the next best-scoring ones that reach other maps, at most n in all.
+
+    Those taken differ from all taken before (mean sample image distance at least ``radius``) and score at
+    most ``window`` above the lowest; with an orientation wanted, only candidates on its side of the orientation residual's
+    midpoint 1 (0: commutes, 2: anticommutes with the orientation operators), since heights cannot tell a
+    map from its mirror. The chosen one alone if it is not.
     """
     def right_way(c):
         return wanted == 0 or (c["orientation_residual"] - 1.0) * wanted < 0
 
     if not right_way(chosen):
         return [chosen]
+    limit = min(c["score"] for c in candidates) + window
     taken = [chosen]
     for c in sorted(candidates, key=lambda c: c["score"]):
-        if len(taken) >= n:
+        if len(taken) >= n or c["score"] > limit:
             break
         if right_way(c) and all(np.linalg.norm(c["images"] - t["images"], axis=1).mean() >= radius for t in taken):
             taken.append(c)
@@ -72,8 +79,9 @@ def _area_weights(mass) -> np.ndarray:
 
 
 def height_misfit(heights_source, heights_target, target_to_source, target_mass) -> float:
-    """How badly a point map preserves functions: mass-weighted squared misfit of each pulled-back
-    function relative to its variance on the target (0 exact, about 1 or more for an unrelated map),
+    """How badly a point map preserves functions (0 exact, about 1 or more for an unrelated map).
+
+    The mass-weighted squared misfit of each pulled-back function relative to its variance on the target,
     averaged over the functions.
     """
     w = _area_weights(target_mass)
@@ -84,10 +92,13 @@ def height_misfit(heights_source, heights_target, target_to_source, target_mass)
 
 
 def verdict(misfits, scores, shares, seams) -> tuple:
-    """(index of the refined map to return, why: "kept", "heights" or "seam"). 0 is the score's pick; a map
-    is ruled out when one that differs from it on most of the surface (``shares[i][j]``, the share of the
-    area sent apart) has a height misfit more than VERIFY_MARGIN lower, and the best-scoring map left is
-    taken; then a map left that differs from it on part of the surface and has a clearly shorter seam wins.
+    """(index of the refined map to return, why: "kept", "heights" or "seam").
+
+    0 is the score's pick; a map is ruled out when one that differs from it on most of the surface
+    (``shares[i][j]``, the share of the area sent apart) has a height misfit more than VERIFY_MARGIN lower,
+    and the best-scoring map left is taken; then a map left that differs from it on part of the surface and
+    has a clearly shorter seam wins.
+    A misfit is read only for a pair that differs on most of the surface (None elsewhere will do).
     """
     n = len(misfits)
     ruled_out = [any(shares[i][j] > TURN_SHARE and misfits[j] < (1.0 - VERIFY_MARGIN) * misfits[i] for j in range(n))
@@ -103,8 +114,10 @@ def verdict(misfits, scores, shares, seams) -> tuple:
 
 
 def apart(point_maps, source_points, target_mass, radius: float) -> list:
-    """shares[i][j]: the share of the target's area that refined point maps i and j send more than
-    ``radius`` apart (over TURN_SHARE: a turn of the whole body; less: a swapped limb, say).
+    """shares[i][j]: the share of the target's area that refined point maps i and j send apart.
+
+    Apart means more than ``radius`` (over TURN_SHARE of the area: a turn of the whole body; less: a swapped
+    limb, say).
     """
     w = _area_weights(target_mass)
     images = [source_points[T] for T in point_maps]
@@ -112,8 +125,9 @@ def apart(point_maps, source_points, target_mass, radius: float) -> list:
 
 
 def seam(point_map, source_points, target_points, target_edges) -> float:
-    """Summed length of the target edges whose ends the point map sends more than SEAM_RADIUS apart: how
-    much the map tears (points in units of sqrt(area), so the length is too).
+    """How much the map tears: the summed length of the target edges whose ends it sends far apart.
+
+    Far is more than SEAM_RADIUS; points are in units of sqrt(area), so the length is too.
     """
     a, b = target_edges[:, 0], target_edges[:, 1]
     torn = np.linalg.norm(source_points[point_map[a]] - source_points[point_map[b]], axis=1) > SEAM_RADIUS
@@ -124,21 +138,27 @@ def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: Matc
     """Refine each contender to k (:func:`grow`) and judge them (:func:`verdict`).
 
     Returns {"index": the winner's index in ``contenders_``, "why", "maps": [(height misfit, candidate, C,
-    target_to_source)], "apart": shares between the maps, "seams"}.
+    target_to_source)], "apart": shares between the maps, "seams"}; the misfits are None when no two maps
+    differ on most of the surface (the heights would not be consulted).
     """
     bs, bt = sides.bs, sides.bt
-    heights = dict(radii=VERIFY_RADII, k=sides.k, n_queries=VERIFY_QUERIES, n_probes=VERIFY_PROBES)
-    Hs = height_functions(src.vertices, src.faces, bs, **heights)
-    Ht = height_functions(tgt.vertices, tgt.faces, bt, **heights)
-    maps = []
-    for cand in contenders_:
-        C, T = grow(cand, sides, options)
-        maps.append((height_misfit(Hs, Ht, T, bt.mass), cand, C, T))
+    # The grown maps are independent jobs, and so are the two meshes' heights: with n_jobs=2, two processes
+    # (each single-threaded then; the results do not depend on it).
+    threads = 1 if n_processes(options.n_jobs, len(contenders_)) > 1 else options.n_jobs
+    grown = fork_map(lambda cand: grow(cand, sides, options, n_threads=threads), contenders_, options.n_jobs)
     unit_src = src.vertices / np.sqrt(max(src.area, 1e-300))
-    shares = apart([v[3] for v in maps], unit_src, bt.mass, options.selection.consensus_radius)
+    shares = apart([T for _, T in grown], unit_src, bt.mass, options.selection.consensus_radius)
     edges = tgt.edges()[0]
     unit_tgt = tgt.vertices / np.sqrt(max(tgt.area, 1e-300))
-    seams = [seam(v[3], unit_src, unit_tgt, edges) for v in maps]
+    seams = [seam(T, unit_src, unit_tgt, edges) for _, T in grown]
+    # The heights judge only maps that differ on most of the surface: computed only when two maps do.
+    misfits = [None] * len(grown)
+    if any(share > TURN_SHARE for row in shares for share in row):
+        heights = dict(radii=VERIFY_RADII, k=sides.k, n_queries=VERIFY_QUERIES, n_probes=VERIFY_PROBES)
+        Hs, Ht = fork_map(lambda side: height_functions(side[0].vertices, side[0].faces, side[1], **heights),
+                          [(src, bs), (tgt, bt)], options.n_jobs)
+        misfits = [height_misfit(Hs, Ht, T, bt.mass) for _, T in grown]
+    maps = [(m, cand, C, T) for m, cand, (C, T) in zip(misfits, contenders_, grown, strict=True)]
     index, why = verdict([v[0] for v in maps], [v[1]["score"] for v in maps], shares, seams)
     return {"index": index, "why": why, "maps": maps, "apart": shares, "seams": seams}
 
@@ -154,6 +174,7 @@ def verify_reason(why: str, maps, seams) -> str:
         "seam": "a map that differs from the heights' choice on part of the surface tears clearly less (a "
                 "swapped limb is torn off): it is taken",
     }[why]
-    figures = ", ".join(f"{v[1]['start']} {v[0]:.3f}" for v in maps)
-    torn = ", ".join(f"{v[1]['start']} {s:.2f}" for v, s in zip(maps, seams))
-    return f"; refined with the next best distinct maps, {text} (height misfit: {figures}; seam: {torn})"
+    figures = ("height misfit: " + ", ".join(f"{v[1]['start']} {v[0]:.3f}" for v in maps) + "; "
+               if maps[0][0] is not None else "")
+    torn = ", ".join(f"{v[1]['start']} {s:.2f}" for v, s in zip(maps, seams, strict=True))
+    return f"; refined with the next best distinct maps, {text} ({figures}seam: {torn})"

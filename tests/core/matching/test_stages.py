@@ -235,6 +235,10 @@ def test_verification_takes_the_map_without_a_torn_off_limb():
     args = [0.123, 0.092, 0.114], [0.216, 0.247, 0.584], shares
     assert verdict(*args, [1.02, 0.0, 1.25]) == (1, "seam")
     assert verdict(*args, [0.0, 0.0, 0.0]) == (0, "kept")
+    # No two maps differ on most of the surface: the heights are not computed, and not needed.
+    assert verdict([None] * 3, *args[1:], [1.02, 0.0, 1.25]) == (1, "seam")
+    maps = [(None, {"start": f"c{i}"}, None, None) for i in range(3)]
+    assert "height misfit" not in verification.verify_reason("seam", maps, [1.02, 0.0, 1.25])
     # Right maps tear at the fingers too: FAUST 003 -> 022 (6890 vertices), the pick 1.43 against 0.98 for a
     # map 16% apart, with mean errors 3.13 and 3.02: not clearly shorter, the pick stays.
     assert verdict([0.5, 0.5], [1.0, 1.1], [[0.0, 0.16], [0.16, 0.0]], [1.43, 0.98]) == (0, "kept")
@@ -289,11 +293,13 @@ def test_contenders_are_distinct_and_keep_the_orientation():
         c["orientation_residual"] = ori
     names = lambda taken: [c["start"] for c in taken]  # noqa: E731
     # c1 reaches c0's map; c2 is a mirror (anticommutes with the orientation operators).
-    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0)) == ["c0", "c3", "c4"]
-    assert names(module.contenders(cands[0], cands, 3, 0.03, 0.0)) == ["c0", "c2", "c3"]
-    assert names(module.contenders(cands[2], cands, 3, 0.03, -1.0)) == ["c2"]
-    assert names(module.contenders(cands[3], cands, 2, 0.03, 1.0)) == ["c3", "c0"]
-    assert names(module.contenders(cands[2], cands, 3, 0.03, 1.0)) == ["c2"]  # a mirror pick is left to the score
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, np.inf)) == ["c0", "c3", "c4"]
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 0.0, np.inf)) == ["c0", "c2", "c3"]
+    assert names(module.contenders(cands[2], cands, 3, 0.03, -1.0, np.inf)) == ["c2"]
+    assert names(module.contenders(cands[3], cands, 2, 0.03, 1.0, np.inf)) == ["c3", "c0"]
+    assert names(module.contenders(cands[2], cands, 3, 0.03, 1.0, np.inf)) == ["c2"]  # a mirror pick is left to the score
+    # Only close contenders: scores at most the window above the lowest (0.1 + 0.3 keeps c3, not c4).
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, 0.3)) == ["c0", "c3"]
 
 
 def test_height_misfit_is_zero_for_the_truth_and_about_one_for_an_unrelated_map(bilateral_pair, bilateral_bases):
