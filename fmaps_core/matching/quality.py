@@ -39,7 +39,7 @@ from ..geometry.neighbors import nearest_neighbors
 from ..spectral.basis import Basis
 from ..spectral.descriptors import vertex_normals, wks
 
-__all__ = ["THRESHOLDS", "assess", "attach", "verdict"]
+__all__ = ["THRESHOLDS", "assess", "attach", "height_radii", "verdict"]
 
 MAIN_PART_SHARE = 0.1  # parts smaller than this share of the largest are eyes, buttons, props: not judged
 ORTHO_K = 30  # orthonormality is judged on the coarse modes, which any sound map must carry over
@@ -63,6 +63,9 @@ MISFIT_SCALE = 4.0
 # 1600 the sampling alone gave the same surface, remeshed, a misfit of 0.74, now 0.12), fitted in HEIGHT_K
 # eigenfunctions.
 HEIGHT_RADII = (0.02, 0.04)
+# A ball must hold about this many vertices of the coarser mesh, or its mean height is the meshing's, not the
+# shape's (two meshings of one coarse surface disagree): radii grow to sqrt(BALL_VERTICES / (pi n)) of sqrt(area).
+BALL_VERTICES = 8
 HEIGHT_K = 50
 HEIGHT_QUERIES = 1500
 HEIGHT_PROBES = 8000
@@ -138,8 +141,17 @@ def _function_misfit(Ft, Fs_pulled, w):
     return per, float(w @ per)
 
 
-def _heights(normals, basis: Basis, x, main, seed: int = 0):
-    """Mean height of the surface above the plane through each vertex within balls of HEIGHT_RADII, / r.
+def height_radii(n_vertices: int) -> tuple:
+    """The ball radii (of sqrt(area)) for meshes whose coarser main surface has ``n_vertices`` vertices.
+
+    HEIGHT_RADII, each at least the radius of a ball that holds BALL_VERTICES vertices on average.
+    """
+    floor = float(np.sqrt(BALL_VERTICES / (np.pi * max(int(n_vertices), 1))))
+    return tuple(max(r, floor) for r in HEIGHT_RADII)
+
+
+def _heights(normals, basis: Basis, x, main, radii, seed: int = 0):
+    """Mean height of the surface above the plane through each vertex within balls of ``radii``, / r.
 
     As :func:`fmaps_core.spectral.descriptors.height_functions` but with the plane's normal averaged over the
     ball, so vertex noise (which tilts single normals) barely changes it; fitted in the basis.
@@ -148,14 +160,14 @@ def _heights(normals, basis: Basis, x, main, seed: int = 0):
     rng = np.random.default_rng(seed)
     queries = np.sort(rng.choice(live, size=min(HEIGHT_QUERIES, len(live)), replace=False))
     probes = np.sort(rng.choice(live, size=min(HEIGHT_PROBES, len(live)), replace=False))
-    rows, cols, dist = radius_pairs(x[queries], x[probes], max(HEIGHT_RADII))
+    rows, cols, dist = radius_pairs(x[queries], x[probes], max(radii))
     cols = probes[cols]
     at = queries[rows]
     keep = np.einsum("ij,ij->i", normals[at], normals[cols]) > 0  # not the far side of a thin part
     rows, cols, dist, at = rows[keep], cols[keep], dist[keep], at[keep]
     w = basis.mass[cols]
-    values = np.zeros((len(queries), len(HEIGHT_RADII)))
-    for c, r in enumerate(HEIGHT_RADII):
+    values = np.zeros((len(queries), len(radii)))
+    for c, r in enumerate(radii):
         inside = dist <= r
         ri, wi = rows[inside], w[inside]
         n_ball = np.stack([np.bincount(ri, wi * normals[cols[inside], a], len(queries)) for a in range(3)], axis=1)
@@ -229,7 +241,8 @@ def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_bas
     Ds, Dt = wks(source_basis, N_WKS), wks(target_basis, N_WKS)
     d_per, d_mean = _function_misfit(Dt, Ds[T], wt)
     ns, nt = vertex_normals(source_mesh.vertices, source_mesh.faces), vertex_normals(target_mesh.vertices, target_mesh.faces)
-    Hs, Ht = _heights(ns, source_basis, xs, main_s), _heights(nt, target_basis, xt, main_t)
+    radii = height_radii(min(int(main_s.sum()), int(main_t.sum())))  # the same balls on both meshes
+    Hs, Ht = _heights(ns, source_basis, xs, main_s, radii), _heights(nt, target_basis, xt, main_t, radii)
     h_mean = _function_misfit(Ht, Hs[T], wt)[1]
 
     # Tearing and stretch along the target's edges on the main surface.

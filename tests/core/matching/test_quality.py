@@ -135,3 +135,28 @@ def test_require_good_exits_3_and_writes_nothing(tmp_path, capsys):
     assert rc == 3
     assert not out.exists() and not points.exists()
     assert next(line for line in printed.splitlines() if line.startswith("quality: ")).split()[1] in ("doubtful", "failed")
+
+
+def test_height_balls_hold_enough_vertices_of_the_coarser_mesh():
+    """On a fine mesh the radii stay as stated; on a coarse one they grow so a ball holds BALL_VERTICES vertices."""
+    from fmaps_core.matching.quality import BALL_VERTICES, HEIGHT_RADII, height_radii
+
+    assert height_radii(8000) == HEIGHT_RADII
+    coarse = height_radii(1500)
+    assert all(r >= h for r, h in zip(coarse, HEIGHT_RADII, strict=True))
+    assert np.isclose(np.pi * coarse[0] ** 2 * 1500, BALL_VERTICES)
+
+
+def test_a_right_map_between_two_coarse_meshings_is_good():
+    """Two meshings of one coarse surface (1500 and 1700 vertices): the true map is judged good, not doubtful
+    for heights that only the meshing changes."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "sample_scenes"))
+    from make_pair import make_pair
+
+    source, target, truth = make_pair(1500, 1700, bend=0.2)[:3]
+    m = fc.match(source, target, k=30)
+    assert 100 * fc.geodesic_errors(source, m.target_to_source, truth).mean() < 5
+    assert m.info["quality"]["verdict"] == "good", m.info["quality"]["reasons"]
