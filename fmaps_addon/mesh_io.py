@@ -230,53 +230,55 @@ def new_mesh_object(name, vertices, faces, location=(0.0, 0.0, 0.0)):
     return obj
 
 
+# Blender's storage of each point attribute type read or written here: (foreach field, numpy dtype).
+_STORAGE = {"INT": ("value", np.int32), "FLOAT": ("value", np.float32), "FLOAT_COLOR": ("color", np.float32)}
+
+
+def read_point_attribute(mesh, name, data_type):
+    """Values (n,) of a POINT attribute of ``data_type`` ("INT" as int64, "FLOAT" as float64), or None."""
+    attr = mesh.attributes.get(name)
+    if attr is None or attr.data_type != data_type or attr.domain != "POINT":
+        return None
+    field, dtype = _STORAGE[data_type]
+    out = np.empty(len(mesh.vertices), dtype=dtype)
+    attr.data.foreach_get(field, out)
+    return out.astype(np.int64 if data_type == "INT" else np.float64)
+
+
+def write_point_attribute(mesh, name, data_type, values):
+    """Create or replace a POINT attribute of ``data_type`` from (n,) values ((n, 4) for "FLOAT_COLOR")."""
+    remove_attribute(mesh, name)
+    attr = mesh.attributes.new(name, data_type, "POINT")
+    field, dtype = _STORAGE[data_type]
+    attr.data.foreach_set(field, np.ascontiguousarray(values, dtype=dtype).ravel())
+    return attr
+
+
 def read_int_attribute(mesh, name):
     """Values (n,) int64 of an INT point attribute, or None if the mesh has no such attribute."""
-    attr = mesh.attributes.get(name)
-    if attr is None or attr.data_type != "INT" or attr.domain != "POINT":
-        return None
-    out = np.empty(len(mesh.vertices), dtype=np.int32)
-    attr.data.foreach_get("value", out)
-    return out.astype(np.int64)
+    return read_point_attribute(mesh, name, "INT")
 
 
 def write_int_attribute(mesh, name, values):
     """Create or replace an INT point attribute."""
-    if name in mesh.attributes:
-        mesh.attributes.remove(mesh.attributes[name])
-    attr = mesh.attributes.new(name, "INT", "POINT")
-    attr.data.foreach_set("value", np.ascontiguousarray(values, dtype=np.int32))
-    return attr
+    return write_point_attribute(mesh, name, "INT", values)
 
 
 def write_color_attribute(mesh, name, rgb):
     """Create or replace a FLOAT_COLOR point attribute from (n, 3) values in [0, 1]."""
-    if name in mesh.attributes:
-        mesh.attributes.remove(mesh.attributes[name])
-    attr = mesh.attributes.new(name, "FLOAT_COLOR", "POINT")
     rgba = np.ones((len(rgb), 4), dtype=np.float32)
     rgba[:, :3] = np.clip(rgb, 0.0, 1.0)
-    attr.data.foreach_set("color", rgba.ravel())
-    return attr
+    return write_point_attribute(mesh, name, "FLOAT_COLOR", rgba)
 
 
 def read_float_attribute(mesh, name):
     """Values (n,) float64 of a FLOAT point attribute, or None if the mesh has no such attribute."""
-    attr = mesh.attributes.get(name)
-    if attr is None or attr.data_type != "FLOAT" or attr.domain != "POINT":
-        return None
-    out = np.empty(len(mesh.vertices), dtype=np.float32)
-    attr.data.foreach_get("value", out)
-    return out.astype(np.float64)
+    return read_point_attribute(mesh, name, "FLOAT")
 
 
 def write_float_attribute(mesh, name, values):
     """Create or replace a FLOAT point attribute."""
-    if name in mesh.attributes:
-        mesh.attributes.remove(mesh.attributes[name])
-    attr = mesh.attributes.new(name, "FLOAT", "POINT")
-    attr.data.foreach_set("value", np.ascontiguousarray(values, dtype=np.float32))
-    return attr
+    return write_point_attribute(mesh, name, "FLOAT", values)
 
 
 def remove_attribute(mesh, name):

@@ -33,11 +33,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from ..geometry.grid import radius_pairs
 from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
 from ..spectral.basis import Basis
-from ..spectral.descriptors import vertex_normals, wks
+from ..spectral.descriptors import ball_heights, vertex_normals, wks
 
 __all__ = ["THRESHOLDS", "assess", "attach", "height_radii", "verdict"]
 
@@ -151,34 +150,8 @@ def height_radii(n_vertices: int) -> tuple:
 
 
 def _heights(normals, basis: Basis, x, main, radii, seed: int = 0):
-    """Mean height of the surface above the plane through each vertex within balls of ``radii``, / r.
-
-    As :func:`fmaps_core.spectral.descriptors.height_functions` but with the plane's normal averaged over the
-    ball, so vertex noise (which tilts single normals) barely changes it; fitted in the basis.
-    """
-    live = np.flatnonzero(main)
-    rng = np.random.default_rng(seed)
-    queries = np.sort(rng.choice(live, size=min(HEIGHT_QUERIES, len(live)), replace=False))
-    probes = np.sort(rng.choice(live, size=min(HEIGHT_PROBES, len(live)), replace=False))
-    rows, cols, dist = radius_pairs(x[queries], x[probes], max(radii))
-    cols = probes[cols]
-    at = queries[rows]
-    keep = np.einsum("ij,ij->i", normals[at], normals[cols]) > 0  # not the far side of a thin part
-    rows, cols, dist, at = rows[keep], cols[keep], dist[keep], at[keep]
-    w = basis.mass[cols]
-    values = np.zeros((len(queries), len(radii)))
-    for c, r in enumerate(radii):
-        inside = dist <= r
-        ri, wi = rows[inside], w[inside]
-        n_ball = np.stack([np.bincount(ri, wi * normals[cols[inside], a], len(queries)) for a in range(3)], axis=1)
-        n_ball /= np.maximum(np.linalg.norm(n_ball, axis=1, keepdims=True), 1e-300)
-        h = np.einsum("ij,ij->i", x[cols[inside]] - x[at[inside]], n_ball[ri])
-        den = np.bincount(ri, wi, len(queries))
-        values[:, c] = np.bincount(ri, wi * h, len(queries)) / np.maximum(den, 1e-300) / r
-    k = min(HEIGHT_K, basis.k, len(queries))
-    sw = np.sqrt(basis.mass[queries])[:, None]
-    coef = np.linalg.lstsq(sw * basis.evecs[queries, :k], sw * values, rcond=None)[0]
-    return basis.evecs[:, :k] @ coef
+    """Heights in balls of ``radii`` on the main surface, about the ball's mean normal (noise tilts single normals)."""
+    return ball_heights(x, normals, basis, main, radii, HEIGHT_QUERIES, HEIGHT_PROBES, HEIGHT_K, seed, plane="ball")
 
 
 def _smooth(values, basis: Basis, radius_sq_area: float):

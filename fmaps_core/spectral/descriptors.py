@@ -13,7 +13,7 @@ from ..geometry.grid import radius_pairs
 from .basis import Basis
 from .operators import orientation_sign
 
-__all__ = ["hks", "wks", "landmark_functions", "region_functions", "normalize_functions", "height_functions",
+__all__ = ["hks", "wks", "landmark_functions", "region_functions", "normalize_functions", "height_functions", "ball_heights",
            "vertex_normals"]
 
 
@@ -242,28 +242,64 @@ def height_functions(vertices: ArrayLike, faces: ArrayLike, basis: Basis,
         Columns in increasing radius.
     """
     v = np.asarray(vertices, float)
-    mass = basis.mass
     face_geometry = face_normals(v, faces)
     x = (v - v.mean(axis=0)) / np.sqrt(max(float(face_geometry[1].sum()), 1e-300))
     normals = vertex_normals(v, faces, face_geometry)
+    return ball_heights(x, normals, basis, basis.mass > 0, sorted(float(r) for r in radii), n_queries, n_probes, k, seed)
+
+
+def ball_heights(x: np.ndarray, normals: np.ndarray, basis: Basis, where: np.ndarray, radii: Sequence[float],
+                 n_queries: int, n_probes: int, k: int, seed: int = 0, plane: str = "vertex") -> np.ndarray:
+    """Mean heights in balls (the core of :func:`height_functions`), smoothed in the first ``k`` eigenfunctions.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, 3)
+        Vertex positions in units of sqrt(area).
+    normals : ndarray, shape (n, 3)
+        Outward unit vertex normals.
+    basis : Basis
+        Basis of the same mesh; its masses weigh the probes.
+    where : ndarray of bool, shape (n,)
+        Vertices that may be queries and probes.
+    radii : sequence of float
+        Ball radii in increasing order, in units of sqrt(area).
+    n_queries, n_probes, k, seed : int
+        As in :func:`height_functions`.
+    plane : {"vertex", "ball"}
+        The plane through each query vertex is normal to its vertex normal, or to the mass-weighted mean
+        normal of its ball ("ball": vertex noise, which tilts single normals, barely changes it).
+
+    Returns
+    -------
+    ndarray, shape (n, len(radii))
+    """
+    mass = basis.mass
     rng = np.random.default_rng(seed)
-    live = np.flatnonzero(mass > 0)
+    live = np.flatnonzero(where)
     queries = np.sort(rng.choice(live, size=min(n_queries, len(live)), replace=False))
     probes = np.sort(rng.choice(live, size=min(n_probes, len(live)), replace=False))
     # All (query, probe) pairs within the largest radius at once; the smaller balls are subsets.
-    radii = sorted(float(r) for r in radii)
-    rows, cols, dist = radius_pairs(x[queries], x[probes], radii[-1])
+    rows, cols, dist = radius_pairs(x[queries], x[probes], max(radii))
     cols = probes[cols]
     at = queries[rows]
-    keep = np.einsum("ij,ij->i", normals[at], normals[cols]) > 0
+    keep = np.einsum("ij,ij->i", normals[at], normals[cols]) > 0  # not the far side of a thin part
     rows, cols, dist, at = rows[keep], cols[keep], dist[keep], at[keep]
     w = mass[cols]
-    h = np.einsum("ij,ij->i", x[cols] - x[at], normals[at])
+    if plane == "vertex":
+        h = np.einsum("ij,ij->i", x[cols] - x[at], normals[at])
     values = np.zeros((len(queries), len(radii)))
     for c, r in enumerate(radii):
         inside = dist <= r
-        num = np.bincount(rows[inside], (w * h)[inside], len(queries))
-        den = np.bincount(rows[inside], w[inside], len(queries))
+        ri, wi = rows[inside], w[inside]
+        if plane == "ball":
+            n_ball = np.stack([np.bincount(ri, wi * normals[cols[inside], a], len(queries)) for a in range(3)], axis=1)
+            n_ball /= np.maximum(np.linalg.norm(n_ball, axis=1, keepdims=True), 1e-300)
+            hi = np.einsum("ij,ij->i", x[cols[inside]] - x[at[inside]], n_ball[ri])
+        else:
+            hi = h[inside]
+        num = np.bincount(ri, wi * hi, len(queries))
+        den = np.bincount(ri, wi, len(queries))
         values[:, c] = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0) / r
     k = min(k, basis.k, len(queries))
     sw = np.sqrt(mass[queries])[:, None]

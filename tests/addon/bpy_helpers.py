@@ -10,6 +10,15 @@ def new_object(name, mesh):
     return mesh_io.new_mesh_object(name, mesh.vertices, mesh.faces)
 
 
+def copy_object(obj, name):
+    """A linked-in copy of ``obj`` with its own copy of the mesh data (and so of a stored map)."""
+    new = obj.copy()
+    new.data = obj.data.copy()
+    new.name = name
+    bpy.context.scene.collection.objects.link(new)
+    return new
+
+
 def select(active, *others):
     for o in bpy.context.view_layer.objects:
         o.select_set(False)

@@ -1,4 +1,4 @@
-"""The artist's data and the operators' own settings (issue 19, parts 4 and 5): locked groups, group order,
+"""The artist's data and the operators' own settings: locked groups, group order,
 linked meshes, all or nothing, objects that are not meshes, one preview per target; operator properties from
 scripts, the panel's values as defaults, Deform Bones Only and the target mask."""
 
@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "sample_scenes"))
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bpy_helpers import group_weights, new_object, paint, select  # noqa: E402
+from bpy_helpers import copy_object, group_weights, new_object, paint, select  # noqa: E402
 from fake_ui import FakeOperator, fake_context  # noqa: E402
 from make_pair import make_pair  # noqa: E402
 
@@ -51,15 +51,6 @@ def scene(tmp_path_factory):
     del os.environ[api.BASES_CACHE_ENV]
 
 
-def _copy(obj, name):
-    """A new target with its own copy of the mesh and the stored map (no solve needed)."""
-    new = obj.copy()
-    new.data = obj.data.copy()
-    new.name = name
-    bpy.context.scene.collection.objects.link(new)
-    return new
-
-
 def _transfer(src, *targets, expect="FINISHED", **props):
     op = FakeOperator(TRANSFER, k=K, **props)
     assert op.execute(fake_context(src, *targets)) == {expect}, op.reports
@@ -76,7 +67,7 @@ def _warnings(op):
 
 
 def test_locked_groups_are_skipped_by_default_and_named(scene):
-    src, tgt = scene["src"], _copy(scene["base"], "Locked")
+    src, tgt = scene["src"], copy_object(scene["base"], "Locked")
     n = len(tgt.data.vertices)
     paint(tgt, "side.L", np.full(n, 0.3)).lock_weight = True
     op = _transfer(src, tgt)
@@ -97,7 +88,7 @@ def test_locked_groups_are_skipped_by_default_and_named(scene):
 
 
 def test_every_group_locked_is_refused(scene):
-    src, tgt = scene["src"], _copy(scene["base"], "AllLocked")
+    src, tgt = scene["src"], copy_object(scene["base"], "AllLocked")
     for name in NAMES:
         paint(tgt, name, np.full(len(tgt.data.vertices), 0.25)).lock_weight = True
     op = _transfer(src, tgt, expect="CANCELLED")
@@ -107,7 +98,7 @@ def test_every_group_locked_is_refused(scene):
 
 
 def test_group_order_and_unrelated_groups_stay(scene):
-    src, tgt = scene["src"], _copy(scene["base"], "Ordered")
+    src, tgt = scene["src"], copy_object(scene["base"], "Ordered")
     n = len(tgt.data.vertices)
     ramp = np.linspace(0.0, 1.0, n)
     paint(tgt, "unrelated.A", ramp)
@@ -145,7 +136,7 @@ def test_linked_duplicate_and_the_source_are_refused(scene):
 
 def test_several_targets_all_or_nothing(scene, monkeypatch):
     src = scene["src"]
-    ready = _copy(scene["base"], "Ready")  # has a stored map: solved first, without a match
+    ready = copy_object(scene["base"], "Ready")  # has a stored map: solved first, without a match
     bare = new_object("NeedsMatch", make_pair(400, 450)[1])
 
     def fail(*args, **kwargs):
@@ -160,7 +151,7 @@ def test_several_targets_all_or_nothing(scene, monkeypatch):
 
 
 def test_objects_that_are_not_meshes_are_named(scene):
-    src, tgt = scene["src"], _copy(scene["base"], "WithCurve")
+    src, tgt = scene["src"], copy_object(scene["base"], "WithCurve")
     curve = bpy.data.objects.new("Curve", bpy.data.curves.new("Curve", "CURVE"))
     empty = bpy.data.objects.new("Empty", None)
     for obj in (curve, empty):
@@ -173,7 +164,7 @@ def test_objects_that_are_not_meshes_are_named(scene):
 
 
 def test_each_target_keeps_its_preview_image(scene, tmp_path):
-    src, a, b = scene["src"], _copy(scene["base"], "PreviewA"), _copy(scene["base"], "PreviewB")
+    src, a, b = scene["src"], copy_object(scene["base"], "PreviewA"), copy_object(scene["base"], "PreviewB")
     select(src, a, b)
     assert bpy.ops.object.fmaps_preview_map() == {"FINISHED"}
     assert operators.preview_image(a).name == "fmaps C PreviewA" and operators.preview_image(b).name == "fmaps C PreviewB"
@@ -190,7 +181,7 @@ print(json.dumps({{n: bpy.data.objects[n]["fmaps_preview"].name for n in ("Previ
 
 
 def test_operator_properties_from_scripts(scene):
-    src, tgt = scene["src"], _copy(scene["base"], "Scripted")
+    src, tgt = scene["src"], copy_object(scene["base"], "Scripted")
     select(src, tgt)
     settings = bpy.context.scene.fmaps
     assert bpy.ops.object.fmaps_transfer_vertex_groups(group_pattern="side.*", max_influences=1, normalize=False,
@@ -203,7 +194,7 @@ def test_operator_properties_from_scripts(scene):
 
 
 def test_unset_properties_take_the_panel_values(scene):
-    src, tgt = scene["src"], _copy(scene["base"], "Defaults")
+    src, tgt = scene["src"], copy_object(scene["base"], "Defaults")
     settings = bpy.context.scene.fmaps
     settings.group_pattern, settings.max_influences = "head", 2
     try:
@@ -227,7 +218,7 @@ def _armature(bones):
 
 
 def test_deform_bones_only(scene):
-    src, tgt = scene["src"], _copy(scene["base"], "Deformed")
+    src, tgt = scene["src"], copy_object(scene["base"], "Deformed")
     op = _transfer(src, tgt, deform_only=True, expect="CANCELLED")
     assert op.texts("ERROR") == ["Source: no Armature modifier with an armature; 'Deform Bones Only' needs one."]
     arm = _armature([("head", True), ("side.L", True), ("side.R", False), ("root", True)])
@@ -242,7 +233,7 @@ def test_deform_bones_only(scene):
 
 
 def test_target_mask_limits_where_weights_are_written(scene):
-    src, masked, ref = scene["src"], _copy(scene["base"], "Masked"), _copy(scene["base"], "Unmasked")
+    src, masked, ref = scene["src"], copy_object(scene["base"], "Masked"), copy_object(scene["base"], "Unmasked")
     n = len(masked.data.vertices)
     co = np.array([v.co for v in masked.data.vertices])
     inside = co[:, 2] > np.median(co[:, 2])

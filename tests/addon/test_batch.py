@@ -1,4 +1,4 @@
-"""The batch command for TDs (issue 19, part 6): its options, every bad input refused before any solve with one
+"""The batch command for TDs: its options, every bad input refused before any solve with one
 ``fmaps batch: error:`` line and exit status 2, each target's verdict in the report, --require-good."""
 
 import subprocess

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "sample_scenes"))
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bpy_helpers import new_object, paint, select  # noqa: E402
+from bpy_helpers import copy_object, new_object, paint, select  # noqa: E402
 from fake_ui import FakeOperator, fake_context  # noqa: E402
 from make_pair import make_pair  # noqa: E402
 
@@ -45,15 +45,6 @@ def scene(tmp_path_factory):
     del os.environ[api.BASES_CACHE_ENV]
 
 
-def _copy(obj, name):
-    """A new target with the same mesh data (copied: its own) and stored map."""
-    new = obj.copy()
-    new.data = obj.data.copy()
-    new.name = name
-    bpy.context.scene.collection.objects.link(new)
-    return new
-
-
 def _world_key(obj):
     """The geometry key an earlier version stored: of the world-space coordinates."""
     return maps.geometry_key(Mesh(*mesh_io.object_geometry(obj, space="world")))
@@ -80,7 +71,7 @@ def test_shape_matrix_ignores_moves_turns_and_uniform_scale():
 
 
 def test_moved_turned_and_scaled_objects_keep_their_map(scene):
-    src, tgt = scene["src"], _copy(scene["tgt"], "Moved")
+    src, tgt = scene["src"], copy_object(scene["tgt"], "Moved")
     record = json.loads(tgt[api.MAP_KEY])
     tgt.location, tgt.rotation_euler, tgt.scale = (5.0, -2.0, 1.0), (0.4, 1.2, -0.7), (1.7, 1.7, 1.7)
     src.location, src.rotation_euler = (-3.0, 0.0, 0.0), (0.0, 0.0, 2.0)
@@ -99,29 +90,30 @@ def test_moved_turned_and_scaled_objects_keep_their_map(scene):
 
 def test_the_report_says_why_a_map_was_recomputed(scene):
     src = scene["src"]
-    stretched = _copy(scene["tgt"], "Stretched")
+    stretched = copy_object(scene["tgt"], "Stretched")
     stretched.scale = (1.0, 1.0, 1.6)  # a new shape, not a move
     bpy.context.view_layer.update()
     assert api.map_status(src, stretched)[1] == "the target's geometry changed (Stretched)"
     assert "Stretched: 1 groups (map recomputed: the target's geometry changed (Stretched))" in _transfer(src, stretched)
     assert api.map_status(src, stretched)[1] is None  # the new map is stored
 
-    mirrored = _copy(scene["tgt"], "Mirrored")
+    mirrored = copy_object(scene["tgt"], "Mirrored")
     mirrored.scale = (-1.0, 1.0, 1.0)
     bpy.context.view_layer.update()
     assert api.map_status(src, mirrored)[1] == "the target's geometry changed (Mirrored)"
 
-    edited = _copy(scene["tgt"], "Edited")
+    edited = copy_object(scene["tgt"], "Edited")
     edited.data.vertices[0].co.z += 0.3
     assert api.map_status(src, edited)[1] == "the target's geometry changed (Edited)"
 
-    other = _copy(src, "OtherSource")
-    assert api.map_status(other, _copy(scene["tgt"], "FromOther"))[1] == "the source changed (the stored map is from Source)"
+    other = copy_object(src, "OtherSource")
+    reason = api.map_status(other, copy_object(scene["tgt"], "FromOther"))[1]
+    assert reason == "the source changed (the stored map is from Source)"
 
-    settings = _copy(scene["tgt"], "Evaluated")
+    settings = copy_object(scene["tgt"], "Evaluated")
     assert api.map_status(src, settings, evaluated=True)[1] == "the settings changed (Shape Keys & Modifiers on)"
 
-    hinted = _copy(scene["tgt"], "Hinted")
+    hinted = copy_object(scene["tgt"], "Hinted")
     for obj in (src, hinted):
         obj.vertex_groups.new(name="fmaps:top").add(list(range(40)), 1.0, "REPLACE")
     try:
@@ -129,7 +121,7 @@ def test_the_report_says_why_a_map_was_recomputed(scene):
     finally:
         src.vertex_groups.remove(src.vertex_groups["fmaps:top"])
 
-    legacy = _copy(scene["tgt"], "Legacy")  # a map stored by an earlier version: keys of world coordinates
+    legacy = copy_object(scene["tgt"], "Legacy")  # a map stored by an earlier version: keys of world coordinates
     legacy.location = (2.0, 0.0, 0.0)
     bpy.context.view_layer.update()
     record = json.loads(legacy[api.MAP_KEY])

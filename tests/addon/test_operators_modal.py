@@ -1,4 +1,4 @@
-"""The solve off the UI thread (issue 19, part 1): invoke() and modal() driven headless with stand-ins for
+"""The solve off the UI thread: invoke() and modal() driven headless with stand-ins for
 the window (fake_ui.py); a completed background solve equals the synchronous one, a cancelled one writes
 nothing. Also the map record the operators write, against api.compute_map's."""
 

@@ -1,4 +1,4 @@
-"""Doubtful maps are visible (issue 19, part 2): the verdict in the reports and in the stored record (the
+"""Doubtful maps are visible: the verdict in the reports and in the stored record (the
 synchronous and the background path), the confidence as colours and as a selection, the panel's rows, the
 refusal of targets too small to match, and of a "failed" map for Transfer Vertex Groups."""
 
