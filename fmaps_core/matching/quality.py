@@ -38,7 +38,7 @@ from ..geometry.neighbors import nearest_neighbors
 from ..spectral.basis import Basis
 from ..spectral.descriptors import ball_heights, vertex_normals, wks
 
-__all__ = ["THRESHOLDS", "assess", "attach", "height_radii", "verdict"]
+__all__ = ["THRESHOLDS", "Judge", "assess", "attach", "height_radii", "verdict"]
 
 MAIN_PART_SHARE = 0.1  # parts smaller than this share of the largest are eyes, buttons, props: not judged
 ORTHO_K = 30  # orthonormality is judged on the coarse modes, which any sound map must carry over
@@ -130,13 +130,13 @@ def _robust_variance(F, w):
     return np.maximum(out, 1e-300)
 
 
-def _function_misfit(Ft, Fs_pulled, w):
+def _function_misfit(Ft, Fs_pulled, w, variance):
     """Per-vertex squared misfit relative to each function's (robust) variance on the target, and its weighted mean.
 
     The misfit is averaged over the functions and clipped at MISFIT_CLIP; the mean is 0 for preserved
     functions, about 2 for unrelated ones.
     """
-    per = np.minimum(((Ft - Fs_pulled) ** 2 / _robust_variance(Ft, w)).mean(axis=1), MISFIT_CLIP)
+    per = np.minimum(((Ft - Fs_pulled) ** 2 / variance).mean(axis=1), MISFIT_CLIP)
     return per, float(w @ per)
 
 
@@ -197,79 +197,115 @@ def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_bas
     (n_target,) in [0, 1]. ``orientation`` as asked of the match: with "reversing" a mirrored map is the
     wanted one, with "any" orientation is not judged.
     """
-    T = np.asarray(target_to_source, dtype=np.int64)
-    ms, mt = np.asarray(source_basis.mass, float), np.asarray(target_basis.mass, float)
-    main_s, main_t = _main_surface(source_mesh, ms), _main_surface(target_mesh, mt)
-    if not main_t.any() or not main_s.any():
-        q = {"verdict": "failed", "reasons": ["no surface to judge the map on"]}
-        return q, np.zeros(target_mesh.n_vertices)
-    ws = np.where(main_s, ms, 0.0) / ms[main_s].sum()
-    wt = np.where(main_t, mt, 0.0) / mt[main_t].sum()
-    xs = source_mesh.vertices / np.sqrt(source_mesh.face_areas()[main_s[source_mesh.faces].all(axis=1)].sum())
-    xt = target_mesh.vertices / np.sqrt(target_mesh.face_areas()[main_t[target_mesh.faces].all(axis=1)].sum())
-    xs = xs - (ws @ xs)
-    xt = xt - (wt @ xt)
-
-    # Descriptor and height misfits, per vertex and overall.
-    Ds, Dt = wks(source_basis, N_WKS), wks(target_basis, N_WKS)
-    d_per, d_mean = _function_misfit(Dt, Ds[T], wt)
-    ns, nt = vertex_normals(source_mesh.vertices, source_mesh.faces), vertex_normals(target_mesh.vertices, target_mesh.faces)
-    radii = height_radii(min(int(main_s.sum()), int(main_t.sum())))  # the same balls on both meshes
-    Hs, Ht = _heights(ns, source_basis, xs, main_s, radii), _heights(nt, target_basis, xt, main_t, radii)
-    h_mean = _function_misfit(Ht, Hs[T], wt)[1]
-
-    # Tearing and stretch along the target's edges on the main surface.
-    edges = target_mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # inner edges twice: shares unchanged
-    edges = edges[main_t[edges].all(axis=1)]
-    a, b = edges[:, 0], edges[:, 1]
-    length_t = np.linalg.norm(xt[a] - xt[b], axis=1)
-    length_s = np.linalg.norm(xs[T[a]] - xs[T[b]], axis=1)
-    torn = length_s > TEAR_RADIUS
-    tear = float(length_t[torn].sum() / max(length_t.sum(), 1e-300))
-    n = target_mesh.n_vertices
-    around_t = np.bincount(a, length_t, n) + np.bincount(b, length_t, n)
-    around_s = np.bincount(a, np.minimum(length_s, TEAR_RADIUS), n) + np.bincount(b, np.minimum(length_s, TEAR_RADIUS), n)
-    torn_len = np.bincount(a, length_t * torn, n) + np.bincount(b, length_t * torn, n)
-
-    # Coverage of the source's main area by the images.
-    on_s = np.flatnonzero(main_s)
-    on_s = np.random.default_rng(0).choice(on_s, min(N_COVER, len(on_s)), replace=False, p=ws[on_s])
-    images = xs[np.unique(T[main_t])]
-    coverage = float(np.mean(np.linalg.norm(images[nearest_neighbors(xs[on_s], images, "brute")] - xs[on_s], axis=1)
-                             <= COVER_RADIUS))
-
-    r2a = SMOOTH_RADIUS**2 * target_basis.area
-    ori = _orientation_balance(_smooth(xs[T], target_basis, r2a * ORIENT_SMOOTH), xt,
-                               _smooth(ns[T], target_basis, r2a * ORIENT_SMOOTH), nt, target_mesh.faces, main_t)
-    sq = min(ORTHO_K, *np.shape(C))
-    Cq = np.asarray(C, float)[:sq, :sq]
-    ortho = float(np.linalg.norm(Cq.T @ Cq - np.eye(sq)) / np.sqrt(sq))
-
-    # Confidence: local badness, smoothed over SMOOTH_RADIUS.
-    inside = np.where(main_t, 1.0, 0.0)
-    norm = np.maximum(_smooth(inside, target_basis, r2a), 1e-12)
-    tear_loc = _smooth(np.where(main_t, torn_len / np.maximum(around_t, 1e-300), 0.0), target_basis, r2a) / norm
-    stretch = np.maximum(_smooth(np.where(main_t, around_s, 0.0), target_basis, r2a), 1e-12) / np.maximum(
-        _smooth(np.where(main_t, around_t, 0.0), target_basis, r2a), 1e-12)
-    misfit_loc = _smooth(np.where(main_t, d_per, 0.0), target_basis, r2a) / norm
-    bad = (TEAR_WEIGHT * np.clip(tear_loc, 0, None) + np.maximum(np.abs(np.log(stretch)) - np.log(STRETCH_FREE), 0.0)
-           + np.clip(misfit_loc, 0, None) / MISFIT_SCALE)
-    confidence = np.clip(np.exp(-bad), 0.0, 1.0)
-    if not main_t.all():  # loose vertices, small parts: the confidence of the nearest main-surface vertex
-        on = np.flatnonzero(main_t)
-        confidence[~main_t] = confidence[on[nearest_neighbors(xt[~main_t], xt[on], "brute")]]
-    low = float(wt @ (confidence < 0.5))
-
-    figures = {"height_misfit": h_mean, "descriptor_misfit": d_mean, "ortho_error": ortho, "tear": tear,
-               "coverage": coverage, "orientation": ori, "low_confidence_share": low,
-               "mean_confidence": float(wt @ confidence)}
-    if orientation == "reversing":
-        figures["orientation"] = -ori
-    elif orientation == "any":
-        figures["orientation"] = abs(ori)
+    judge = Judge(source_mesh, target_mesh, source_basis, target_basis, orientation)
+    if judge.empty:
+        return {"verdict": "failed", "reasons": ["no surface to judge the map on"]}, np.zeros(target_mesh.n_vertices)
+    figures, local = judge.figures(C, target_to_source, local=True)
+    confidence = judge.confidence(*local)
+    figures["low_confidence_share"] = float(judge.wt @ (confidence < 0.5))
+    figures["mean_confidence"] = float(judge.wt @ confidence)
     quality = verdict(figures)
     quality.update(figures)
     return quality, confidence
+
+
+class Judge:
+    """The figures of any map between one pair of meshes (see the module doc), per-mesh work done once.
+
+    The per-mesh functions (wave kernel signatures, heights) are kept on the bases, so the selection's
+    judging of several maps and the final verdict share them.
+    """
+
+    def __init__(self, source_mesh: Mesh, target_mesh: Mesh, source_basis: Basis, target_basis: Basis,
+                 orientation: str = "preserving"):
+        self.target_mesh, self.target_basis, self.orientation = target_mesh, target_basis, orientation
+        ms, mt = np.asarray(source_basis.mass, float), np.asarray(target_basis.mass, float)
+        main_s, main_t = _main_surface(source_mesh, ms), _main_surface(target_mesh, mt)
+        self.main_t = main_t
+        self.empty = not main_t.any() or not main_s.any()
+        if self.empty:
+            return
+        ws = np.where(main_s, ms, 0.0) / ms[main_s].sum()
+        self.wt = np.where(main_t, mt, 0.0) / mt[main_t].sum()
+        xs = source_mesh.vertices / np.sqrt(source_mesh.face_areas()[main_s[source_mesh.faces].all(axis=1)].sum())
+        xt = target_mesh.vertices / np.sqrt(target_mesh.face_areas()[main_t[target_mesh.faces].all(axis=1)].sum())
+        self.xs, self.xt = xs - (ws @ xs), xt - (self.wt @ xt)
+        self.ns = vertex_normals(source_mesh.vertices, source_mesh.faces)
+        self.nt = vertex_normals(target_mesh.vertices, target_mesh.faces)
+        radii = height_radii(min(int(main_s.sum()), int(main_t.sum())))  # the same balls on both meshes
+        self.Ds, self.Dt = _kept(source_basis, ("wks", N_WKS), lambda: wks(source_basis, N_WKS)), _kept(
+            target_basis, ("wks", N_WKS), lambda: wks(target_basis, N_WKS))
+        self.Hs = _kept(source_basis, ("heights", radii), lambda: _heights(self.ns, source_basis, self.xs, main_s, radii))
+        self.Ht = _kept(target_basis, ("heights", radii), lambda: _heights(self.nt, target_basis, self.xt, main_t, radii))
+        self.var_D, self.var_H = _robust_variance(self.Dt, self.wt), _robust_variance(self.Ht, self.wt)
+        edges = target_mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # inner edges twice: shares unchanged
+        self.edges = edges[main_t[edges].all(axis=1)]
+        self.length_t = np.linalg.norm(self.xt[self.edges[:, 0]] - self.xt[self.edges[:, 1]], axis=1)
+        on_s = np.flatnonzero(main_s)
+        self.cover_points = np.random.default_rng(0).choice(on_s, min(N_COVER, len(on_s)), replace=False, p=ws[on_s])
+        self.r2a = SMOOTH_RADIUS**2 * target_basis.area
+
+    def figures(self, C, target_to_source, local: bool = False):
+        """The figures of a map (all but the confidence's); with ``local``, also what :meth:`confidence` needs."""
+        T = np.asarray(target_to_source, dtype=np.int64)
+        xs, xt, wt = self.xs, self.xt, self.wt
+        d_per, d_mean = _function_misfit(self.Dt, self.Ds[T], wt, self.var_D)
+        h_mean = _function_misfit(self.Ht, self.Hs[T], wt, self.var_H)[1]
+        # Tearing along the target's edges on the main surface.
+        a, b = self.edges[:, 0], self.edges[:, 1]
+        length_s = np.linalg.norm(xs[T[a]] - xs[T[b]], axis=1)
+        torn = length_s > TEAR_RADIUS
+        tear = float(self.length_t[torn].sum() / max(self.length_t.sum(), 1e-300))
+        # Coverage of the source's main area by the images.
+        images = xs[np.unique(T[self.main_t])]
+        on_s = self.cover_points
+        coverage = float(np.mean(np.linalg.norm(images[nearest_neighbors(xs[on_s], images, "brute")] - xs[on_s], axis=1)
+                                 <= COVER_RADIUS))
+        tb = self.target_basis
+        ori = _orientation_balance(_smooth(xs[T], tb, self.r2a * ORIENT_SMOOTH), xt,
+                                   _smooth(self.ns[T], tb, self.r2a * ORIENT_SMOOTH), self.nt, self.target_mesh.faces,
+                                   self.main_t)
+        if self.orientation == "reversing":
+            ori = -ori
+        elif self.orientation == "any":
+            ori = abs(ori)
+        sq = min(ORTHO_K, *np.shape(C))
+        Cq = np.asarray(C, float)[:sq, :sq]
+        ortho = float(np.linalg.norm(Cq.T @ Cq - np.eye(sq)) / np.sqrt(sq))
+        figures = {"height_misfit": h_mean, "descriptor_misfit": d_mean, "ortho_error": ortho, "tear": tear,
+                   "coverage": coverage, "orientation": ori}
+        return (figures, (d_per, length_s, torn)) if local else figures
+
+    def confidence(self, d_per, length_s, torn) -> np.ndarray:
+        """(n_target,) in [0, 1]: local badness (tearing, stretch, descriptor misfit), smoothed over SMOOTH_RADIUS."""
+        main_t, tb, r2a = self.main_t, self.target_basis, self.r2a
+        a, b = self.edges[:, 0], self.edges[:, 1]
+        n = self.target_mesh.n_vertices
+        around_t = np.bincount(a, self.length_t, n) + np.bincount(b, self.length_t, n)
+        capped = np.minimum(length_s, TEAR_RADIUS)
+        around_s = np.bincount(a, capped, n) + np.bincount(b, capped, n)
+        torn_len = np.bincount(a, self.length_t * torn, n) + np.bincount(b, self.length_t * torn, n)
+        inside = np.where(main_t, 1.0, 0.0)
+        norm = np.maximum(_smooth(inside, tb, r2a), 1e-12)
+        tear_loc = _smooth(np.where(main_t, torn_len / np.maximum(around_t, 1e-300), 0.0), tb, r2a) / norm
+        stretch = np.maximum(_smooth(np.where(main_t, around_s, 0.0), tb, r2a), 1e-12) / np.maximum(
+            _smooth(np.where(main_t, around_t, 0.0), tb, r2a), 1e-12)
+        misfit_loc = _smooth(np.where(main_t, d_per, 0.0), tb, r2a) / norm
+        bad = (TEAR_WEIGHT * np.clip(tear_loc, 0, None) + np.maximum(np.abs(np.log(stretch)) - np.log(STRETCH_FREE), 0.0)
+               + np.clip(misfit_loc, 0, None) / MISFIT_SCALE)
+        confidence = np.clip(np.exp(-bad), 0.0, 1.0)
+        if not main_t.all():  # loose vertices, small parts: the confidence of the nearest main-surface vertex
+            on = np.flatnonzero(main_t)
+            confidence[~main_t] = confidence[on[nearest_neighbors(self.xt[~main_t], self.xt[on], "brute")]]
+        return confidence
+
+
+def _kept(basis: Basis, key, compute):
+    """A per-mesh function kept on the basis (its cache) under ``key``: computed once per basis."""
+    key = ("quality",) + tuple(key)
+    if key not in basis._cache:
+        basis._cache[key] = compute()
+    return basis._cache[key]
 
 
 def verdict(figures) -> dict:
