@@ -64,6 +64,7 @@ def match(
     icp_iterations: int = _R.icp_iterations,
     n_samples: int | None = _R.n_samples,
     laplacian_weights: str = _B.laplacian_weights,
+    denoise: int = _B.denoise,
     cache_dir=_B.cache_dir,
     n_jobs: int = MatchOptions.n_jobs,
     source_basis: Basis | None = None,
@@ -93,6 +94,9 @@ def match(
         Laplace-Beltrami eigenfunctions per shape, at most each mesh's vertex count; C is (k, k).
     laplacian_weights : {"auto", "cotangent", "uniform", "robust"}, default "auto"
         "robust" is Sharp & Crane 2020; "auto" uses it on non-manifold or zero-area faces.
+    denoise : int, default 10
+        Taubin smoothing steps on a copy of each mesh before its Laplacian, descriptors and operators, so that
+        vertex noise does not bend them (geometry/smooth.py); the input is not changed. 0: the meshes as given.
     cache_dir : str or None, default None
         Folder to keep bases in.
     source_basis, target_basis : Basis or None, default None

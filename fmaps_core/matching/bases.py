@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from ..geometry.components import several_parts
 from ..geometry.mesh import as_mesh
+from ..geometry.smooth import denoised
 from ..spectral.basis import Basis, extend_basis, unit_bases
 from .options import BasisOptions, ProxyOptions
 from .proxy import DEFAULT_ABOVE, DEFAULT_VERTICES, check_proxy, lift_basis, proxies
@@ -13,7 +14,8 @@ __all__ = ["match_bases"]
 
 def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: str = BasisOptions.laplacian_weights,
                 proxy_vertices: int = DEFAULT_VERTICES, proxy_above: int | None = DEFAULT_ABOVE,
-                proxy_shared: bool = ProxyOptions.proxy_shared, source_basis: Basis | None = None,
+                proxy_shared: bool = ProxyOptions.proxy_shared, denoise: int = BasisOptions.denoise,
+                source_basis: Basis | None = None,
                 target_basis: Basis | None = None, cache_dir=None, n_jobs: int = 1):
     """The two bases that :func:`match` with these options expresses C in, on every input vertex.
 
@@ -29,7 +31,7 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
 
     src, tgt = as_mesh(source, "source"), as_mesh(target, "target")
     common = dict(laplacian_weights=laplacian_weights, proxy_vertices=proxy_vertices, proxy_shared=proxy_shared,
-                  cache_dir=cache_dir, n_jobs=n_jobs)
+                  denoise=denoise, cache_dir=cache_dir, n_jobs=n_jobs)
     several = several_parts(src, tgt)
     if several is not None:  # as match_parts: the main parts' bases, zero elsewhere
         ms, mt = several[0][0], several[1][0]
@@ -39,4 +41,7 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
         ps, pt, _ = proxies(src, tgt, proxy_vertices, proxy_above, proxy_shared)
         bs, bt = match_bases(ps.mesh if ps else src, pt.mesh if pt else tgt, k, proxy_above=None, **common)
         return lift_basis(bs, ps, src), lift_basis(bt, pt, tgt)
-    return unit_bases(src, tgt, k, source_basis, target_basis, n_jobs, laplacian_weights, cache_dir)
+    # As the pipeline's sides: the bases of the denoised copies (given bases are used as they are).
+    return unit_bases(denoised(src, denoise) if source_basis is None else src,
+                      denoised(tgt, denoise) if target_basis is None else tgt,
+                      k, source_basis, target_basis, n_jobs, laplacian_weights, cache_dir)

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..errors import OptionError
 from ..geometry.mesh import Mesh
+from ..geometry.smooth import denoised
 from ..parallel import fork_map, n_processes
 from ..spectral.basis import Basis, unit_basis
 from ..spectral.descriptors import height_functions, hks, landmark_functions, normalize_functions, region_functions, wks
@@ -101,6 +102,7 @@ class Sides:
 def _side_job(args):
     """One mesh's share: its unit-area basis, descriptors and their operators."""
     mesh, basis, spec, role = args
+    mesh = denoised(mesh, spec["denoise"])  # what the operators see; the map is of the input's vertices
     t = time.perf_counter()
     basis = unit_basis(mesh, basis, spec["k"], spec["laplacian_weights"], spec["cache_dir"], role)
     seconds_basis = time.perf_counter() - t
@@ -141,7 +143,7 @@ def sides(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=N
     _, k_top, _, k_orient = sizes(b.k, k_inits, options.selection.k_select)
     spec = dict(k=b.k, k_top=k_top, k_orient=k_orient, descriptors=d.descriptors, n_descriptors=d.n_descriptors,
                 descriptor_step=d.descriptor_step, extrinsic=d.extrinsic, landmark_radius=d.landmark_radius,
-                laplacian_weights=b.laplacian_weights, cache_dir=b.cache_dir)
+                laplacian_weights=b.laplacian_weights, denoise=b.denoise, cache_dir=b.cache_dir)
     (bs, side_s), (bt, side_t) = fork_map(_side_job, [
         (src, source_basis, dict(spec, landmarks=None if landmarks is None else landmarks[:, 0], regions=rs), "source"),
         (tgt, target_basis, dict(spec, landmarks=None if landmarks is None else landmarks[:, 1], regions=rt), "target"),

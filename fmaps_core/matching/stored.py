@@ -46,7 +46,7 @@ __all__ = ["FORMAT", "FORMAT_VERSION", "from_dict", "load", "save", "to_dict"]
 FORMAT = "fmaps match"
 FORMAT_VERSION = 2
 _JSON_KEYS = ("info", "timings", "basis_options")
-_BASIS_KEYS = ("k", "proxy_vertices", "proxy_above", "proxy_shared")
+_BASIS_KEYS = ("k", "proxy_vertices", "proxy_above", "proxy_shared", "denoise")
 _AGAIN = "save the match again with fmaps_core (Match.save) or compute it again"
 
 
@@ -137,6 +137,7 @@ def _check_basis_options(opts, where):
         return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
     ok = (whole(opts.get("k", 1)) and opts.get("k", 1) >= 1 and whole(opts.get("proxy_vertices", 1))
+          and whole(opts.get("denoise", 0)) and opts.get("denoise", 0) >= 0
           and (opts.get("proxy_above") is None or whole(opts["proxy_above"]))
           and isinstance(opts.get("proxy_shared", False), (bool, np.bool_)))
     if not ok:

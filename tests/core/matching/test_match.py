@@ -62,13 +62,15 @@ def test_other_refinements(bilateral_pair, bilateral_bases, refine):
         np.testing.assert_allclose(m.C.T @ m.C, np.eye(K), atol=1e-8)
 
 
-def test_invariant_to_rigid_motion_and_scale(bilateral_pair, default):
+def test_invariant_to_rigid_motion_and_scale(bilateral_pair):
+    """Bases, denoising and descriptors computed by match itself: a moved, turned, scaled target changes nothing."""
     moved = bilateral_pair.target.transformed(rotation([0.0, 1.4, 1.4]), scale=3.0, translate=(5, 5, -5))
-    m = match(bilateral_pair.source, moved, **OPTS, source_basis=default.source_basis)
-    assert np.mean(m.target_to_source == default.target_to_source) > 0.95
-    assert bilateral_pair.error(m.target_to_source, default.target_to_source) < 0.005
+    here = match(bilateral_pair.source, bilateral_pair.target, **OPTS)
+    m = match(bilateral_pair.source, moved, **OPTS, source_basis=here.source_basis)
+    assert np.mean(m.target_to_source == here.target_to_source) > 0.95
+    assert bilateral_pair.error(m.target_to_source, here.target_to_source) < 0.005
     # Eigenvector signs may differ between the two target bases, magnitudes may not.
-    np.testing.assert_allclose(np.abs(m.C), np.abs(default.C), atol=1e-4)
+    np.testing.assert_allclose(np.abs(m.C), np.abs(here.C), atol=1e-4)
 
 
 def test_landmark_pairs_steer_an_orientation_free_match(bilateral_pair, bilateral_bases):
@@ -93,11 +95,15 @@ def test_region_pairs_steer_an_orientation_free_match(bilateral_pair, bilateral_
     assert bilateral_pair.error(wrong.target_to_source, bilateral_pair.mirror) < GOOD
 
 
-def test_vertex_face_input_and_cache(tmp_path, bilateral_pair, default):
+def test_vertex_face_input_and_cache(tmp_path, bilateral_pair):
     src, tgt = bilateral_pair.source, bilateral_pair.target
+    here = match(src, tgt, **OPTS)
     m = match((src.vertices, src.faces), (tgt.vertices, tgt.faces), **OPTS, cache_dir=tmp_path)
-    np.testing.assert_array_equal(m.target_to_source, default.target_to_source)
-    np.testing.assert_allclose(m.C, default.C, atol=1e-8)
+    np.testing.assert_array_equal(m.target_to_source, here.target_to_source)
+    np.testing.assert_allclose(m.C, here.C, atol=1e-8)
+    assert len(list(tmp_path.iterdir())) == 2
+    again = match(src, tgt, **OPTS, cache_dir=tmp_path)  # the bases of the denoised meshes, from the cache
+    np.testing.assert_allclose(again.C, here.C, atol=1e-8)
     assert len(list(tmp_path.iterdir())) == 2
 
 

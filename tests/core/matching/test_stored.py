@@ -29,7 +29,7 @@ def test_dict_round_trips_with_arrays_and_as_json():
     d = m.to_dict()
     assert d["format"] == "fmaps match" and d["format_version"] == stored.FORMAT_VERSION == 2
     assert isinstance(d["C"], np.ndarray) and d["target_to_source"].dtype == np.int64
-    assert d["basis_options"] == {"k": 4, "proxy_vertices": 2000, "proxy_above": 6, "proxy_shared": False}
+    assert d["basis_options"] == {"k": 4, "denoise": 0, "proxy_vertices": 2000, "proxy_above": 6, "proxy_shared": False}
     _same(fc.Match.from_dict(d), m)
     text = json.dumps(m.to_dict(arrays=False))
     _same(fc.Match.from_dict(json.loads(text)), m)
@@ -50,7 +50,10 @@ def test_npz_round_trip_and_recorded_basis_options_rebuild_the_bases(tmp_path, m
     seen = []
     monkeypatch.setattr("fmaps_core.matching.result.match_bases", lambda *a, **kw: seen.append(kw) or (None, None))
     back.rebuild_bases("source", "target", cache_dir="here")
-    assert seen == [{"k": 3, "proxy_vertices": 500, "proxy_above": 100, "proxy_shared": True, "cache_dir": "here"}]
+    # A record without "denoise" is from before the meshes were denoised for the operators: rebuilt without.
+    assert seen == [{"denoise": 0, "k": 3, "proxy_vertices": 500, "proxy_above": 100, "proxy_shared": True, "cache_dir": "here"}]
+    fresh = fc.Match(np.eye(3), [0, 1, 2], info={"denoise": 10, "k": 3})
+    assert fc.Match.from_dict(fresh.to_dict()).basis_options()["denoise"] == 10
 
 
 def test_version_1_files_still_load(tmp_path):
@@ -61,7 +64,7 @@ def test_version_1_files_still_load(tmp_path):
                         timings=np.array(json.dumps(m.timings)), format_version=1, source_evals=np.arange(3.0))
     back = fc.Match.load(path)
     _same(back, m)  # basis options implied by info, as before
-    assert back.basis_options()["proxy_vertices"] == 2000
+    assert back.basis_options()["proxy_vertices"] == 2000 and back.basis_options()["denoise"] == 0
     # ... and one from before the proxy size was recorded: 12,000-vertex proxies.
     info = dict(m.info, proxy={k: v for k, v in m.info["proxy"].items() if k != "proxy_vertices"})
     np.savez_compressed(path, C=m.C, target_to_source=m.target_to_source, info=np.array(json.dumps(info)),

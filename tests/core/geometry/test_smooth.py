@@ -1,0 +1,57 @@
+"""The denoised copy the operators are built on (fmaps_core/geometry/smooth.py)."""
+
+import numpy as np
+from shapes import K, icosphere, rotation
+
+import fmaps_core as fc
+from fmaps_core.geometry.smooth import denoised
+from fmaps_core.spectral.descriptors import wks
+
+
+def _noisy(mesh, scale, seed=0):
+    h = np.linalg.norm(mesh.vertices[mesh.faces[:, 0]] - mesh.vertices[mesh.faces[:, 1]], axis=1).mean()
+    return fc.Mesh(mesh.vertices + np.random.default_rng(seed).normal(scale=scale * h, size=mesh.vertices.shape), mesh.faces)
+
+
+def test_noise_goes_and_the_shape_stays():
+    sphere = icosphere(4)
+    noisy = _noisy(sphere, 0.2)
+    smooth = denoised(noisy, 10)
+    assert smooth.n_vertices == noisy.n_vertices and np.array_equal(smooth.faces, noisy.faces)
+    r_noisy, r_smooth = np.linalg.norm(noisy.vertices, axis=1), np.linalg.norm(smooth.vertices, axis=1)
+    assert r_smooth.std() < r_noisy.std() / 2  # bumps at the edges' scale mostly gone (measured 0.38x)
+    assert abs(r_smooth.mean() - 1.0) < 0.01  # and the sphere is not shrunk (Taubin's lambda|mu)
+    assert np.allclose(np.linalg.norm(denoised(sphere, 10).vertices, axis=1), 1.0, atol=0.01)
+
+
+def test_no_steps_is_the_mesh_and_the_input_is_untouched():
+    noisy = _noisy(icosphere(2), 0.2)
+    before = noisy.vertices.copy()
+    assert denoised(noisy, 0) is noisy
+    denoised(noisy, 5)
+    assert np.array_equal(noisy.vertices, before)
+
+
+def test_rigid_motion_and_scale_commute_with_it():
+    noisy = _noisy(icosphere(3), 0.2)
+    R = rotation([0.4, -1.1, 0.7])
+    moved = fc.Mesh(3.0 * noisy.vertices @ R.T + [1, 2, 3], noisy.faces)
+    assert np.allclose(denoised(moved, 10).vertices, 3.0 * denoised(noisy, 10).vertices @ R.T + [1, 2, 3])
+
+
+def test_vertices_in_no_face_stay():
+    sphere = icosphere(2)
+    loose = fc.Mesh(np.vstack([sphere.vertices, [[5.0, 5.0, 5.0]]]), sphere.faces)
+    assert np.array_equal(denoised(loose, 10).vertices[-1], [5.0, 5.0, 5.0])
+
+
+def test_denoised_descriptors_of_a_noisy_copy_match_the_clean_ones():
+    """What the operators need: the wave kernel signature of a noisy copy, denoised, is close to the clean one's."""
+    sphere = fc.Mesh(icosphere(4).vertices * [1.0, 0.7, 0.5], icosphere(4).faces)  # an ellipsoid: distinct modes
+    noisy = _noisy(sphere, 0.3)
+
+    def misfit(a, b):
+        da, db = wks(fc.compute_basis(a, K).scaled_to_unit_area(), 20), wks(fc.compute_basis(b, K).scaled_to_unit_area(), 20)
+        return np.linalg.norm(da - db) / np.linalg.norm(da - da.mean(axis=0))
+
+    assert misfit(denoised(sphere, 10), denoised(noisy, 10)) < 0.7 * misfit(sphere, noisy)  # measured 0.55x
