@@ -22,6 +22,7 @@ from .options import RefineOptions as _R
 from .options import SelectionOptions as _S
 from .options import VerificationOptions as _V
 from .paper2012 import match as match_paper2012
+from .progress import StageProgress
 from .quality import attach as attach_quality
 from .result import Match
 from .sides import landmark_pairs
@@ -73,6 +74,7 @@ def match(
     proxy_shared: bool = _P.proxy_shared,
     method: str = MatchOptions.method,
     options: MatchOptions | None = None,
+    progress=None,
 ) -> Match:
     """Functional map from ``source`` to ``target``, and the target-to-source point map.
 
@@ -184,6 +186,15 @@ def match(
         All the options above in one object, instead of the keywords (which must then stay at their
         defaults).
 
+    Progress (:mod:`fmaps_core.matching.progress`)
+
+    progress : callable or None, default None
+        Called as ``progress(stage, fraction)`` when the match enters a stage ("proxy", "sides", "candidates",
+        "selection", "refinement", "parts", "lift", "quality"; a route skips those it has no use for), with
+        the fraction of the match done, non-decreasing in [0, 1]. It is called in this process only, never
+        in a forked worker. An exception it raises ends the match and propagates: nothing is returned (how a
+        user interface cancels). method="paper2012" reports its start only.
+
     Returns
     -------
     Match
@@ -192,6 +203,7 @@ def match(
         chosen and why.
     """
     keywords = {key: value for key, value in locals().items() if key not in _INPUTS}
+    report = StageProgress(progress)
     if options is None:
         options = MatchOptions.from_keywords(**keywords)
     elif not isinstance(options, MatchOptions):
@@ -213,6 +225,7 @@ def match(
                               f"k can be at most {mesh.n_vertices}.")
     if options.method == "paper2012":
         b = options.basis
+        report("sides", 0.0)
         return match_paper2012(src, tgt, k=b.k, n_descriptors=options.descriptors.n_descriptors,
                                descriptor_step=options.descriptors.descriptor_step,
                                icp_iterations=options.refine.icp_iterations, laplacian_weights=b.laplacian_weights,
@@ -220,14 +233,17 @@ def match(
                                target_basis=target_basis)
     landmark_pairs(landmarks, src.n_vertices, tgt.n_vertices)  # checked here, before any route
     several = several_parts(src, tgt)  # separate eyes, teeth, clothes: see multipart.py
+    route = report.within(0.0, QUALITY_AT)
     if several is not None:
-        result = match_parts(src, tgt, options, landmarks, regions, several)
+        result = match_parts(src, tgt, options, landmarks, regions, several, progress=route)
     else:
-        result = match_single(src, tgt, options, landmarks, regions, source_basis, target_basis)
+        result = match_single(src, tgt, options, landmarks, regions, source_basis, target_basis, progress=route)
+    report("quality", QUALITY_AT)
     return attach_quality(result, src, tgt, options.orientation)  # info["quality"] and confidence: see quality.py
 
 
-_INPUTS = ("source", "target", "landmarks", "regions", "source_basis", "target_basis", "options")
+_INPUTS = ("source", "target", "landmarks", "regions", "source_basis", "target_basis", "options", "progress")
+QUALITY_AT = 0.95  # share of a match done when the verdict is made (it takes about 5% of a direct match)
 
 
 def _is_default(key, value) -> bool:

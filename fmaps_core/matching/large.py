@@ -10,29 +10,37 @@ import numpy as np
 from ..geometry.mesh import Mesh
 from .options import MatchOptions
 from .pipeline import match_direct
+from .progress import StageProgress
 from .proxy import lift_basis, lift_point_map, proxies
 from .result import Match
 
 __all__ = ["match_single", "match_proxy"]
 
+# Shares of a proxy match taken by building the proxies and by lifting the map (measured at 110k-128k vertices).
+PROXY_SHARE = 0.25
+LIFT_SHARE = 0.1
+
 
 def match_single(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=None, source_basis=None,
-                 target_basis=None) -> Match:
+                 target_basis=None, progress: StageProgress | None = None) -> Match:
     """Match two single-part meshes: through proxies when either is large, else directly.
 
-    Large means more than ``options.proxy.proxy_above`` vertices.
+    Large means more than ``options.proxy.proxy_above`` vertices. ``progress``: see :mod:`.progress`.
     """
     above = options.proxy.proxy_above
     if above is not None and max(src.n_vertices, tgt.n_vertices) > above:
-        return match_proxy(src, tgt, options, landmarks, regions)
-    return match_direct(src, tgt, options, landmarks, regions, source_basis, target_basis)
+        return match_proxy(src, tgt, options, landmarks, regions, progress)
+    return match_direct(src, tgt, options, landmarks, regions, source_basis, target_basis, progress)
 
 
-def match_proxy(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=None) -> Match:
+def match_proxy(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=None,
+                progress: StageProgress | None = None) -> Match:
     """:func:`fmaps_core.match` through proxies for the meshes above ``options.proxy.proxy_above`` vertices.
 
     Landmarks and regions are carried to the proxies.
     """
+    progress = progress or StageProgress()
+    progress("proxy", 0.0)
     t0 = time.perf_counter()
     p = options.proxy
     above, size = p.proxy_above, p.proxy_vertices
@@ -45,7 +53,9 @@ def match_proxy(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, reg
         lm = np.column_stack([ps.cluster[lm[:, 0]] if ps else lm[:, 0], pt.cluster[lm[:, 1]] if pt else lm[:, 1]])
     if regions is not None and len(regions):
         regions = [(_region(rs, ps, src.n_vertices), _region(rt, pt, tgt.n_vertices)) for rs, rt in regions]
-    inner = match_direct(ps.mesh if ps else src, pt.mesh if pt else tgt, inner_options, lm, regions)
+    inner = match_direct(ps.mesh if ps else src, pt.mesh if pt else tgt, inner_options, lm, regions,
+                         progress=progress.within(PROXY_SHARE, 1.0 - LIFT_SHARE))
+    progress("lift", 1.0 - LIFT_SHARE)
     t1 = time.perf_counter()
     T = lift_point_map(inner.target_to_source, src, ps, tgt, pt)
     bs = lift_basis(inner.source_basis, ps, src)

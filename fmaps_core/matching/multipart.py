@@ -19,6 +19,7 @@ from ..geometry.neighbors import nearest_neighbors
 from ..spectral.basis import extend_basis
 from .large import match_single
 from .options import MatchOptions
+from .progress import StageProgress
 from .result import Match
 
 __all__ = ["match_parts"]
@@ -27,6 +28,7 @@ MAJOR_SHARE = 0.2  # a part with at least this share of the main part's area (an
 MAJOR_VERTICES = 200
 MAIN_SHARE_RATIO = 2.0  # the main parts' shares of their meshes' areas may differ by this factor at most
 PAIR_COST = 1.0  # largest accepted pairing cost: distance / sqrt(body area) + |log area ratio|
+MAIN_SHARE = 0.8  # share of the progress reported for the main parts' match; the other parts share the rest
 
 
 def _part_transform(part_points, body_t_points, body_tree, body_t_to_s, source_vertices):
@@ -72,11 +74,13 @@ def _part_inputs(landmarks, regions, src, tgt, ps, pt):
     return lm, regions
 
 
-def match_parts(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=None, parts=None):
+def match_parts(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=None, parts=None,
+                progress: StageProgress | None = None):
     """:func:`fmaps_core.match` for meshes in several parts; ``info["parts"]`` says how each target part was mapped.
 
-    Whole-mesh bases are not used: each pair of parts gets its own.
+    Whole-mesh bases are not used: each pair of parts gets its own. ``progress``: see :mod:`.progress`.
     """
+    progress = progress or StageProgress()
     src_parts, tgt_parts = parts if parts is not None else (split_parts(src), split_parts(tgt))
     a_s = sum(p.area for p in src_parts)
     a_t = sum(p.area for p in tgt_parts)
@@ -89,7 +93,9 @@ def match_parts(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, reg
             "Join the parts that belong together (or separate the same ones on both meshes), or match the parts one by one."
         )
     sub_s, sub_t = ms.submesh(src, "part0"), mt.submesh(tgt, "part0")
-    main = match_single(sub_s, sub_t, options, *_part_inputs(landmarks, regions, src, tgt, ms, mt))
+    main = match_single(sub_s, sub_t, options, *_part_inputs(landmarks, regions, src, tgt, ms, mt),
+                        progress=progress.within(0.0, MAIN_SHARE))
+    progress("parts", MAIN_SHARE)
     T = np.full(tgt.n_vertices, -1, dtype=np.int64)
     T[mt.vertices] = ms.vertices[main.target_to_source]
     report = [{"part": 0, "vertices": len(mt.vertices), "area_share": share_t, "source_part": 0,
@@ -126,11 +132,13 @@ def match_parts(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, reg
     t_major = [i for i in range(1, len(tgt_parts)) if is_major(tgt_parts[i], mt)]
     s_major = [j for j in s_rest if is_major(src_parts[j], ms)]
     spectral = pair(t_major, s_major)
-    for i, j in spectral.items():
+    for n, (i, j) in enumerate(spectral.items()):
         ps, pt = src_parts[j], tgt_parts[i]
+        share = (1.0 - MAIN_SHARE) / len(spectral)
         try:
             m = match_single(ps.submesh(src, f"part{j}"), pt.submesh(tgt, f"part{i}"), options,
-                             *_part_inputs(landmarks, regions, src, tgt, ps, pt))
+                             *_part_inputs(landmarks, regions, src, tgt, ps, pt),
+                             progress=progress.within(MAIN_SHARE + n * share, MAIN_SHARE + (n + 1) * share))
         except MapError:
             continue  # could not be matched spectrally: carried over with the others below
         T[pt.vertices] = ps.vertices[m.target_to_source]

@@ -14,6 +14,7 @@ import time
 from ..geometry.mesh import Mesh
 from .candidates import WANTED, candidate_starts, sample_vertices
 from .options import MatchOptions
+from .progress import StageProgress
 from .refinement import refined
 from .result import Match
 from .selection import scored_candidates, select
@@ -25,29 +26,34 @@ __all__ = ["match_direct"]
 
 
 def match_direct(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=None, source_basis=None,
-                 target_basis=None) -> Match:
+                 target_basis=None, progress: StageProgress | None = None) -> Match:
     """The pipeline on two single-part meshes matched directly (see :func:`fmaps_core.match`)."""
+    report = progress or StageProgress()  # called here only, between the stages: never in a forked worker
     t_start = time.perf_counter()
     timings = {}
     lm = landmark_pairs(landmarks, src.n_vertices, tgt.n_vertices)
     timings["load"] = time.perf_counter() - t_start
 
+    report("sides", 0.0)  # each stage's fraction: the share of a direct match's time before it (3k vertices)
     t = time.perf_counter()
     sd = side_stage(src, tgt, options, lm, regions, source_basis, target_basis)
     timings["basis"] = sd.seconds_basis
     timings["descriptors"] = time.perf_counter() - t - timings["basis"]
 
+    report("candidates", 0.45)
     t = time.perf_counter()
     samples = sample_vertices(sd.bs, sd.bt)
     starts = candidate_starts(src, tgt, sd, options, samples)
     timings["solve"] = time.perf_counter() - t
 
+    report("selection", 0.48)
     t = time.perf_counter()
     sel = options.selection
     candidates = scored_candidates(src, tgt, sd, starts, options, samples)
     chosen, agreeing = select(candidates, sel.consensus_margin, sel.consensus_radius)
     timings["select"] = time.perf_counter() - t
 
+    report("refinement", 0.68)  # with the verification of the best distinct maps
     t = time.perf_counter()
     verification = None
     if options.refine.refine == "zoomout":
