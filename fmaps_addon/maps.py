@@ -88,17 +88,19 @@ def bases(m, src, tgt, cache_dir=None):
     return m.source_basis, m.target_basis
 
 
-def new_match(src, tgt, source_name, hints, *, k, orientation, evaluated, proxy_vertices, cache_dir=None):
+def new_match(src, tgt, source_name, hints, *, k, orientation, evaluated, proxy_vertices, cache_dir=None,
+              progress=None):
     """A fresh Match of the fmaps_core meshes ``src`` -> ``tgt``, its bases set; nothing is written.
 
     ``hints``: the hint constraints (names, regions, landmarks). ``info["blender"]`` says what the map was made
     from (to tell later whether it still fits the objects, see :func:`mismatch`) and when (``created``).
+    ``progress``: fmaps_core.match's ``progress(stage, fraction)`` hook; what it raises ends the match.
     """
     t = time.perf_counter()
     names, regions, landmarks = hints
     result = fc.match(src, tgt, k=k, orientation=orientation, regions=regions or None,
                       proxy_vertices=int(proxy_vertices), landmarks=landmarks if len(landmarks) else None,
-                      cache_dir=cache_dir, **cached_bases(src, tgt, k))
+                      cache_dir=cache_dir, progress=progress, **cached_bases(src, tgt, k))
     remember(src, tgt, result, k)
     result.info["blender"] = {
         "source": source_name,

@@ -5,7 +5,8 @@
 3. :func:`write` (main thread): the results into the objects, every target only after all are solved.
 
 A :class:`Progress` carries the stage from the solve to whoever shows it and a cancel flag the solve checks
-between stages: a cancelled solve raises :class:`Cancelled` and nothing is written.
+between stages, fmaps_core.match's own stages included: a cancelled solve raises :class:`Cancelled` and nothing
+is written.
 """
 
 from __future__ import annotations
@@ -205,14 +206,28 @@ def _read_target_groups(source, obj, names, options, notes):
     return out
 
 
+# fmaps_core.match's stages, in the status bar's words.
+MATCH_STAGES = {"proxy": "building proxies", "sides": "bases and descriptors", "candidates": "candidate maps",
+                "selection": "choosing a map", "refinement": "refining", "parts": "small parts",
+                "lift": "lifting to every vertex", "quality": "judging the map"}
+MATCH_SHARE = (0.1, 0.8)  # the share of a target's progress the core match reports in
+
+
 def _new_map(work, job, progress, i):
     """A fresh Match for one job (bases set), made as api.compute_map makes it: by maps.new_match."""
     o = work.options
-    progress.stage(i, "matching" + (f" ({job.reason})" if job.reason else ""), 0.1)
+    why = f" ({job.reason})" if job.reason else ""
+    low, high = MATCH_SHARE
+
+    def stage(name, fraction):  # in this thread, between the core's stages: a cancel stops the match here
+        progress.stage(i, f"matching: {MATCH_STAGES.get(name, name)}{why}", low + (high - low) * fraction)
+
+    progress.stage(i, "matching" + why, low)
     return maps.new_match(work.mesh, job.mesh, work.source_name, job.hints, k=int(o.get("k", fc.BasisOptions.k)),
                           orientation=o.get("orientation", fc.MatchOptions.orientation),
                           evaluated=bool(o.get("evaluated", False)), cache_dir=work.cache_dir,
-                          proxy_vertices=int(o.get("proxy_vertices", fc.ProxyOptions.proxy_vertices)))
+                          proxy_vertices=int(o.get("proxy_vertices", fc.ProxyOptions.proxy_vertices)),
+                          progress=stage)
 
 
 def _moved_groups(work, job, m):

@@ -54,3 +54,28 @@ def paint(obj, name, w):
     for i in np.flatnonzero(w > 0):
         vg.add([int(i)], float(w[i]), "REPLACE")
     return vg
+
+
+_FIELDS = {"FLOAT": ("value", 1), "INT": ("value", 1), "BOOLEAN": ("value", 1), "FLOAT_VECTOR": ("vector", 3),
+           "FLOAT2": ("vector", 2), "FLOAT_COLOR": ("color", 4), "BYTE_COLOR": ("color", 4)}
+
+
+def snapshot(obj):
+    """What an artist has on an object, as plain values to compare: its custom properties, its vertex groups
+    (order, locks, weights, the active one) and every attribute (name, domain, type, values)."""
+    me = obj.data
+    attrs = []
+    for a in me.attributes:
+        if a.name.startswith("."):  # Blender's internal layers (selection, edges' flags)
+            continue
+        field, width = _FIELDS.get(a.data_type, (None, 0))
+        values = None
+        if field is not None:
+            values = np.empty(len(a.data) * width, dtype=np.float64 if a.data_type != "BOOLEAN" else bool)
+            a.data.foreach_get(field, values)
+            values = values.tolist()
+        attrs.append((a.name, a.domain, a.data_type, values))
+    groups = [(g.name, g.lock_weight, group_weights(obj, g.name).tolist()) for g in obj.vertex_groups]
+    props = {k: str(obj[k]) for k in obj.keys()}
+    return {"name": obj.name, "props": props, "groups": groups, "active_group": obj.vertex_groups.active_index,
+            "attributes": attrs, "mesh_props": {k: str(me[k]) for k in me.keys()}}

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "sample_scenes"))
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bpy_helpers import group_weights, new_object, paint, select  # noqa: E402
+from bpy_helpers import group_weights, new_object, paint, select, snapshot  # noqa: E402
 from fake_ui import FakeOperator, event, fake_context, run_modal  # noqa: E402
 from make_pair import make_pair  # noqa: E402
 
@@ -136,6 +136,51 @@ def test_cancelled_background_solve_writes_nothing(pair, interactive, monkeypatc
     op._thread.join(120)
     assert op._outcome == {"cancelled": True}  # the worker stopped at its next stage, its result dropped
     assert _untouched(tgt)
+
+
+CORE_WORK = {"sides": ("pipeline", "side_stage"), "candidates": ("pipeline", "candidate_starts"),
+             "selection": ("pipeline", "scored_candidates"), "refinement": ("pipeline", "refined"),
+             "quality": ("api", "attach_quality")}
+
+
+def test_esc_stops_the_core_match_within_one_stage(pair, interactive, monkeypatch):
+    """Esc while fmaps_core.match is in its first stage: the match stops at the next stage boundary (the later
+    stages never start) and every object is as it was."""
+    import importlib
+
+    src, tgt = pair["src"], pair["target"]("MidMatchTarget")
+    paint(tgt, "side.L", np.full(len(tgt.data.vertices), 0.3)).lock_weight = True
+    tgt["note"] = "the artist's"
+    ran = []
+    for stage, (module, name) in CORE_WORK.items():
+        mod = importlib.import_module(f"fmaps_core.matching.{module}")
+        real = getattr(mod, name)
+        monkeypatch.setattr(mod, name, lambda *a, _real=real, _stage=stage, **kw: ran.append(_stage) or _real(*a, **kw))
+    before = {o.name: snapshot(o) for o in (src, tgt)}
+    objects = sorted(o.name for o in bpy.data.objects)
+
+    in_core, escaped = threading.Event(), threading.Event()
+
+    def on_change(progress):  # the worker, entering a stage: held in the core's first one until Esc
+        if "bases and descriptors" in progress.text():
+            in_core.set()
+            assert escaped.wait(120)
+
+    ctx = fake_context(src, tgt)
+    op = FakeOperator(operators.FMAPS_OT_transfer_vertex_groups, k=K)
+    assert op.invoke(ctx, event("NONE")) == {"RUNNING_MODAL"}
+    op._progress._on_change = on_change
+    assert op.modal(ctx, event("TIMER")) == {"PASS_THROUGH"}  # read, the worker started
+    assert in_core.wait(60)
+    assert op.modal(ctx, event("TIMER")) == {"PASS_THROUGH"}
+    assert any(s.startswith("fmaps: matching: bases and descriptors") for s in ctx.workspace.status), ctx.workspace.status
+    assert op.modal(ctx, event("ESC", "PRESS")) == {"CANCELLED"}
+    escaped.set()
+    op._thread.join(120)
+    assert not op._thread.is_alive() and op._outcome == {"cancelled": True}
+    assert ran == ["sides"]  # the stage under way finished; no later stage of the match started
+    assert {o.name: snapshot(o) for o in (src, tgt)} == before
+    assert sorted(o.name for o in bpy.data.objects) == objects
 
 
 def test_geometry_changed_during_the_solve_writes_nothing(pair, interactive, monkeypatch):
