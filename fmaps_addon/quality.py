@@ -13,7 +13,7 @@ import numpy as np
 
 from . import mesh_io, store
 
-__all__ = ["CONFIDENCE_ATTRIBUTE", "MIN_VERTICES", "age_text", "check_matchable", "confidence_colours", "failed",
+__all__ = ["CONFIDENCE_ATTRIBUTE", "MIN_VERTICES", "age_text", "check_matchable", "confidence_colours", "refusal",
            "report_lines", "select_below", "summary", "verdict", "write_confidence_colours"]
 
 CONFIDENCE_ATTRIBUTE = "fmaps_confidence"  # FLOAT_COLOR, red = doubtful -> green = confident (optional)
@@ -56,17 +56,29 @@ def report_lines(name, match):
     return [("WARNING", f"{name}: the map is {v}: {why}.{advice}")]
 
 
-def failed(jobs_and_matches):
-    """The AddonError refusing to write weights through the maps whose verdict is "failed", or None.
+WRITE_ANYWAY = "set Write Anyway to write them all the same"  # the operators' way past a refusal
 
-    ``jobs_and_matches``: (target name, Match) pairs.
+
+def refusal(jobs_and_matches, verdicts=("failed",), *, source_name=None, written="no weights were written",
+            anyway=WRITE_ANYWAY):
+    """The AddonError refusing to write through the maps whose verdict is one of ``verdicts``, or None.
+
+    ``jobs_and_matches``: (target name, Match) pairs; ``source_name`` is named in the message when given;
+    ``anyway`` says how to write all the same (or a dict: verdict -> how, for that verdict).
     """
-    bad = [(name, verdict(m)[1]) for name, m in jobs_and_matches if verdict(m)[0] == "failed"]
+    bad = [(name, *verdict(m)) for name, m in jobs_and_matches if verdict(m)[0] in verdicts]
     if not bad:
         return None
-    what = "; ".join(f"{name}: {', '.join(reasons) or 'no reason given'}" for name, reasons in bad)
-    return mesh_io.AddonError(f"the map failed ({what}); no weights were written. The shapes may be too unlike to "
-                              "match: paint fmaps: hint groups on both, or set Write Anyway to write them all the same.")
+    what = "; ".join(f"{name}: {', '.join(reasons) or 'no reason given'}" for name, _, reasons in bad)
+    source = f" from {source_name}" if source_name else ""
+    worst = "failed" if any(v == "failed" for _, v, _ in bad) else "doubtful"
+    anyway = anyway[worst] if isinstance(anyway, dict) else anyway
+    if worst == "failed":
+        return mesh_io.AddonError(f"the map{source} failed ({what}); {written}. The shapes may be too unlike to "
+                                  f"match: paint fmaps: hint groups on both, or {anyway}.")
+    return mesh_io.AddonError(f"the map{source} is doubtful ({what}); {written}. Compute and store the map to see "
+                              "where (its confidence), paint fmaps: hint groups on both meshes there, or "
+                              f"{anyway}.")
 
 
 def confidence_colours(confidence):

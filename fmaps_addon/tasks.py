@@ -15,7 +15,7 @@ import threading
 
 import numpy as np
 
-from . import api, maps, mesh_io, quality, store
+from . import cache, maps, mesh_io, objects, quality, store
 from ._core import fc
 
 weights = fc.maps.weights
@@ -90,37 +90,44 @@ def deform_bone_names(source):
     arms = [m.object for m in source.modifiers if m.type == "ARMATURE" and m.object is not None
             and m.object.type == "ARMATURE"]
     if not arms:
-        raise api.AddonError(f"{source.name}: no Armature modifier with an armature; 'Deform Bones Only' needs one.")
+        raise mesh_io.AddonError(f"{source.name}: no Armature modifier with an armature; 'Deform Bones Only' needs one.")
     return {b.name for a in arms for b in a.data.bones if b.use_deform}
 
 
 def transfer_names(source, options):
-    """The source groups to transfer: matching the pattern, and named after a deform bone with deform_only."""
-    names = api.select_groups(source, None, options.get("group_pattern") or "*")
+    """The source groups to transfer.
+
+    Those named in "group_names", or matching the pattern; with deform_only, only those named after a deform bone.
+    """
     pattern = options.get("group_pattern") or "*"
+    names = objects.select_groups(source, options.get("group_names"), pattern)
+    missing = [n for n in names if n not in source.vertex_groups]
+    if missing:
+        raise mesh_io.AddonError(f"{source.name}: no vertex group named {', '.join(missing)}.")
     if not names:
-        raise api.AddonError(f"{source.name}: no vertex groups to transfer" + (f" match '{pattern}'." if pattern != "*" else "."))
+        raise mesh_io.AddonError(f"{source.name}: no vertex groups to transfer"
+                                 + (f" match '{pattern}'." if pattern != "*" else "."))
     if options.get("deform_only"):
         bones = deform_bone_names(source)
         names = [n for n in names if n in bones]
         if not names:
-            raise api.AddonError(f"{source.name}: no vertex group matching '{pattern}' is named after a deform bone.")
+            raise mesh_io.AddonError(f"{source.name}: no vertex group matching '{pattern}' is named after a deform bone.")
     return names
 
 
 def _check_options(kind, options):
     if kind not in KINDS:
-        raise api.AddonError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}.")
+        raise mesh_io.AddonError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}.")
     if kind == "vertex_groups":
         if options.get("transfer_method", "barycentric") not in weights.TRANSFER_METHODS:
-            raise api.AddonError(f"transfer method must be one of {', '.join(weights.TRANSFER_METHODS)}, "
+            raise mesh_io.AddonError(f"transfer method must be one of {', '.join(weights.TRANSFER_METHODS)}, "
                                  f"got {options.get('transfer_method')!r}.")
         mode, factor = options.get("blend_mode", "replace"), float(options.get("mix_factor", 1.0))
         if mode not in weights.BLEND_MODES or not 0.0 <= factor <= 1.0:
-            raise api.AddonError(f"mode must be one of {', '.join(weights.BLEND_MODES)} and factor in [0, 1], "
+            raise mesh_io.AddonError(f"mode must be one of {', '.join(weights.BLEND_MODES)} and factor in [0, 1], "
                                  f"got {mode!r}, {factor}.")
         if options.get("lock_handling", "skip") not in LOCK_HANDLING:
-            raise api.AddonError(f"lock handling must be one of {', '.join(LOCK_HANDLING)}, "
+            raise mesh_io.AddonError(f"lock handling must be one of {', '.join(LOCK_HANDLING)}, "
                                  f"got {options.get('lock_handling')!r}.")
 
 
@@ -128,11 +135,11 @@ def check(kind, source, targets, options):
     """The cheap checks of read() (no geometry read): options, objects, group names. Raises AddonError."""
     _check_options(kind, options)
     for obj in (source, *targets):
-        api.check_mesh_object(obj)
+        objects.check_mesh_object(obj)
     for tgt in targets:
-        api.check_distinct(source, tgt)
+        objects.check_distinct(source, tgt)
     if not targets:
-        raise api.AddonError("no target meshes: select the targets, then the source last (active).")
+        raise mesh_io.AddonError("no target meshes: select the targets, then the source last (active).")
     k = int(options.get("k", fc.BasisOptions.k))
     for obj in (source, *targets):  # too small to match: refused before anything is read or solved
         quality.check_matchable(obj, k)
@@ -141,7 +148,7 @@ def check(kind, source, targets, options):
         for tgt in targets:
             mask = options.get("mask_group") or ""
             if mask and mask not in tgt.vertex_groups:
-                raise api.AddonError(f"{tgt.name}: no vertex group named {mask!r} to use as the mask.")
+                raise mesh_io.AddonError(f"{tgt.name}: no vertex group named {mask!r} to use as the mask.")
         return names
     return None
 
@@ -153,22 +160,24 @@ def read(kind, source, targets, options):
     """
     names = check(kind, source, targets, options)
     evaluated = bool(options.get("evaluated", False))
-    cache_dir = api.basis_cache_dir()  # asked here: bpy only on the main thread
-    src = api.as_core_mesh(source, evaluated)
+    cache_dir = cache.basis_cache_dir()  # asked here: bpy only on the main thread
+    src = objects.as_core_mesh(source, evaluated)
     inputs, notes = {}, []
     if kind == "vertex_groups":
         inputs["names"] = names
         inputs["weights"] = mesh_io.read_vertex_groups(source, names)
     elif kind == "segmentation":
-        inputs["labels"] = api.segment_labels(source, options.get("segment_attribute"), options.get("group_pattern") or "*")
+        inputs["labels"] = objects.segment_labels(source, options.get("segment_attribute"), options.get("group_pattern") or "*")
     jobs = []
     for obj in targets:
-        tgt = api.as_core_mesh(obj, evaluated)
-        hints = api.hint_constraints(source, obj, src.vertices, tgt.vertices)
+        tgt = objects.as_core_mesh(obj, evaluated)
+        hints = objects.hint_constraints(source, obj, src.vertices, tgt.vertices)
         if kind == "compute":
             match, reason = None, None
         else:
-            match, reason = api.map_status(source, obj, evaluated, (src, tgt), hints)
+            if options.get("refuse_unreadable"):
+                store.read_match(obj)  # an unreadable record raises here rather than being replaced
+            match, reason = objects.map_status(source, obj, evaluated, (src, tgt), hints)
         job = Job(obj, tgt, hints, match, reason)
         if kind == "vertex_groups":
             job.inputs = _read_target_groups(source, obj, inputs["names"], options, notes)
@@ -189,7 +198,7 @@ def _read_target_groups(source, obj, names, options, notes):
                                  "(Lock Handling: Overwrite to replace locked groups)."))
     write = [n for n in names if n not in skip]
     if not write:
-        raise api.AddonError(f"{obj.name}: every group to transfer is locked ({', '.join(skip)}); unlock them or "
+        raise mesh_io.AddonError(f"{obj.name}: every group to transfer is locked ({', '.join(skip)}); unlock them or "
                              "set Lock Handling to Overwrite.")
     mask_name = options.get("mask_group") or ""
     out = {"write": write, "skip": skip, "mask": None, "old": None, "locked_old": None}
@@ -234,9 +243,9 @@ def _moved_groups(work, job, m):
     """The new weights (n_t, len(write)) of one target's written groups."""
     names, data = work.inputs["names"], job.inputs
     o = work.options
-    moved = api.moved_weights(m, work.mesh, job.mesh, work.inputs["weights"], o.get("transfer_method", "barycentric"),
+    moved = objects.moved_weights(m, work.mesh, job.mesh, work.inputs["weights"], o.get("transfer_method", "barycentric"),
                               work.cache_dir)
-    new = api.limit_and_normalize(moved, int(o.get("max_influences", 4)), bool(o.get("normalize", True)))
+    new = weights.limit_and_normalize(moved, int(o.get("max_influences", 4)), bool(o.get("normalize", True)))
     keep = [names.index(n) for n in data["write"]]
     new = new[:, keep]
     if data["locked_old"] is not None:
@@ -302,17 +311,17 @@ def _unchanged(work):
     for obj, mesh in ((work.source, work.mesh), *((j.target, j.mesh) for j in work.jobs)):
         name = obj.name
         try:
-            now = api.as_core_mesh(obj, evaluated)
+            now = objects.as_core_mesh(obj, evaluated)
         except fc.FmapsError:
             now = None
         if now is None or maps.geometry_key(now) != maps.geometry_key(mesh):
-            raise api.AddonError(f"{name}: its mesh changed during the solve; nothing was written. Run it again.")
+            raise mesh_io.AddonError(f"{name}: its mesh changed during the solve; nothing was written. Run it again.")
 
 
 def _again(bpy, name):
     obj = bpy.data.objects.get(name)
     if obj is None or obj.type != "MESH":
-        raise api.AddonError(f"{name} was deleted or renamed during the solve; nothing was written.")
+        raise mesh_io.AddonError(f"{name} was deleted or renamed during the solve; nothing was written.")
     return obj
 
 
@@ -322,18 +331,30 @@ def used_maps(work, results):
             for job, out in zip(work.jobs, results, strict=True)]
 
 
+def refused_verdicts(kind, options):
+    """The verdicts of a map that nothing is written through.
+
+    ``options["refuse"]`` when given (the headless api's), else "failed" for a vertex-group transfer unless
+    ``allow_doubtful`` (the operators' Write Anyway).
+    """
+    if options.get("refuse") is not None:
+        return tuple(options["refuse"])
+    return ("failed",) if kind == "vertex_groups" and not options.get("allow_doubtful", False) else ()
+
+
 def write(work, results, verify=True):
     """Write every job's results (main thread).
 
     Returns report lines as (level, text), the notes of read() first, then per target its verdict's warning (if
     not good) and its INFO line. With ``verify`` the objects are checked first to be as they were read (a
-    background solve). A vertex-group transfer through a map whose verdict is "failed" raises AddonError before
-    anything is written, unless ``allow_doubtful``.
+    background solve). A map whose verdict is refused (:func:`refused_verdicts`) raises AddonError before anything
+    is written.
     """
     if verify:
         _unchanged(work)
-    if work.kind == "vertex_groups" and not work.options.get("allow_doubtful", False):
-        refusal = quality.failed(used_maps(work, results))
+    refused = refused_verdicts(work.kind, work.options)
+    if refused:
+        refusal = quality.refusal(used_maps(work, results), refused, **work.options.get("refusal", {}))
         if refusal is not None:
             raise refusal
     lines = list(work.notes)
@@ -351,14 +372,14 @@ def write(work, results, verify=True):
             mesh_io.write_vertex_groups(tgt, {n: out["weights"][:, j] for j, n in enumerate(write_names)})
             what = f"{job.name}: {len(write_names)} groups"
         elif work.kind == "coordinates":
-            mesh_io.write_color_attribute(source.data, api.COORDINATES_ATTRIBUTE, out["colours"])
-            mesh_io.write_color_attribute(tgt.data, api.COORDINATES_ATTRIBUTE, out["moved"])
-            what = f"{job.name}: colour attribute {api.COORDINATES_ATTRIBUTE}"
+            mesh_io.write_color_attribute(source.data, objects.COORDINATES_ATTRIBUTE, out["colours"])
+            mesh_io.write_color_attribute(tgt.data, objects.COORDINATES_ATTRIBUTE, out["moved"])
+            what = f"{job.name}: colour attribute {objects.COORDINATES_ATTRIBUTE}"
         else:
             labels = work.inputs["labels"]
             for obj, lab in ((source, labels), (tgt, out["labels"])):
-                mesh_io.write_int_attribute(obj.data, api.SEGMENT_ATTRIBUTE, lab)
-                mesh_io.write_color_attribute(obj.data, api.SEGMENT_COLOR_ATTRIBUTE, api.palette(lab))
+                mesh_io.write_int_attribute(obj.data, objects.SEGMENT_ATTRIBUTE, lab)
+                mesh_io.write_color_attribute(obj.data, objects.SEGMENT_COLOR_ATTRIBUTE, objects.palette(lab))
             what = f"{job.name}: {len(set(out['labels'].tolist()))} segments"
         if work.kind != "compute":
             if out["map"] is None:
@@ -373,6 +394,7 @@ def write(work, results, verify=True):
 
 
 def run(kind, source, targets, options):
-    """read, solve and write in this thread (headless, scripts); returns the report lines."""
+    """read, solve and write in this thread (headless, scripts); returns (report lines, Work, results per job)."""
     work = read(kind, source, targets, options)
-    return write(work, solve(work), verify=False)
+    results = solve(work)
+    return write(work, results, verify=False), work, results

@@ -91,7 +91,9 @@ def test_pattern_and_influence_limit_touch_only_the_asked_groups(scene):
     src, tgt = scene["src"], scene["tgt"]
     before_head = _target_weights(tgt, "head")
     tgt.vertex_groups["head"].add([0], 0.123, "REPLACE")  # a value the transfer must not overwrite
-    names = api.transfer_vertex_groups(src, tgt, pattern="side.*", max_influences=1, normalize=False, method="nearest")
+    # The stored k=100 map is right (see the test above) but judged doubtful on meshes this coarse; this is about the pattern.
+    names = api.transfer_vertex_groups(src, tgt, pattern="side.*", max_influences=1, normalize=False, method="nearest",
+                                       allow_doubtful=True)
     assert names == ["side.L", "side.R"]
     assert _target_weights(tgt, "head")[0] == pytest.approx(0.123)
     both = np.column_stack([_target_weights(tgt, n) for n in names])

@@ -91,30 +91,31 @@ def test_proxy_map_reused_with_the_proxy_size_it_was_made_with(tmp_path):
         target, _ = posed(creature(symmetric=False, subdivisions=3), seed=6)
         src, tgt = new_object("Source", source), new_object("Target", target)
         select(src, tgt)
+        # Judged failed at k=20 on proxies this coarse: these tests are about the bases C is read in, not the map.
         m = api.compute_map(src, tgt, k=20, proxy_vertices=2000)
         assert m.info["proxy"]["proxy_vertices"] == 2000 and m.info["proxy"]["target_vertices"] is None
         # The colours C gives in the bases the match made it in.
         want = fc.transfer_coordinates(m.C, m.source_basis, m.target_basis, source.vertices)[1]
-        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
+        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20, allow_failed=True), want, atol=1e-5)
         bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "proxy.blend"))
         api.forget_bases()
         bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "proxy.blend"))
         src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
         assert api.stored_match(src, tgt).basis_options()["proxy_vertices"] == 2000
-        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
+        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20, allow_failed=True), want, atol=1e-5)
         # The same map in the add-on's earlier record format: read as the same map, in the same bases.
         full, sizeless = _former_record(tgt), _former_record(tgt, drop=("proxy_vertices",))
         tgt[api.MAP_KEY] = full
         api.forget_bases()
         np.testing.assert_allclose(api.stored_match(src, tgt).C, m.C)
-        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
+        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20, allow_failed=True), want, atol=1e-5)
         # A map stored before the record held the size was made with 12,000-vertex proxies: read in those bases.
         tgt[api.MAP_KEY] = sizeless
         api.forget_bases()
         read = api.as_core_mesh(src), api.as_core_mesh(tgt)  # the geometry as the add-on reads it (float32)
         legacy = fc.transfer_coordinates(m.C, *fc.match_bases(*read, 20, proxy_vertices=12000), read[0].vertices)[1]
         assert np.abs(legacy - want).max() > 1e-3  # the bases differ, so the check below can fail
-        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), legacy, atol=1e-5)
+        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20, allow_failed=True), legacy, atol=1e-5)
     finally:
         fmaps_addon.unregister()
 
@@ -133,6 +134,7 @@ def test_shared_proxy_map_reused_and_an_older_one_read_in_its_own_proxies(tmp_pa
         target = fc.Mesh(bend_z(source.vertices, 3.0), source.faces, name="bent")  # same faces, same vertex order
         src, tgt = new_object("Source", source), new_object("Target", target)
         select(src, tgt)
+        # Judged failed at k=20 on proxies this coarse: these tests are about the bases C is read in, not the map.
         m = api.compute_map(src, tgt, k=20, proxy_vertices=2000)
         assert m.info["proxy"]["shared"] is True
         want = fc.transfer_coordinates(m.C, m.source_basis, m.target_basis, source.vertices)[1]
@@ -141,14 +143,14 @@ def test_shared_proxy_map_reused_and_an_older_one_read_in_its_own_proxies(tmp_pa
         bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "shared.blend"))
         src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
         assert api.stored_match(src, tgt).basis_options()["proxy_shared"] is True
-        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), want, atol=1e-5)
+        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20, allow_failed=True), want, atol=1e-5)
         tgt[api.MAP_KEY] = _former_record(tgt, drop=("proxy_shared",))
         api.forget_bases()
         read = api.as_core_mesh(src), api.as_core_mesh(tgt)
         own = fc.transfer_coordinates(m.C, *fc.match_bases(*read, 20, proxy_vertices=2000, proxy_shared=False),
                                       read[0].vertices)[1]
         assert np.abs(own - want).max() > 1e-3  # the bases differ, so the check below can fail
-        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20), own, atol=1e-5)
+        np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20, allow_failed=True), own, atol=1e-5)
     finally:
         fmaps_addon.unregister()
 

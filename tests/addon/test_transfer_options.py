@@ -18,9 +18,10 @@ from make_pair import creature, make_pair, sphere_mesh  # noqa: E402
 
 import fmaps_addon  # noqa: E402
 import fmaps_core as fc  # noqa: E402
-from fmaps_addon import api, maps, mesh_io, preview  # noqa: E402
+from fmaps_addon import api, maps, mesh_io, objects, preview  # noqa: E402
 
 N_SOURCE, N_TARGET = 1500, 1700
+K_MAP = 60  # the pair's stored map: judged good (at k=80 these meshes' fine WKS modes already differ)
 
 
 def _weights_at(x, ref):
@@ -42,7 +43,7 @@ def pair():
     # Exact weights on the target: the same functions at each target vertex's own point of the creature
     # (its sphere parameter), not at a source vertex.
     exact = _weights_at(creature(sphere_mesh(N_TARGET, seed=2)[0]), source.vertices)
-    api.compute_map(src, tgt, k=80)
+    api.compute_map(src, tgt, k=K_MAP)
     yield {"src": src, "tgt": tgt, "truth": truth, "source": source, "exact": exact, "names": list(ws)}
     fmaps_addon.unregister()
 
@@ -148,13 +149,13 @@ def test_refine_updates_the_stored_map_and_keeps_it_good(pair):
         bpy.context.scene.fmaps.refine_method = method
         assert bpy.ops.object.fmaps_refine_map() == {"FINISHED"}
         after = api.stored_match(src, tgt)
-        assert after is not None and after.C.shape == before.C.shape == (80, 80)
+        assert after is not None and after.C.shape == before.C.shape == (K_MAP, K_MAP)
         assert after.info["blender"]["refined"][-1] == method and not np.allclose(after.C, before.C)
         assert after.basis_options() == before.basis_options()
         T = api.stored_point_map(src, tgt)
         assert fc.geodesic_errors(mesh, T, truth).mean() < 0.05
     C = api.stored_match(src, tgt).C
-    assert np.linalg.norm(C.T @ C - np.eye(80)) / np.sqrt(80) < 0.5  # still near-orthonormal (isometric pair)
+    assert np.linalg.norm(C.T @ C - np.eye(K_MAP)) / np.sqrt(K_MAP) < 0.5  # still near-orthonormal (isometric pair)
     with pytest.raises(api.AddonError, match="refine method"):
         api.refine_map(src, tgt, method="newton")
 
@@ -176,10 +177,10 @@ def test_preview_creates_a_heat_map_image_of_C(pair):
     select(src, tgt)
     assert bpy.ops.object.fmaps_preview_map() == {"FINISHED"}
     img = bpy.data.images[f"fmaps C {tgt.name}"]
-    assert tuple(img.size) == (80, 80) and bpy.context.scene.fmaps.preview_image == img
-    px = np.empty(80 * 80 * 4, dtype=np.float32)
+    assert tuple(img.size) == (K_MAP, K_MAP) and bpy.context.scene.fmaps.preview_image == img
+    px = np.empty(K_MAP * K_MAP * 4, dtype=np.float32)
     img.pixels.foreach_get(px)
-    px = px.reshape(80, 80, 4)[::-1]  # row 0 of C at the top of the image
+    px = px.reshape(K_MAP, K_MAP, 4)[::-1]  # row 0 of C at the top of the image
     C = api.stored_match(src, tgt).C
     np.testing.assert_allclose(px, preview.heat_map(C), atol=0.5 / 255 + 1e-6)  # 8 bits per channel
     # Brighter where |C| is larger: the ramp is monotone in |C|.
@@ -214,7 +215,7 @@ def test_single_vertex_hint_groups_are_landmarks(pair, monkeypatch):
     record = json.loads(tgt[api.MAP_KEY])["info"]["blender"]
     assert sorted(record["landmarks"]) == sorted(pairs) and record["hints"] == sorted(names)
     # A few vertices painted around a point stand for the middle one; more than three make a region.
-    assert api._medoid(np.array([[0.0, 0, 0], [5, 0, 0], [2, 0, 0], [4, 0, 0]]), np.array([0, 1, 3])) == 3
+    assert objects._medoid(np.array([[0.0, 0, 0], [5, 0, 0], [2, 0, 0], [4, 0, 0]]), np.array([0, 1, 3])) == 3
     four = np.argsort(np.linalg.norm(v - v[pairs[0][0]], axis=1))[:4].tolist()
     src.vertex_groups["fmaps:head"].add(four, 1.0, "REPLACE")
     _, regions, landmarks = api.hint_constraints(src, tgt)
