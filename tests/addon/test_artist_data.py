@@ -34,10 +34,7 @@ def scene(tmp_path_factory):
     os.environ[api.BASES_CACHE_ENV] = str(tmp_path_factory.mktemp("bases"))
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
-    # The small test pairs get a 'failed' verdict from the core; these tests are about other things, so their
-    # transfers write anyway (the panel's default; test_quality_ui.py tests the refusal).
-    bpy.context.scene.fmaps.allow_doubtful = True
-    source, target, _ = make_pair(400, 450, bend=0.2)
+    source, target, _ = make_pair(800, 900, bend=0.2)  # judged good at k=30
     src = new_object("Source", source)
     v = source.vertices
     z = (v[:, 2] - v[:, 2].min()) / np.ptp(v[:, 2])
@@ -61,17 +58,12 @@ def _weights(obj, names):
     return np.column_stack([group_weights(obj, n) for n in names])
 
 
-def _warnings(op):
-    """The operator's warnings but the verdict's (the small test pairs are judged poorly: test_quality_ui.py)."""
-    return [t for t in op.texts("WARNING") if ": the map is " not in t]
-
-
 def test_locked_groups_are_skipped_by_default_and_named(scene):
     src, tgt = scene["src"], copy_object(scene["base"], "Locked")
     n = len(tgt.data.vertices)
     paint(tgt, "side.L", np.full(n, 0.3)).lock_weight = True
     op = _transfer(src, tgt)
-    assert _warnings(op) == ["Locked: locked vertex group side.L left as it was "
+    assert op.texts("WARNING") == ["Locked: locked vertex group side.L left as it was "
                                    "(Lock Handling: Overwrite to replace locked groups)."]
     assert "Locked: 2 groups" in op.texts("INFO")[0]
     np.testing.assert_allclose(group_weights(tgt, "side.L"), 0.3, atol=1e-6)
@@ -81,7 +73,7 @@ def test_locked_groups_are_skipped_by_default_and_named(scene):
     np.testing.assert_allclose(written[written > 0], 0.7, atol=1e-5)
 
     op = _transfer(src, tgt, lock_handling="overwrite")
-    assert not _warnings(op)
+    assert not op.texts("WARNING")
     assert not np.allclose(group_weights(tgt, "side.L"), 0.3) and tgt.vertex_groups["side.L"].lock_weight
     sums = _weights(tgt, NAMES).sum(axis=1)
     np.testing.assert_allclose(sums[sums > 0], 1.0, atol=1e-5)
@@ -137,7 +129,7 @@ def test_linked_duplicate_and_the_source_are_refused(scene):
 def test_several_targets_all_or_nothing(scene, monkeypatch):
     src = scene["src"]
     ready = copy_object(scene["base"], "Ready")  # has a stored map: solved first, without a match
-    bare = new_object("NeedsMatch", make_pair(400, 450)[1])
+    bare = new_object("NeedsMatch", make_pair(800, 900)[1])
 
     def fail(*args, **kwargs):
         raise fc.BasisError("NeedsMatch: the eigensolver did not converge")
@@ -157,7 +149,7 @@ def test_objects_that_are_not_meshes_are_named(scene):
     for obj in (curve, empty):
         bpy.context.scene.collection.objects.link(obj)
     op = _transfer(src, tgt, curve, empty)
-    assert _warnings(op) == ["not meshes, left out: Curve, Empty"]
+    assert op.texts("WARNING") == ["not meshes, left out: Curve, Empty"]
     assert "WithCurve: 3 groups" in op.texts("INFO")[0]
     for obj in (curve, empty):
         bpy.data.objects.remove(obj)

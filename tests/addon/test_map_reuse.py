@@ -33,10 +33,7 @@ def scene(tmp_path_factory):
     api.forget_bases()  # bases other modules left in memory would not reach the disk
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
-    # The small test pairs get a 'failed' verdict from the core; these tests are about other things, so their
-    # transfers write anyway (the panel's default; test_quality_ui.py tests the refusal).
-    bpy.context.scene.fmaps.allow_doubtful = True
-    source, target, _ = make_pair(400, 450, bend=0.2)
+    source, target, _ = make_pair(800, 900, bend=0.2)  # judged good at k=30
     src, tgt = new_object("Source", source), new_object("Target", target)
     paint(src, "head", np.clip(source.vertices[:, 2], 0, 1))
     api.compute_map(src, tgt, k=K)
@@ -130,7 +127,7 @@ def test_the_report_says_why_a_map_was_recomputed(scene):
     legacy[api.MAP_KEY] = json.dumps(record)
     assert api.map_status(src, legacy)[1] == "the stored map was keyed on world-space geometry (an earlier version of the add-on)"
 
-    bare = new_object("Bare", make_pair(400, 450)[1])
+    bare = new_object("Bare", make_pair(800, 900)[1])
     assert api.map_status(src, bare)[1] == "no map was stored"
     assert "Bare: 1 groups (new map)" in _transfer(src, bare)
     # map_status and stored_match agree on what is usable.
@@ -157,7 +154,7 @@ def test_bases_cached_on_disk_spare_the_eigensolve(scene, monkeypatch):
     assert api.basis_cache_dir() == str(scene["cache"]) and list(scene["cache"].glob("*.npz"))
     calls = _count_eigensolves(monkeypatch)
     api.forget_bases()  # this session's memory cache gone
-    fresh = new_object("Fresh", make_pair(400, 450)[1])
+    fresh = new_object("Fresh", make_pair(800, 900)[1])
     select(src, fresh)
     assert bpy.ops.object.fmaps_compute_map(k=K) == {"FINISHED"}
     assert calls == []  # both bases came from the disk
@@ -165,7 +162,7 @@ def test_bases_cached_on_disk_spare_the_eigensolve(scene, monkeypatch):
     select(src, fresh)
     assert bpy.ops.object.fmaps_transfer_coordinates(k=K) == {"FINISHED"}  # the stored map, bases from disk
     assert calls == []
-    other = new_object("Other", make_pair(400, 380)[1])  # new geometry: one new eigensolve, for it alone
+    other = new_object("Other", make_pair(800, 760)[1])  # new geometry: one new eigensolve, for it alone
     select(src, other)
     assert bpy.ops.object.fmaps_compute_map(k=K) == {"FINISHED"}
     assert len(calls) == 1
@@ -189,7 +186,7 @@ src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]
 for o in bpy.context.view_layer.objects:
     o.select_set(o in (src, tgt))
 bpy.context.view_layer.objects.active = src
-result = bpy.ops.object.fmaps_transfer_vertex_groups(k={K}, transfer_method="barycentric", allow_doubtful=True)
+result = bpy.ops.object.fmaps_transfer_vertex_groups(k={K}, transfer_method="barycentric")
 print(json.dumps({{"result": sorted(result), "eigensolves": len(calls)}}))
 """
     env = {**os.environ, api.BASES_CACHE_ENV: str(scene["cache"]), "OPENBLAS_NUM_THREADS": "1"}

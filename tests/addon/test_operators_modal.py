@@ -41,10 +41,7 @@ def pair(tmp_path_factory):
     os.environ[api.BASES_CACHE_ENV] = str(tmp_path_factory.mktemp("bases"))
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
-    # The small test pairs get a 'failed' verdict from the core; these tests are about other things, so their
-    # transfers write anyway (the panel's default; test_quality_ui.py tests the refusal).
-    bpy.context.scene.fmaps.allow_doubtful = True
-    source, target, truth = make_pair(400, 450, bend=0.2)
+    source, target, truth = make_pair(800, 900, bend=0.2)  # judged good at k=30
     src = new_object("Source", source)
     _paint_weights(src, source.vertices)
     made = []
