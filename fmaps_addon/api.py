@@ -171,8 +171,6 @@ def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int =
                "group_names": None if names is None else list(names), "group_pattern": pattern,
                "transfer_method": method, "blend_mode": mode, "mix_factor": factor, "max_influences": max_influences,
                "normalize": normalize, "lock_handling": locked}
-    if names is not None and not list(names):
-        raise AddonError(f"{source.name}: no vertex groups to transfer.")
     _, job = _transfer("vertex_groups", source, target, options, allow_doubtful, allow_failed)
     return list(job.inputs["write"])
 
