@@ -19,6 +19,7 @@ from . import cache, maps, mesh_io, objects, quality, store
 from ._core import fc
 
 weights = fc.maps.weights
+AddonError = mesh_io.AddonError
 
 KINDS = ("compute", "vertex_groups", "coordinates", "segmentation")
 LOCK_HANDLING = ("skip", "overwrite")
@@ -90,45 +91,42 @@ def deform_bone_names(source):
     arms = [m.object for m in source.modifiers if m.type == "ARMATURE" and m.object is not None
             and m.object.type == "ARMATURE"]
     if not arms:
-        raise mesh_io.AddonError(f"{source.name}: no Armature modifier with an armature; 'Deform Bones Only' needs one.")
+        raise AddonError(f"{source.name}: no Armature modifier with an armature; 'Deform Bones Only' needs one.")
     return {b.name for a in arms for b in a.data.bones if b.use_deform}
 
 
 def transfer_names(source, options):
-    """The source groups to transfer.
-
-    Those named in "group_names", or matching the pattern; with deform_only, only those named after a deform bone.
-    """
+    """The source groups to transfer: those in "group_names", or matching the pattern; with deform_only, bones' only."""
     pattern = options.get("group_pattern") or "*"
     names = objects.select_groups(source, options.get("group_names"), pattern)
     missing = [n for n in names if n not in source.vertex_groups]
     if missing:
-        raise mesh_io.AddonError(f"{source.name}: no vertex group named {', '.join(missing)}.")
+        raise AddonError(f"{source.name}: no vertex group named {', '.join(missing)}.")
     if not names:
-        raise mesh_io.AddonError(f"{source.name}: no vertex groups to transfer"
-                                 + (f" match '{pattern}'." if pattern != "*" else "."))
+        raise AddonError(f"{source.name}: no vertex groups to transfer"
+                         + (f" match '{pattern}'." if pattern != "*" else "."))
     if options.get("deform_only"):
         bones = deform_bone_names(source)
         names = [n for n in names if n in bones]
         if not names:
-            raise mesh_io.AddonError(f"{source.name}: no vertex group matching '{pattern}' is named after a deform bone.")
+            raise AddonError(f"{source.name}: no vertex group matching '{pattern}' is named after a deform bone.")
     return names
 
 
 def _check_options(kind, options):
     if kind not in KINDS:
-        raise mesh_io.AddonError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}.")
+        raise AddonError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}.")
     if kind == "vertex_groups":
         if options.get("transfer_method", "barycentric") not in weights.TRANSFER_METHODS:
-            raise mesh_io.AddonError(f"transfer method must be one of {', '.join(weights.TRANSFER_METHODS)}, "
-                                 f"got {options.get('transfer_method')!r}.")
+            raise AddonError(f"transfer method must be one of {', '.join(weights.TRANSFER_METHODS)}, "
+                             f"got {options.get('transfer_method')!r}.")
         mode, factor = options.get("blend_mode", "replace"), float(options.get("mix_factor", 1.0))
         if mode not in weights.BLEND_MODES or not 0.0 <= factor <= 1.0:
-            raise mesh_io.AddonError(f"mode must be one of {', '.join(weights.BLEND_MODES)} and factor in [0, 1], "
-                                 f"got {mode!r}, {factor}.")
+            raise AddonError(f"mode must be one of {', '.join(weights.BLEND_MODES)} and factor in [0, 1], "
+                             f"got {mode!r}, {factor}.")
         if options.get("lock_handling", "skip") not in LOCK_HANDLING:
-            raise mesh_io.AddonError(f"lock handling must be one of {', '.join(LOCK_HANDLING)}, "
-                                 f"got {options.get('lock_handling')!r}.")
+            raise AddonError(f"lock handling must be one of {', '.join(LOCK_HANDLING)}, "
+                             f"got {options.get('lock_handling')!r}.")
 
 
 def check(kind, source, targets, options):
@@ -139,7 +137,7 @@ def check(kind, source, targets, options):
     for tgt in targets:
         objects.check_distinct(source, tgt)
     if not targets:
-        raise mesh_io.AddonError("no target meshes: select the targets, then the source last (active).")
+        raise AddonError("no target meshes: select the targets, then the source last (active).")
     k = int(options.get("k", fc.BasisOptions.k))
     for obj in (source, *targets):  # too small to match: refused before anything is read or solved
         quality.check_matchable(obj, k)
@@ -148,7 +146,7 @@ def check(kind, source, targets, options):
         for tgt in targets:
             mask = options.get("mask_group") or ""
             if mask and mask not in tgt.vertex_groups:
-                raise mesh_io.AddonError(f"{tgt.name}: no vertex group named {mask!r} to use as the mask.")
+                raise AddonError(f"{tgt.name}: no vertex group named {mask!r} to use as the mask.")
         return names
     return None
 
@@ -198,8 +196,8 @@ def _read_target_groups(source, obj, names, options, notes):
                                  "(Lock Handling: Overwrite to replace locked groups)."))
     write = [n for n in names if n not in skip]
     if not write:
-        raise mesh_io.AddonError(f"{obj.name}: every group to transfer is locked ({', '.join(skip)}); unlock them or "
-                             "set Lock Handling to Overwrite.")
+        raise AddonError(f"{obj.name}: every group to transfer is locked ({', '.join(skip)}); unlock them or "
+                         "set Lock Handling to Overwrite.")
     mask_name = options.get("mask_group") or ""
     out = {"write": write, "skip": skip, "mask": None, "old": None, "locked_old": None}
     if mask_name:  # check() made sure the target has it
@@ -243,8 +241,8 @@ def _moved_groups(work, job, m):
     """The new weights (n_t, len(write)) of one target's written groups."""
     names, data = work.inputs["names"], job.inputs
     o = work.options
-    moved = objects.moved_weights(m, work.mesh, job.mesh, work.inputs["weights"], o.get("transfer_method", "barycentric"),
-                              work.cache_dir)
+    moved = objects.moved_weights(m, work.mesh, job.mesh, work.inputs["weights"],
+                                  o.get("transfer_method", "barycentric"), work.cache_dir)
     new = weights.limit_and_normalize(moved, int(o.get("max_influences", 4)), bool(o.get("normalize", True)))
     keep = [names.index(n) for n in data["write"]]
     new = new[:, keep]
@@ -315,13 +313,13 @@ def _unchanged(work):
         except fc.FmapsError:
             now = None
         if now is None or maps.geometry_key(now) != maps.geometry_key(mesh):
-            raise mesh_io.AddonError(f"{name}: its mesh changed during the solve; nothing was written. Run it again.")
+            raise AddonError(f"{name}: its mesh changed during the solve; nothing was written. Run it again.")
 
 
 def _again(bpy, name):
     obj = bpy.data.objects.get(name)
     if obj is None or obj.type != "MESH":
-        raise mesh_io.AddonError(f"{name} was deleted or renamed during the solve; nothing was written.")
+        raise AddonError(f"{name} was deleted or renamed during the solve; nothing was written.")
     return obj
 
 
