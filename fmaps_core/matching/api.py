@@ -11,6 +11,7 @@ from ..geometry.components import several_parts
 from ..geometry.mesh import as_mesh
 from ..spectral.basis import Basis
 from .large import match_single
+from .loose import in_faces, on_surface, restricted_basis, restricted_inputs, with_loose
 from .multipart import match_parts
 from .options import BasisOptions as _B
 from .options import CandidateOptions as _C
@@ -236,14 +237,26 @@ def match(
                                cache_dir=b.cache_dir, n_jobs=options.n_jobs, source_basis=source_basis,
                                target_basis=target_basis)
     landmark_pairs(landmarks, src.n_vertices, tgt.n_vertices)  # checked here, before any route
-    several = several_parts(src, tgt)  # separate eyes, teeth, clothes: see multipart.py
     route = report.within(0.0, QUALITY_AT)
-    if several is not None:
-        result = match_parts(src, tgt, options, landmarks, regions, several, progress=route)
-    else:
-        result = match_single(src, tgt, options, landmarks, regions, source_basis, target_basis, progress=route)
+    used_s, used_t = in_faces(src), in_faces(tgt)
+    if used_s.all() and used_t.all():
+        result = _routed(src, tgt, options, landmarks, regions, source_basis, target_basis, route)
+    else:  # vertices in no face are left out and mapped afterwards (loose.py)
+        lm, rg = restricted_inputs(landmarks, regions, used_s, used_t)
+        inner = _routed(on_surface(src, used_s), on_surface(tgt, used_t), options, lm, rg,
+                        restricted_basis(source_basis, used_s, "source"), restricted_basis(target_basis, used_t, "target"),
+                        route)
+        result = with_loose(inner, src, tgt, used_s, used_t)
     report("quality", QUALITY_AT)
     return attach_quality(result, src, tgt, options.orientation)  # info["quality"] and confidence: see quality.py
+
+
+def _routed(src, tgt, options, landmarks, regions, source_basis, target_basis, progress):
+    """The match of two meshes whose vertices are all in faces: part by part, through proxies or directly."""
+    several = several_parts(src, tgt)  # separate eyes, teeth, clothes: see multipart.py
+    if several is not None:
+        return match_parts(src, tgt, options, landmarks, regions, several, progress=progress)
+    return match_single(src, tgt, options, landmarks, regions, source_basis, target_basis, progress=progress)
 
 
 _INPUTS = ("source", "target", "landmarks", "regions", "source_basis", "target_basis", "options", "progress")

@@ -6,6 +6,7 @@ from ..geometry.components import several_parts
 from ..geometry.mesh import as_mesh
 from ..geometry.smooth import denoised
 from ..spectral.basis import Basis, extend_basis, unit_bases
+from .loose import extended_basis, in_faces, on_surface, restricted_basis
 from .options import BasisOptions, ProxyOptions
 from .proxy import DEFAULT_ABOVE, DEFAULT_VERTICES, check_proxy, lift_basis, proxies
 
@@ -30,6 +31,14 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
     check_proxy(proxy_vertices, proxy_above, proxy_shared)
 
     src, tgt = as_mesh(source, "source"), as_mesh(target, "target")
+    used_s, used_t = in_faces(src), in_faces(tgt)
+    if not (used_s.all() and used_t.all()):  # as match: without the vertices in no face, then on every vertex
+        bs, bt = match_bases(on_surface(src, used_s), on_surface(tgt, used_t), k, laplacian_weights=laplacian_weights,
+                             proxy_vertices=proxy_vertices, proxy_above=proxy_above, proxy_shared=proxy_shared,
+                             denoise=denoise, source_basis=restricted_basis(source_basis, used_s, "source"),
+                             target_basis=restricted_basis(target_basis, used_t, "target"), cache_dir=cache_dir,
+                             n_jobs=n_jobs)
+        return extended_basis(bs, src, used_s), extended_basis(bt, tgt, used_t)
     common = dict(laplacian_weights=laplacian_weights, proxy_vertices=proxy_vertices, proxy_shared=proxy_shared,
                   denoise=denoise, cache_dir=cache_dir, n_jobs=n_jobs)
     several = several_parts(src, tgt)
