@@ -3,7 +3,6 @@
 
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import bpy
@@ -42,10 +41,8 @@ def blend(tmp_path_factory):
 
 
 def _run(*args):
-    t = time.perf_counter()
-    p = subprocess.run([sys.executable, "-m", "fmaps_addon.batch", *map(str, args)], capture_output=True, text=True,
-                       cwd=ROOT)
-    return p, time.perf_counter() - t
+    return subprocess.run([sys.executable, "-m", "fmaps_addon.batch", *map(str, args)], capture_output=True, text=True,
+                          cwd=ROOT)
 
 
 def test_the_options_take_the_operators_and_the_cores_defaults():
@@ -63,7 +60,7 @@ def test_the_options_take_the_operators_and_the_cores_defaults():
 
 def test_a_good_target_with_the_options(blend, tmp_path):
     out = tmp_path / "good.blend"
-    p, _ = _run(blend, "--source", "Body", "--targets", "Twin", "--vertex-groups", "--groups", "*.L",
+    p = _run(blend, "--source", "Body", "--targets", "Twin", "--vertex-groups", "--groups", "*.L",
                 "--max-influences", "1", "--no-normalize", "--locked", "overwrite", "--orientation", "any", "--k", "30",
                 "--require-good", "--confidence", "--out", out)
     assert p.returncode == 0, p.stderr
@@ -83,14 +80,14 @@ print(json.dumps([[g.name for g in t.vertex_groups], json.loads(t["fmaps_map"])[
 
 def test_require_good_exits_3_and_writes_nothing(blend, tmp_path):
     out = tmp_path / "never.blend"
-    p, _ = _run(blend, "--source", "Body", "--targets", "Twin", "Tube", "--vertex-groups", "--k", "30",
+    p = _run(blend, "--source", "Body", "--targets", "Twin", "Tube", "--vertex-groups", "--k", "30",
                 "--require-good", "--out", out)
     assert p.returncode == 3, p.stderr
     assert "Body -> Twin: verdict good" in p.stdout and "Body -> Tube: verdict failed (" in p.stdout
     assert p.stderr.strip().splitlines()[-1] == "fmaps batch: not good: Tube; nothing was saved (--require-good)."
     assert not out.exists()
     # Without it, a failed map writes no vertex groups: one error line, exit 2, nothing saved.
-    p, _ = _run(blend, "--source", "Body", "--targets", "Tube", "--vertex-groups", "--k", "30", "--out", out)
+    p = _run(blend, "--source", "Body", "--targets", "Tube", "--vertex-groups", "--k", "30", "--out", out)
     assert p.returncode == 2 and not out.exists()
     (line,) = p.stderr.strip().splitlines()
     assert line.startswith("fmaps batch: error: the map failed (Tube: ")
@@ -118,15 +115,15 @@ def test_bad_input_is_one_line_exit_2_before_any_solve(blend, tmp_path, case):
         "bad choice": ([blend, "--targets", "Twin", "--locked", "steal", "--out", out], None),
         "too small k": ([blend, "--targets", "Twin", "--k", "5000", "--out", out], None),
     }[case]
-    p, seconds = _run(*args[:1], "--source", "Body", *args[1:], "--vertex-groups")
+    p = _run(*args[:1], "--source", "Body", *args[1:], "--vertex-groups")
     assert p.returncode == 2, (p.stdout, p.stderr)
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("fmaps batch: error: "), lines
     if want is not None:
         assert lines[0] == f"fmaps batch: error: {want}"
     assert "Traceback" not in p.stderr and not out.exists()
-    assert seconds < 5.0  # refused before any solve
+    assert "verdict" not in p.stdout  # refused before any solve (a solve reports each target's verdict)
     if case == "not a blend":  # a file named .blend that is not one: refused as well
-        p, _ = _run(fake, "--source", "Body", "--targets", "Twin", "--out", out)
+        p = _run(fake, "--source", "Body", "--targets", "Twin", "--out", out)
         assert p.returncode == 2
         assert p.stderr.strip() == f"fmaps batch: error: {fake}: not a .blend file (it does not start as one)."
