@@ -20,7 +20,7 @@ from .result import Match
 from .selection import scored_candidates, select
 from .sides import landmark_pairs
 from .sides import sides as side_stage
-from .verification import TURN_SHARE, contenders, rival, verified_maps, verify_reason
+from .verification import TURN_SHARE, contenders, verified_maps, verify_reason
 
 __all__ = ["match_direct"]
 
@@ -98,7 +98,6 @@ def _info(src, tgt, sd, options, candidates, chosen, agreeing, verification) -> 
                    + (f"; chosen over the lowest score {best_score:.3f} in a near tie: its map is also reached "
                       f"from {', '.join(agreeing)}" if agreeing else "")
                    + verify_reason(why, maps, seams)),
-        "rival": rival(verification),
         "verified": [{"start": v[1]["start"], "height_misfit": v[0], "score": v[1]["score"], "seam": seams[i],
                       "share_apart_from_pick": shares[0][i], "differs_from_pick": shares[0][i] > TURN_SHARE}
                      for i, v in enumerate(maps)],

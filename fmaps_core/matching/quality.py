@@ -87,9 +87,6 @@ THRESHOLDS = {
     "coverage": (0.7, 0.5),
     # right maps 0.70-0.98; mirrored maps and the other failures -0.06-0.51, unrelated shapes -0.03-0.57
     "orientation": (0.6, 0.2),
-    # a map that sends most of the surface elsewhere fits the fine heights about as well (the selection's
-    # verification, verification.rival): the winner's height misfit over the rival's, 0.85 = its margin
-    "rival_height_ratio": (0.85, np.inf),
     # share of the target's main area with confidence below 0.5: right maps at most 3.4%; a torn-off limb more
     "low_confidence_share": (0.1, 0.3),
 }
@@ -102,8 +99,6 @@ _WORDS = {
     "coverage": "the images cover only {p:.0f}% of the source surface",
     "orientation": "the map keeps left and right on too little of the surface (orientation balance {v:.2f}; a mirror is below 0)",
     "low_confidence_share": "{p:.0f}% of the target surface has low confidence",
-    "rival_height_ratio": "another map, sending most of the surface elsewhere, fits the local surface heights about as "
-                          "well ({v:.2f} of its misfit): the two could not be told apart",
 }
 
 
@@ -190,11 +185,6 @@ def attach(match, source_mesh: Mesh, target_mesh: Mesh, orientation: str = "pres
     t = time.perf_counter()
     match.info["quality"], match.confidence = assess(source_mesh, target_mesh, match.C, match.target_to_source,
                                                      match.source_basis, match.target_basis, orientation)
-    other = match.info.get("rival")
-    if other and match.info["quality"]["verdict"] == "good":  # see verification.rival
-        q = match.info["quality"]
-        q["rival_height_ratio"] = other["height_misfit_ratio"]
-        q.update(verdict(q))
     match.timings["quality"] = time.perf_counter() - t
     return match
 

@@ -21,7 +21,7 @@ from .sides import Sides
 
 __all__ = ["JUDGE_SAMPLES", "JUDGE_STEP", "PART_SHARE", "SEAM_MARGIN", "SEAM_RADIUS", "SEAM_RATIO", "TURN_SHARE",
            "VERIFY_MARGIN", "VERIFY_PROBES", "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "contenders",
-           "height_misfit", "rival", "seam", "verdict", "verified_maps", "verify_reason"]
+           "height_misfit", "seam", "verdict", "verified_maps", "verify_reason"]
 
 # The heights that judge the refined contenders: ball radii (fractions of sqrt(area)) finer than the
 # descriptors' (0.04, 0.08, 0.16), to see noses and toes, and dense sampling, so that sampling noise in a
@@ -188,24 +188,6 @@ def _judged(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: MatchOptio
     # The final verdict's per-mesh functions too, while the other process refines: handed back with the result.
     quality = per_mesh_functions(src, tgt, bs, bt)
     return {"index": index, "why": why, "maps": maps, "apart": shares, "seams": seams, "quality_functions": quality}
-
-
-def rival(verification) -> dict | None:
-    """The refined map the fine heights could not tell from the winner, or None.
-
-    It differs from the winner on most of the surface and preserves the heights about as well (the
-    winner's misfit above 1 - VERIFY_MARGIN times its). {"start", "share_apart", "height_misfit_ratio": winner's / the rival's}.
-    """
-    if verification is None:
-        return None
-    i, maps, shares = verification["index"], verification["maps"], verification["apart"]
-    close = [j for j in range(len(maps)) if j != i and shares[i][j] > TURN_SHARE and maps[j][0] is not None
-             and maps[i][0] > (1.0 - VERIFY_MARGIN) * maps[j][0]]
-    if not close:
-        return None
-    j = min(close, key=lambda j: maps[j][0])
-    return {"start": maps[j][1]["start"], "share_apart": shares[i][j],
-            "height_misfit_ratio": maps[i][0] / max(maps[j][0], 1e-300)}
 
 
 def verify_reason(why: str, maps, seams) -> str:

@@ -184,16 +184,3 @@ def test_judge_figures_are_the_verdicts_and_its_functions_travel(pair):
     again = Judge(p.source, p.target, fresh_s, fresh_t)
     assert np.array_equal(again.Hs, judge.Hs) and np.array_equal(again.Dt, judge.Dt)
     assert again.figures(_fmap(p.truth, bs, bt), p.truth) == judge.figures(_fmap(p.truth, bs, bt), p.truth)
-
-
-def test_a_rival_makes_a_good_map_doubtful(pair):
-    """When the selection could not tell the map from another that sends most of the surface elsewhere
-    (info["rival"], see verification.rival), the verdict says so."""
-    p, bs, bt = pair
-    m = fc.Match(_fmap(p.truth, bs, bt), p.truth, bs, bt, info={})
-    assert attach(m, p.source, p.target).info["quality"]["verdict"] == "good"
-    m = fc.Match(_fmap(p.truth, bs, bt), p.truth, bs, bt,
-                 info={"rival": {"start": "turned", "share_apart": 0.9, "height_misfit_ratio": 0.95}})
-    q = attach(m, p.source, p.target).info["quality"]
-    assert q["verdict"] == "doubtful" and q["rival_height_ratio"] == 0.95
-    assert any("could not be told apart" in r for r in q["reasons"])

@@ -329,18 +329,3 @@ def test_height_misfit_is_zero_for_the_truth_and_about_one_for_an_unrelated_map(
     shuffled = module.height_misfit(Hs, Ht, np.random.default_rng(0).permutation(bilateral_pair.truth), bt.mass)
     assert truth < 0.2  # the bend changes heights a little
     assert 0.8 < shuffled < 3.0
-
-
-def test_a_rival_the_heights_cannot_tell_apart_is_named():
-    """The winner's rival: another refined map sending most of the surface elsewhere whose height misfit the
-    winner's is not clearly below; maps that differ on little, or fit the heights clearly worse, are none."""
-    def verification_of(misfits, shares, index=0):
-        maps = [(m, {"start": f"c{i}"}, None, None) for i, m in enumerate(misfits)]
-        return {"index": index, "maps": maps, "apart": shares}
-
-    apart = [[0.0, 0.9, 0.1], [0.9, 0.0, 0.9], [0.1, 0.9, 0.0]]
-    got = verification.rival(verification_of([0.40, 0.44, 0.30], apart))
-    assert got["start"] == "c1" and got["share_apart"] == 0.9 and np.isclose(got["height_misfit_ratio"], 0.40 / 0.44)
-    assert verification.rival(verification_of([0.40, 0.60, 0.30], apart)) is None  # the turn fits clearly worse
-    assert verification.rival(verification_of([None, None, None], apart)) is None  # heights not consulted
-    assert verification.rival(None) is None
