@@ -62,6 +62,9 @@ def _parser():
     m.add_argument("--k", type=int, default=_default("k"), help=f"eigenfunctions per shape (default {_default('k')})")
     m.add_argument("--k-init", type=int, default=_default("k_init"),
                    help=f"size of the initial map (default {_default('k_init')})")
+    m.add_argument("--k-precise", type=int, default=_default("k_precise"),
+                   help="precision stage: ZoomOut on every vertex in bases of this size, above --k (default: off; "
+                        "about 2.5x the time)")
     m.add_argument("--descriptors", choices=_choices("descriptors"), default=_default("descriptors"))
     m.add_argument("--refine", choices=_choices("refine"), default=_default("refine"))
     m.add_argument("--orientation", choices=_choices("orientation"), default=_default("orientation"))
@@ -134,8 +137,8 @@ def run_match(args) -> int:
     print(f"source {source.name}: {source.n_vertices} vertices, {source.n_faces} faces")
     print(f"target {target.name}: {target.n_vertices} vertices, {target.n_faces} faces")
     result = match(
-        source, target, k=args.k, k_init=args.k_init, descriptors=args.descriptors, refine=args.refine,
-        orientation=args.orientation, landmarks=landmarks, cache_dir=args.cache_dir, n_jobs=args.jobs,
+        source, target, k=args.k, k_init=args.k_init, k_precise=args.k_precise, descriptors=args.descriptors,
+        refine=args.refine, orientation=args.orientation, landmarks=landmarks, cache_dir=args.cache_dir, n_jobs=args.jobs,
         method=args.method, proxy_above=args.proxy_above or None,
         proxy_vertices=args.proxy_vertices,
         proxy_shared=not args.separate_proxies,

@@ -63,6 +63,7 @@ def match(
     zoomout_step: int = _R.zoomout_step,
     icp_iterations: int = _R.icp_iterations,
     n_samples: int | None = _R.n_samples,
+    k_precise: int | None = _R.k_precise,
     laplacian_weights: str = _B.laplacian_weights,
     cache_dir=_B.cache_dir,
     n_jobs: int = MatchOptions.n_jobs,
@@ -158,6 +159,10 @@ def match(
     icp_iterations : int, default 20
     n_samples : int or None, default 2000
         Vertices per shape in ZoomOut's inner loop (None: all).
+    k_precise : int or None, default None
+        With a size above k, the precision stage: both meshes get a basis of k_precise functions and the
+        refined map is refined again by ZoomOut on every vertex from k to k_precise (C and the bases are
+        then k_precise). About 2.5x the time of the match; None: no precision stage.
 
     Proxies (:class:`~fmaps_core.matching.options.ProxyOptions`)
 
@@ -211,6 +216,9 @@ def match(
         if options.basis.k > mesh.n_vertices:
             raise OptionError(f"k={options.basis.k} but mesh {mesh.name} has only {mesh.n_vertices} vertices: "
                               f"k can be at most {mesh.n_vertices}.")
+        if options.refine.k_precise is not None and options.refine.k_precise > mesh.n_vertices:
+            raise OptionError(f"k_precise={options.refine.k_precise} but mesh {mesh.name} has only "
+                              f"{mesh.n_vertices} vertices: k_precise can be at most {mesh.n_vertices}.")
     if options.method == "paper2012":
         b = options.basis
         return match_paper2012(src, tgt, k=b.k, n_descriptors=options.descriptors.n_descriptors,

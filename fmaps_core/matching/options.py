@@ -214,6 +214,10 @@ class RefineOptions(_Checked):
     zoomout_step: int = option("int", 4, "eigenfunctions added per ZoomOut step", low=1)
     icp_iterations: int = option("int", 20, "ICP iterations", low=1)
     n_samples: int | None = option("int", 2000, "vertices per shape in ZoomOut's inner loop", low=1, none="all")
+    k_precise: int | None = option(
+        "int", None, "size of a final ZoomOut on every vertex in larger bases, above k (finer maps between "
+        "different bodies; costs one more basis per mesh, about 2.5x the match time)", low=3,
+        none="no precision stage")
 
 
 @_documented
@@ -265,6 +269,10 @@ class MatchOptions(_Checked):
         k, k_init = self.basis.k, self.candidates.k_init
         if self.method == "default" and k < k_init[-1]:  # the paper's pipeline has no k_init
             raise OptionError(f"k_init={list(k_init)} is not allowed with k={k}: need 2 <= k_init <= k.")
+        k_precise = self.refine.k_precise
+        if self.method == "default" and k_precise is not None and k_precise <= k:
+            raise OptionError(f"k_precise={k_precise} is not allowed with k={k}: k_precise must be above k "
+                              "(or None: no precision stage).")
 
     @classmethod
     def from_keywords(cls, **keywords) -> MatchOptions:

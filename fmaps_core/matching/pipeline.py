@@ -4,7 +4,8 @@
 2. candidates: energy solves from several starts (candidates.py);
 3. selection: each start refined cheaply, scored, one chosen (selection.py);
 4. verification: the best distinct maps refined to k and judged by heights and seams (verification.py);
-5. refinement and point map of the chosen map (refinement.py); then the info record.
+5. refinement and point map of the chosen map (refinement.py);
+6. precision, with k_precise only: ZoomOut on every vertex into larger bases (precision.py); then the info record.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import time
 from ..geometry.mesh import Mesh
 from .candidates import WANTED, candidate_starts, sample_vertices
 from .options import MatchOptions
+from .precision import precision_stage
 from .refinement import refined
 from .result import Match
 from .selection import scored_candidates, select
@@ -62,6 +64,7 @@ def match_direct(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, re
     if verification is None:
         C, T = refined(chosen, sd, options)
     timings["refine"] = time.perf_counter() - t
+    C, T, sd = precision_stage(src, tgt, sd, options, C, T, timings)  # with k_precise only
     info = _info(src, tgt, sd, options, candidates, chosen, agreeing, verification)
     timings["total"] = time.perf_counter() - t_start
     return Match(C, T, sd.bs, sd.bt, timings=timings, info=info)
@@ -80,6 +83,7 @@ def _info(src, tgt, sd, options, candidates, chosen, agreeing, verification) -> 
         "source_vertices": src.n_vertices, "target_vertices": tgt.n_vertices,
         "k": sd.k, "proxy_above": options.proxy.proxy_above, "k_init": sd.k_inits, "k_select": sd.k_select,
         "descriptors": options.descriptors.descriptors, "refine": options.refine.refine,
+        "k_precise": options.refine.k_precise,
         "orientation": options.orientation, "chosen": chosen["start"],
         "reason": (("lowest " if chosen["score"] <= best_score else "")
                    + f"score {chosen['score']:.3f} = relative descriptor misfit "

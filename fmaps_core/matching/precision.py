@@ -1,0 +1,42 @@
+"""The precision stage of the direct pipeline: the refined map continued on every vertex into larger bases.
+
+Off by default (``k_precise=None``). With ``k_precise`` set, both meshes get a basis of that many
+functions (one more eigenproblem per mesh, the stage's main cost; reused from ``cache_dir`` when cached),
+and the refined point map is refined again by ZoomOut on every vertex from k to k_precise
+(:func:`fmaps_core.maps.precise.precise_map`). The match's C and bases are then of size k_precise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+from ..geometry.mesh import Mesh
+from ..maps.precise import precise_map
+from ..parallel import fork_map
+from ..spectral.basis import unit_basis
+from .options import MatchOptions
+from .sides import Sides
+
+__all__ = ["precision_stage"]
+
+
+def precision_stage(src: Mesh, tgt: Mesh, sides: Sides, options: MatchOptions, C, T, timings: dict) -> tuple:
+    """(C, target_to_source, sides) after the precision stage; the inputs unchanged when it is off.
+
+    ``C``, ``T``: the refined map at size k and its point map. The returned ``sides`` carries the larger
+    bases (the other fields are those of the stages before). ``timings["precise"]`` gets the stage's time.
+    """
+    k_precise = options.refine.k_precise
+    if k_precise is None:
+        return C, T, sides
+    t = time.perf_counter()
+    bs, bt = sides.bs, sides.bt
+    if min(bs.k, bt.k) < k_precise:
+        b = options.basis
+        jobs = [(src, None, k_precise, b.laplacian_weights, b.cache_dir, "source"),
+                (tgt, None, k_precise, b.laplacian_weights, b.cache_dir, "target")]
+        bs, bt = fork_map(lambda job: unit_basis(*job), jobs, options.n_jobs)
+    C, T = precise_map(T, bs, bt, k_start=C.shape[0], k_final=k_precise, n_threads=options.n_jobs)
+    timings["precise"] = time.perf_counter() - t
+    return C, T, dataclasses.replace(sides, bs=bs, bt=bt)

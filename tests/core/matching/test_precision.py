@@ -1,0 +1,56 @@
+"""The precision stage of match(): larger bases, a finer map on a shape with a known map, its option."""
+
+import numpy as np
+import pytest
+from shapes import K
+
+import fmaps_core as fc
+from fmaps_core import Match, OptionError, match
+from fmaps_core.matching.options import declared
+
+OPTS = dict(k=K, k_init=20)
+
+
+@pytest.fixture(scope="module")
+def plain(bent_pair):
+    return match(bent_pair.source, bent_pair.target, **OPTS)
+
+
+@pytest.fixture(scope="module")
+def precise(bent_pair):
+    return match(bent_pair.source, bent_pair.target, **OPTS, k_precise=60)
+
+
+def test_precision_stage_gives_a_larger_map_no_worse_than_the_plain_one(bent_pair, plain, precise):
+    assert precise.C.shape == (60, 60) and precise.source_basis.k == 60 and precise.target_basis.k == 60
+    assert precise.info["k_precise"] == 60 and plain.info["k_precise"] is None
+    assert "precise" in precise.timings and "precise" not in plain.timings
+    assert precise.target_to_source.shape == (bent_pair.target.n_vertices,)
+    after, before = bent_pair.error(precise.target_to_source), bent_pair.error(plain.target_to_source)
+    assert after < 0.035 and after <= 1.05 * before
+    assert np.isfinite(precise.C).all() and precise.info["quality"]["verdict"] == plain.info["quality"]["verdict"]
+
+
+def test_precise_match_round_trip_rebuilds_its_bases(tmp_path, bent_pair, precise):
+    precise.save(tmp_path / "m.npz")
+    back = Match.load(tmp_path / "m.npz")
+    bs, bt = back.rebuild_bases(bent_pair.source, bent_pair.target)
+    assert bs.k == 60 and bt.k == 60
+    again = fc.pointwise_from_fmap(back.C, bs, bt)
+    assert np.mean(again == precise.target_to_source) > 0.99  # the stored C still gives its point map
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(k_precise=K), f"k_precise={K} is not allowed with k={K}: k_precise must be above k"),
+    (dict(k_precise=2), "k_precise=2 is not allowed: k_precise must be a whole number of at least 3"),
+    (dict(k_precise=5000), "k_precise=5000 but mesh"),
+])
+def test_bad_k_precise_raises_one_option_error(bent_pair, kwargs, message):
+    with pytest.raises(OptionError, match=message):
+        match(bent_pair.source, bent_pair.target, **OPTS, **kwargs)
+
+
+def test_k_precise_is_declared_off_by_default():
+    spec = declared("k_precise")
+    assert spec.default is None and "no precision stage" in spec.none
+    assert match.__kwdefaults__["k_precise"] is None
