@@ -355,8 +355,9 @@ def test_bad_truth_fails_cleanly(case, pair, tmp_path):
 
 
 @pytest.mark.parametrize("argv, message", [(["--k-init", "1"], "k_init=1"), (["--k", "10"], "k_init"), (["--k", "-5"], "k=-5"),
-                                           (["--k", "5000"], "only 800 vertices")],
-                         ids=["k-init-1", "k-below-k-init", "k-negative", "k-above-vertices"])
+                                           (["--k", "5000"], "only 800 vertices"),
+                                           (["--k", "30", "--k-precise", "30"], "k_precise must be above k")],
+                         ids=["k-init-1", "k-below-k-init", "k-negative", "k-above-vertices", "k-precise-not-above-k"])
 def test_bad_sizes_fail_cleanly(argv, message, pair, tmp_path):
     outdir = tmp_path / "out"
     outdir.mkdir()
