@@ -178,24 +178,29 @@ def report(rows, errors, variants, args, out, fc):
     with open(os.path.join(out, "precision.json"), "w") as fh:
         json.dump({"pairs": rows, "summary": summary, "thresholds": thresholds.tolist(), "curves": curves}, fh, indent=1)
     if args.plot:
-        import matplotlib
+        plot_curves(args.plot, thresholds, curves, len(rows), args.k_precise)
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
-        labels = {"main": "main (default)", "precise": f"k_precise={args.k_precise}",
-                  "precise points": f"k_precise={args.k_precise}, barycentric points"}
-        for n, lab in labels.items():
-            ax.plot(thresholds, curves[n], label=lab)
-        ax.set_xlabel("geodesic error x100 / sqrt(area)")
-        ax.set_ylabel("share of target vertices")
-        ax.set_title(f"FAUST-LPS -> FAUST across subjects, {len(rows)} pairs")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="lower right")
-        fig.tight_layout()
-        fig.savefig(args.plot)
-        print(f"wrote {args.plot}")
+def plot_curves(path, thresholds, curves, n_pairs, k_precise):
+    """The cumulative curves as a PNG (figures only)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    labels = {"main": "default options", "precise": f"k_precise={k_precise}",
+              "precise points": f"k_precise={k_precise}, barycentric points"}
+    for n, lab in labels.items():
+        ax.plot(thresholds, curves[n], label=lab)
+    ax.set_xlabel("geodesic error x100 / sqrt(area)")
+    ax.set_ylabel("share of target vertices")
+    ax.set_title(f"FAUST-LPS -> FAUST across subjects, {n_pairs} pairs")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path)
+    print(f"wrote {path}")
 
 
 def speed(args):
