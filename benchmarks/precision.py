@@ -1,7 +1,7 @@
 """The precision stage on FAUST-LPS -> FAUST pairs across subjects: geodesic error, skin weights, cost.
 
     python benchmarks/precision.py --data ../shared/data --base ../wt-precision-base [--seeds 0 1] [--pairs 12]
-        [--k-precise 200] [--speed-repeats 3] [--plot docs/images/precision_curves.png]
+        [--k-precise 150] [--speed-repeats 3] [--plot docs/images/precision_curves.png]
 
 Pairs: a FAUST-LPS source (8000 vertices, remeshed) onto a FAUST target of another subject (a // 10 != b // 10),
 drawn with ``numpy.random.default_rng(seed)``, ``--pairs`` per seed. LPS vertex i < 6890 is FAUST vertex i, so
@@ -131,7 +131,8 @@ def evaluate(args):
             row = {"seed": seed, "source": a, "target": b}
             cols = np.arange(len(sample))
             for name, root, kw in variants:
-                r = run_variant(root, args.data, (a, b), kw, os.path.join(out, f"{name}_{a:03d}_{b:03d}.npz"))
+                tag = name + str(kw.get("k_precise", ""))
+                r = run_variant(root, args.data, (a, b), kw, os.path.join(out, f"{tag}_{a:03d}_{b:03d}.npz"))
                 e_v = D[r["T"][sample], cols]
                 e_p = (D[r["corners"][sample], cols[:, None]] * r["bary"][sample]).sum(1)
                 errors[name].append(e_v)
@@ -175,7 +176,7 @@ def report(rows, errors, variants, args, out, fc):
     print("error  " + " ".join(f"{n:>15}" for n in curves))
     for i in range(0, len(thresholds), 4):
         print(f"{thresholds[i]:5.2f}  " + " ".join(f"{curves[n][i]:15.3f}" for n in curves))
-    with open(os.path.join(out, "precision.json"), "w") as fh:
+    with open(os.path.join(out, f"precision{args.k_precise}.json"), "w") as fh:
         json.dump({"pairs": rows, "summary": summary, "thresholds": thresholds.tolist(), "curves": curves}, fh, indent=1)
     if args.plot:
         plot_curves(args.plot, thresholds, curves, len(rows), args.k_precise)
@@ -222,7 +223,7 @@ def speed(args):
         result[name] = float(np.median(times))
         print(f"camel 01 -> 02, whole fmaps match process, {name}: {result[name]:.2f} s (median of {len(times)})",
               flush=True)
-    with open(os.path.join(out, "speed.json"), "w") as fh:
+    with open(os.path.join(out, f"speed{args.k_precise}.json"), "w") as fh:
         json.dump(result, fh, indent=1)
 
 
@@ -232,7 +233,7 @@ def main():
     p.add_argument("--base", help="checkout of the code to compare with (e.g. a worktree of main)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     p.add_argument("--pairs", type=int, default=12, help="pairs per seed")
-    p.add_argument("--k-precise", type=int, default=200)
+    p.add_argument("--k-precise", type=int, default=150)
     p.add_argument("--speed-repeats", type=int, default=3)
     p.add_argument("--skip-speed", action="store_true")
     p.add_argument("--skip-accuracy", action="store_true")

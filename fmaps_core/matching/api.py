@@ -162,7 +162,8 @@ def match(
     k_precise : int or None, default None
         With a size above k, the precision stage: both meshes get a basis of k_precise functions and the
         refined map is refined again by ZoomOut on every vertex from k to k_precise (C and the bases are
-        then k_precise). About 3x the time of the match (14 s for 5 s on a 5k pair); None: no precision stage.
+        then k_precise). k_precise=150 takes about 1.7x the time of the match (8.4 s for 5.0 s on a 5k pair, whole process);
+        None: no precision stage.
 
     Proxies (:class:`~fmaps_core.matching.options.ProxyOptions`)
 

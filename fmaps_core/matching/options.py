@@ -216,7 +216,7 @@ class RefineOptions(_Checked):
     n_samples: int | None = option("int", 2000, "vertices per shape in ZoomOut's inner loop", low=1, none="all")
     k_precise: int | None = option(
         "int", None, "size of a final ZoomOut on every vertex in larger bases, above k (finer maps between "
-        "different bodies; costs one more basis per mesh, about 3x the match time)", low=3,
+        "different bodies; costs one more basis per mesh; 150: about 1.7x the match time)", low=3,
         none="no precision stage")
 
 
