@@ -98,9 +98,10 @@ def match(
         Laplace-Beltrami eigenfunctions per shape, at most each mesh's vertex count; C is (k, k).
     laplacian_weights : {"auto", "cotangent", "uniform", "robust"}, default "auto"
         "robust" is Sharp & Crane 2020; "auto" uses it on non-manifold or zero-area faces.
-    denoise : int, default 10
+    denoise : int, default 0
         Taubin smoothing steps on a copy of each mesh before its Laplacian, descriptors and operators, so that
-        vertex noise does not bend them (geometry/smooth.py); the input is not changed. 0: the meshes as given.
+        vertex noise does not bend them (geometry/smooth.py; 10 for noisy scans or exports); the input is not
+        changed. 0: the meshes as given.
     cache_dir : str or None, default None
         Folder to keep bases in.
     source_basis, target_basis : Basis or None, default None

@@ -57,7 +57,8 @@ def test_parts_map_reused_after_reload_in_a_new_session(tmp_path):
         select(src, tgt)
         m = api.compute_map(src, tgt, k=30)
         assert "parts" in m.info
-        before = api.transfer_coordinates(src, tgt, k=30)
+        # About persistence, not the verdict: at k=30 this coarse pair's WKS misfit sits at the doubtful bar.
+        before = api.transfer_coordinates(src, tgt, k=30, allow_doubtful=True)
         # On the body the colours are the source's pulled back by the true map (up to the smoothing of C).
         body = label[truth] == 0
         want = _colours(src)[truth]
@@ -70,7 +71,7 @@ def test_parts_map_reused_after_reload_in_a_new_session(tmp_path):
         stored = api.stored_match(src, tgt)
         assert stored is not None and np.allclose(stored.C, m.C) and stored.source_basis is None
         assert stored.basis_options() == m.basis_options()
-        after = api.transfer_coordinates(src, tgt, k=30)
+        after = api.transfer_coordinates(src, tgt, k=30, allow_doubtful=True)
         np.testing.assert_allclose(after, before, atol=1e-5)
     finally:
         fmaps_addon.unregister()
@@ -113,7 +114,8 @@ def test_proxy_map_reused_with_the_proxy_size_it_was_made_with(tmp_path):
         tgt[api.MAP_KEY] = sizeless
         api.forget_bases()
         read = api.as_core_mesh(src), api.as_core_mesh(tgt)  # the geometry as the add-on reads it (float32)
-        legacy = fc.transfer_coordinates(m.C, *fc.match_bases(*read, 20, proxy_vertices=12000), read[0].vertices)[1]
+        legacy = fc.transfer_coordinates(m.C, *fc.match_bases(*read, 20, proxy_vertices=12000, denoise=0),
+                                         read[0].vertices)[1]
         assert np.abs(legacy - want).max() > 1e-3  # the bases differ, so the check below can fail
         np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20, allow_failed=True), legacy, atol=1e-5)
     finally:
@@ -147,8 +149,8 @@ def test_shared_proxy_map_reused_and_an_older_one_read_in_its_own_proxies(tmp_pa
         tgt[api.MAP_KEY] = _former_record(tgt, drop=("proxy_shared",))
         api.forget_bases()
         read = api.as_core_mesh(src), api.as_core_mesh(tgt)
-        own = fc.transfer_coordinates(m.C, *fc.match_bases(*read, 20, proxy_vertices=2000, proxy_shared=False),
-                                      read[0].vertices)[1]
+        own = fc.transfer_coordinates(m.C, *fc.match_bases(*read, 20, proxy_vertices=2000, proxy_shared=False,
+                                                           denoise=0), read[0].vertices)[1]
         assert np.abs(own - want).max() > 1e-3  # the bases differ, so the check below can fail
         np.testing.assert_allclose(api.transfer_coordinates(src, tgt, k=20, allow_failed=True), own, atol=1e-5)
     finally:
@@ -194,6 +196,8 @@ def test_a_stored_map_that_cannot_be_read_is_refused_with_what_to_do():
         again = api.stored_match(src, tgt)
         np.testing.assert_allclose(again.C, m.C)
         np.testing.assert_array_equal(again.target_to_source, m.target_to_source)
-        assert again.basis_options() == {"k": 20, "proxy_vertices": 24000, "proxy_above": 50000, "proxy_shared": False}
+        # Made before the meshes were denoised for the operators: read in the bases of the meshes as given.
+        assert again.basis_options() == {"k": 20, "denoise": 0, "proxy_vertices": 24000, "proxy_above": 50000,
+                                         "proxy_shared": False}
     finally:
         fmaps_addon.unregister()

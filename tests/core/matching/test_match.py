@@ -102,9 +102,22 @@ def test_vertex_face_input_and_cache(tmp_path, bilateral_pair):
     np.testing.assert_array_equal(m.target_to_source, here.target_to_source)
     np.testing.assert_allclose(m.C, here.C, atol=1e-8)
     assert len(list(tmp_path.iterdir())) == 2
-    again = match(src, tgt, **OPTS, cache_dir=tmp_path)  # the bases of the denoised meshes, from the cache
+    again = match(src, tgt, **OPTS, cache_dir=tmp_path)  # the bases from the cache
     np.testing.assert_allclose(again.C, here.C, atol=1e-8)
     assert len(list(tmp_path.iterdir())) == 2
+
+
+def test_denoised_bases_are_recorded_and_rebuilt(bilateral_pair):
+    """With denoise, the bases are those of the denoised copies; the match records it and match_bases rebuilds them."""
+    src, tgt = bilateral_pair.source, bilateral_pair.target
+    m = match(src, tgt, **OPTS, denoise=10)
+    assert m.basis_options()["denoise"] == 10 and fc.Match.from_dict(m.to_dict()).basis_options()["denoise"] == 10
+    bs, bt = fc.match_bases(src, tgt, **m.basis_options())
+    np.testing.assert_allclose(bt.evals, m.target_basis.evals)
+    np.testing.assert_allclose(bs.mass, m.source_basis.mass)
+    plain = fc.match_bases(src, tgt, K)[1]
+    assert not np.allclose(plain.mass, bt.mass)  # the denoised copy is another surface
+    assert bilateral_pair.error(m.target_to_source) < GOOD
 
 
 def test_transfer_of_smooth_functions(bilateral_pair, default):
