@@ -63,7 +63,7 @@ def match_direct(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, re
         taken = contenders(chosen, candidates, n, sel.consensus_radius, WANTED[options.orientation])
         if len(taken) > 1:
             verification = verified_maps(src, tgt, sd, taken, options)
-            winner, C, T = taken[verification["index"]], verification["C"], verification["target_to_source"]
+            _, winner, C, T = verification["maps"][verification["index"]]
             if winner is not chosen:
                 agreeing = []  # a near tie's consensus, if any, went to the map the verification replaced
             chosen = winner

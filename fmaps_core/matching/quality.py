@@ -38,7 +38,7 @@ from ..geometry.neighbors import nearest_neighbors
 from ..spectral.basis import Basis
 from ..spectral.descriptors import ball_heights, vertex_normals, wks
 
-__all__ = ["THRESHOLDS", "Judge", "assess", "attach", "height_radii", "keep_functions", "per_mesh_functions", "verdict"]
+__all__ = ["THRESHOLDS", "Judge", "assess", "attach", "height_radii", "verdict"]
 
 MAIN_PART_SHARE = 0.1  # parts smaller than this share of the largest are eyes, buttons, props: not judged
 ORTHO_K = 30  # orthonormality is judged on the coarse modes, which any sound map must carry over
@@ -298,21 +298,6 @@ class Judge:
             on = np.flatnonzero(main_t)
             confidence[~main_t] = confidence[on[nearest_neighbors(self.xt[~main_t], self.xt[on], "brute")]]
         return confidence
-
-
-def per_mesh_functions(source_mesh: Mesh, target_mesh: Mesh, source_basis: Basis, target_basis: Basis) -> tuple:
-    """The per-mesh functions a :class:`Judge` of this pair keeps on the bases, computed if need be.
-
-    For another process to hand them back (:func:`keep_functions`): forked work does not share the caches.
-    """
-    Judge(source_mesh, target_mesh, source_basis, target_basis)
-    return tuple({k: v for k, v in b._cache.items() if k[0] == "quality"} for b in (source_basis, target_basis))
-
-
-def keep_functions(source_basis: Basis, target_basis: Basis, functions) -> None:
-    """Keep per-mesh functions from :func:`per_mesh_functions` on the bases."""
-    for basis, kept in zip((source_basis, target_basis), functions, strict=True):
-        basis._cache.update(kept)
 
 
 def _kept(basis: Basis, key, compute):

@@ -15,13 +15,12 @@ from ..geometry.mesh import Mesh
 from ..parallel import fork_map, n_processes
 from ..spectral.descriptors import height_functions
 from .options import MatchOptions
-from .quality import keep_functions, per_mesh_functions
 from .refinement import grow
 from .sides import Sides
 
-__all__ = ["JUDGE_SAMPLES", "JUDGE_STEP", "PART_SHARE", "SEAM_MARGIN", "SEAM_RADIUS", "SEAM_RATIO", "TURN_SHARE",
-           "VERIFY_MARGIN", "VERIFY_PROBES", "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "contenders",
-           "height_misfit", "seam", "verdict", "verified_maps", "verify_reason"]
+__all__ = ["PART_SHARE", "SEAM_MARGIN", "SEAM_RADIUS", "SEAM_RATIO", "TURN_SHARE", "VERIFY_MARGIN", "VERIFY_PROBES",
+           "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "contenders", "height_misfit", "seam", "verdict",
+           "verified_maps", "verify_reason"]
 
 # The heights that judge the refined contenders: ball radii (fractions of sqrt(area)) finer than the
 # descriptors' (0.04, 0.08, 0.16), to see noses and toes, and dense sampling, so that sampling noise in a
@@ -49,9 +48,6 @@ SEAM_MARGIN = 0.2
 # of relative descriptor misfit (0.3: 30% more misfit, or the like in penalties), so the window is absolute; on
 # 50 FAUST and FAUST-LPS pairs the map the verification took scored at most 0.14 above the lowest: twice that.
 VERIFY_WINDOW = 0.3
-# The contenders are judged on quick refinements: ZoomOut with this many vertices per shape and functions per step.
-JUDGE_SAMPLES = 1000
-JUDGE_STEP = 8
 
 
 def contenders(chosen, candidates, n: int, radius: float, wanted: float, window: float = VERIFY_WINDOW) -> list:
@@ -139,39 +135,17 @@ def seam(point_map, source_points, target_points, target_edges) -> float:
 
 
 def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: MatchOptions) -> dict:
-    """Judge the contenders on quick refinements (:func:`verdict`) and refine the winner fully (:func:`grow`).
+    """Refine each contender to k (:func:`grow`) and judge them (:func:`verdict`).
 
-    The judging needs only the coarse shape of each refined map (which way a body faces, whether a limb
-    is torn off): ZoomOut to k with JUDGE_SAMPLES vertices and JUDGE_STEP functions a step shows it at a
-    fifth of the cost. Meanwhile (a second process with n_jobs=2) the first contender, the score's pick and
-    usually the winner, is refined fully; another winner is refined after.
-
-    Returns {"index": the winner's index in ``contenders_``, "why", "maps": [(height misfit, candidate,
-    quick C, quick target_to_source)], "apart": shares between the quick maps, "seams", "C", "target_to_source"
-    (the winner, fully refined)}; the misfits are None when no two maps differ on most of the surface.
+    Returns {"index": the winner's index in ``contenders_``, "why", "maps": [(height misfit, candidate, C,
+    target_to_source)], "apart": shares between the maps, "seams"}; the misfits are None when no two maps
+    differ on most of the surface (the heights would not be consulted).
     """
-    def job(kind):
-        if kind == "pick":
-            return grow(contenders_[0], sides, options, n_threads=1)
-        return _judged(src, tgt, sides, contenders_, options)
-
-    two = n_processes(options.n_jobs, 2) > 1
-    if two:
-        full, judged = fork_map(job, ["pick", "judge"], options.n_jobs)
-    else:
-        judged = job("judge")
-        full = grow(contenders_[0], sides, options) if judged["index"] == 0 else None
-    if judged["index"] != 0:
-        full = grow(contenders_[judged["index"]], sides, options)
-    judged["C"], judged["target_to_source"] = full
-    keep_functions(sides.bs, sides.bt, judged.pop("quality_functions"))
-    return judged
-
-
-def _judged(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: MatchOptions) -> dict:
-    """The contenders' quick refinements, the shares apart, seams and (when two differ on most of the surface) height misfits."""
     bs, bt = sides.bs, sides.bt
-    grown = [grow(c, sides, options, n_threads=1, n_samples=JUDGE_SAMPLES, step=JUDGE_STEP) for c in contenders_]
+    # The grown maps are independent jobs, and so are the two meshes' heights: with n_jobs=2, two processes
+    # (each single-threaded then; the results do not depend on it).
+    threads = 1 if n_processes(options.n_jobs, len(contenders_)) > 1 else options.n_jobs
+    grown = fork_map(lambda cand: grow(cand, sides, options, n_threads=threads), contenders_, options.n_jobs)
     unit_src = src.vertices / np.sqrt(max(src.area, 1e-300))
     shares = apart([T for _, T in grown], unit_src, bt.mass, options.selection.consensus_radius)
     edges = tgt.edges()[0]
@@ -181,13 +155,12 @@ def _judged(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: MatchOptio
     misfits = [None] * len(grown)
     if any(share > TURN_SHARE for row in shares for share in row):
         heights = dict(radii=VERIFY_RADII, k=sides.k, n_queries=VERIFY_QUERIES, n_probes=VERIFY_PROBES)
-        Hs, Ht = (height_functions(mesh.vertices, mesh.faces, basis, **heights) for mesh, basis in ((src, bs), (tgt, bt)))
+        Hs, Ht = fork_map(lambda side: height_functions(side[0].vertices, side[0].faces, side[1], **heights),
+                          [(src, bs), (tgt, bt)], options.n_jobs)
         misfits = [height_misfit(Hs, Ht, T, bt.mass) for _, T in grown]
     maps = [(m, cand, C, T) for m, cand, (C, T) in zip(misfits, contenders_, grown, strict=True)]
     index, why = verdict([v[0] for v in maps], [v[1]["score"] for v in maps], shares, seams)
-    # The final verdict's per-mesh functions too, while the other process refines: handed back with the result.
-    quality = per_mesh_functions(src, tgt, bs, bt)
-    return {"index": index, "why": why, "maps": maps, "apart": shares, "seams": seams, "quality_functions": quality}
+    return {"index": index, "why": why, "maps": maps, "apart": shares, "seams": seams}
 
 
 def verify_reason(why: str, maps, seams) -> str:

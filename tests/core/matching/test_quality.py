@@ -160,27 +160,3 @@ def test_a_right_map_between_two_coarse_meshings_is_good():
     m = fc.match(source, target, k=30)
     assert 100 * fc.geodesic_errors(source, m.target_to_source, truth).mean() < 5
     assert m.info["quality"]["verdict"] == "good", m.info["quality"]["reasons"]
-
-
-def test_judge_figures_are_the_verdicts_and_its_functions_travel(pair):
-    """One Judge scores several maps with the figures assess gives; the per-mesh functions it keeps on the
-    bases, handed to fresh bases (as from another process), give the same figures."""
-    from fmaps_core.matching.quality import Judge, keep_functions, per_mesh_functions
-    from fmaps_core.spectral.basis import Basis
-
-    p, bs, bt = pair
-    shuffled = np.random.default_rng(3).permutation(p.truth)
-    judge = Judge(p.source, p.target, bs, bt)
-    for T in (p.truth, shuffled):
-        quality, _ = assess(p.source, p.target, _fmap(T, bs, bt), T, bs, bt)
-        figures = judge.figures(_fmap(T, bs, bt), T)
-        assert all(np.isclose(figures[key], quality[key]) for key in figures)
-    right, wrong = judge.figures(_fmap(p.truth, bs, bt), p.truth), judge.figures(_fmap(shuffled, bs, bt), shuffled)
-    assert wrong["descriptor_misfit"] > 3 * right["descriptor_misfit"] and wrong["tear"] > 3 * right["tear"]
-    functions = per_mesh_functions(p.source, p.target, bs, bt)
-    assert all(functions) and all(k[0] == "quality" for kept in functions for k in kept)
-    fresh_s, fresh_t = Basis(bs.evals, bs.evecs, bs.mass), Basis(bt.evals, bt.evecs, bt.mass)
-    keep_functions(fresh_s, fresh_t, functions)
-    again = Judge(p.source, p.target, fresh_s, fresh_t)
-    assert np.array_equal(again.Hs, judge.Hs) and np.array_equal(again.Dt, judge.Dt)
-    assert again.figures(_fmap(p.truth, bs, bt), p.truth) == judge.figures(_fmap(p.truth, bs, bt), p.truth)

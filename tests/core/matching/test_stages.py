@@ -130,22 +130,6 @@ def test_verification_keeps_a_right_map_against_a_front_back_turn(bilateral_pair
     assert "clearly worse" in verification.verify_reason("heights", overturned["maps"], overturned["seams"])
 
 
-@pytest.mark.parametrize("n_jobs", [1, 2])
-def test_verification_refines_the_winner_fully(bilateral_pair, stage_sides, n_jobs):
-    """The contenders are judged on quick refinements; the winner comes back refined as grow() refines it,
-    the same with the pick's refinement run beside the judging (two processes) or after it."""
-    src, tgt, sd = bilateral_pair.source, bilateral_pair.target, stage_sides
-    options = MatchOptions.from_keywords(k=K, k_init=20, n_jobs=n_jobs)
-    right = {"start": "right", "score": 0.0, "C0": true_fmap(sd, bilateral_pair.truth, 20)}
-    wrong = {"start": "turned", "score": 0.1, "C0": true_fmap(sd, turned(bilateral_pair), 20)}
-    for order, winner in (([right, wrong], right), ([wrong, right], right)):
-        got = verification.verified_maps(src, tgt, sd, order, options)
-        assert order[got["index"]] is winner
-        C, T = refinement.grow(winner, sd, options)
-        assert np.allclose(got["C"], C) and np.array_equal(got["target_to_source"], T)
-        assert bilateral_pair.error(got["target_to_source"]) < 0.06 and bilateral_pair.error(got["maps"][got["index"]][3]) < 0.06
-
-
 @pytest.mark.parametrize("refine", ["zoomout", "icp", "none"])
 def test_refinement_gives_a_k_by_k_map(bilateral_pair, stage_sides, scored, refine):
     """Every refinement returns C of the requested size, also when candidates are compared at a smaller one."""
