@@ -160,3 +160,19 @@ def test_a_right_map_between_two_coarse_meshings_is_good():
     m = fc.match(source, target, k=30)
     assert 100 * fc.geodesic_errors(source, m.target_to_source, truth).mean() < 5
     assert m.info["quality"]["verdict"] == "good", m.info["quality"]["reasons"]
+
+
+def test_one_judge_scores_several_maps_as_assess_does(pair):
+    """A Judge gives each map the figures assess gives it; its per-mesh functions are kept on the bases."""
+    from fmaps_core.matching.quality import Judge
+
+    p, bs, bt = pair
+    shuffled = np.random.default_rng(3).permutation(p.truth)
+    judge = Judge(p.source, p.target, bs, bt)
+    for T in (p.truth, shuffled):
+        quality, _ = assess(p.source, p.target, _fmap(T, bs, bt), T, bs, bt)
+        figures = judge.figures(_fmap(T, bs, bt), T)
+        assert all(np.isclose(figures[key], quality[key]) for key in figures)
+    right, wrong = judge.figures(_fmap(p.truth, bs, bt), p.truth), judge.figures(_fmap(shuffled, bs, bt), shuffled)
+    assert wrong["descriptor_misfit"] > 3 * right["descriptor_misfit"] and wrong["tear"] > 3 * right["tear"]
+    assert Judge(p.source, p.target, bs, bt).Hs is judge.Hs  # computed once per basis
