@@ -14,7 +14,27 @@ import pickle
 import signal
 import sys
 
-__all__ = ["fork_map"]
+__all__ = ["fork_map", "hold_signals", "release_signals"]
+
+_HELD = (signal.SIGTERM, signal.SIGINT)
+
+
+def hold_signals():
+    """Hold SIGTERM and SIGINT back (returns the previous mask, or None where signals cannot be held).
+
+    For forking: Python runs its at-fork callbacks (logging's lock among them) in Python code, and a
+    handler that raises there (the CLI's SIGTERM) is ignored, or leaves the lock taken and the process
+    hung. Held, the signal comes at :func:`release_signals`, in plain code.
+    """
+    if not hasattr(signal, "pthread_sigmask"):
+        return None
+    return signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+
+
+def release_signals(previous) -> None:
+    """Undo :func:`hold_signals`: a signal that came meanwhile is handled now."""
+    if previous is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _can_fork() -> bool:
@@ -67,10 +87,16 @@ def fork_map(fn, items, n_jobs: int = 1) -> list:
         try:
             for indices in groups[1:]:
                 r, w = os.pipe()
-                pid = os.fork()
+                held = hold_signals()
+                try:
+                    pid = os.fork()
+                except BaseException:
+                    release_signals(held)
+                    raise
                 if pid == 0:  # the child: compute, send, and leave without running the parent's exit code
                     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler: just end
                     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the parent, which stops us
+                    release_signals(held)
                     os.close(r)
                     status = 0
                     try:
@@ -88,6 +114,7 @@ def fork_map(fn, items, n_jobs: int = 1) -> list:
                         os._exit(status)
                 os.close(w)
                 children.append((pid, r, indices))
+                release_signals(held)  # a signal meanwhile is raised now, with the child listed to be stopped
             for i in groups[0]:
                 results[i] = fn(items[i])
             error = None

@@ -7,12 +7,14 @@ never raises.
 from __future__ import annotations
 
 import os
+import signal
 import time
 
 from ..errors import FmapsError, OptionError
 from ..maps.pointwise import fmap_from_pointwise, pointwise_from_fmap
 from ..maps.refine import icp
 from ..matching.api import match
+from ..parallel import hold_signals, release_signals
 from ..spectral.basis import compute_basis
 from .dask_connect import connect_client
 
@@ -72,6 +74,8 @@ def _run_with(task, meshes, bases):
 
 
 def _local_init(meshes, bases):
+    if hasattr(signal, "pthread_sigmask"):  # forked while the parent held them (see run): a worker takes them again
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGTERM, signal.SIGINT))
     _WORKER["meshes"], _WORKER["bases"] = meshes, bases
 
 
@@ -106,7 +110,12 @@ class LocalRunner:
 
         if self._pool is None:
             self._start(self.bases)
-        for f in as_completed([self._pool.submit(_local_task, t) for t in tasks]):
+        held = hold_signals()  # the pool forks its workers as jobs come (see parallel.hold_signals)
+        try:
+            futures = [self._pool.submit(_local_task, t) for t in tasks]
+        finally:
+            release_signals(held)
+        for f in as_completed(futures):
             yield f.result()
 
     def set_bases(self, bases):

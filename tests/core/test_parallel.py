@@ -1,6 +1,7 @@
 """fork_map: the serial result from forked workers, errors raised in the caller, no process left."""
 
 import os
+import signal
 
 import pytest
 
@@ -86,3 +87,21 @@ def test_serial_beside_other_threads():
     finally:
         stop.set()
         helper.join()
+
+
+@pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="POSIX signal masks")
+def test_a_signal_held_while_forking_comes_at_release():
+    """SIGTERM is held back across a fork (Python's at-fork callbacks must not see the CLI's handler raise)
+    and handled once released."""
+    from fmaps_core.parallel import hold_signals, release_signals
+
+    got = []
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
+    try:
+        held = hold_signals()
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert got == [] and signal.SIGTERM in signal.sigpending()
+        release_signals(held)
+        assert got == [signal.SIGTERM] and signal.SIGTERM not in signal.sigpending()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
