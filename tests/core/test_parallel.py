@@ -2,11 +2,16 @@
 
 import os
 import signal
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
 from fmaps_core.errors import OptionError
 from fmaps_core.parallel import fork_map
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def children():
@@ -92,16 +97,19 @@ def test_serial_beside_other_threads():
 @pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="POSIX signal masks")
 def test_a_signal_held_while_forking_comes_at_release():
     """SIGTERM is held back across a fork (Python's at-fork callbacks must not see the CLI's handler raise)
-    and handled once released."""
-    from fmaps_core.parallel import hold_signals, release_signals
-
-    got = []
-    previous = signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
-    try:
-        held = hold_signals()
-        os.kill(os.getpid(), signal.SIGTERM)
-        assert got == [] and signal.SIGTERM in signal.sigpending()
-        release_signals(held)
-        assert got == [signal.SIGTERM] and signal.SIGTERM not in signal.sigpending()
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    and handled once released. In a fresh single-threaded interpreter, as the CLI forks: a signal mask is per
+    thread, and pytest's worker has threads that would take the signal."""
+    code = """
+import os, signal
+from fmaps_core.parallel import hold_signals, release_signals
+got = []
+signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
+held = hold_signals()
+os.kill(os.getpid(), signal.SIGTERM)
+before = (list(got), signal.SIGTERM in signal.sigpending())
+release_signals(held)
+print(before, got, signal.SIGTERM in signal.sigpending())
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["([],", "True)", "[15]", "False"]
