@@ -30,16 +30,13 @@ def denoised(mesh: Mesh, iterations: int) -> Mesh:
     if iterations <= 0:
         return mesh
     v = np.array(mesh.vertices, float)
-    f = np.asarray(mesh.faces, np.int64)
     n = len(v)
-    e = np.vstack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    e = np.vstack([e, e[:, ::-1]])
-    A = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
-    A.data[:] = 1.0  # doubled faces and inner edges count once
+    e, _ = mesh.edges()  # each edge once, however many faces share it
+    A = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n)).tocsr()
     degree = np.asarray(A.sum(axis=1)).ravel()
     W = sp.diags(1.0 / np.maximum(degree, 1.0)) @ A
     free = degree > 0
     for _ in range(int(iterations)):
         for step in (TAUBIN_LAMBDA, TAUBIN_MU):
             v[free] += step * (W @ v - v)[free]
-    return Mesh(v, f, name=mesh.name)
+    return Mesh(v, mesh.faces, name=mesh.name)

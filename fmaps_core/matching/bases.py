@@ -5,8 +5,8 @@ from __future__ import annotations
 from ..geometry.components import several_parts
 from ..geometry.mesh import as_mesh
 from ..geometry.smooth import denoised
-from ..spectral.basis import Basis, extend_basis, unit_bases
-from .loose import extended_basis, in_faces, on_surface, restricted_basis
+from ..spectral.basis import Basis, extend_basis, spread_to_loose, unit_bases
+from .loose import in_faces, on_surface, restricted_basis
 from .options import BasisOptions, ProxyOptions
 from .proxy import DEFAULT_ABOVE, DEFAULT_VERTICES, check_proxy, lift_basis, proxies
 
@@ -38,7 +38,7 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
                              denoise=denoise, source_basis=restricted_basis(source_basis, used_s, "source"),
                              target_basis=restricted_basis(target_basis, used_t, "target"), cache_dir=cache_dir,
                              n_jobs=n_jobs)
-        return extended_basis(bs, src, used_s), extended_basis(bt, tgt, used_t)
+        return spread_to_loose(bs, src.vertices, used_s), spread_to_loose(bt, tgt.vertices, used_t)
     common = dict(laplacian_weights=laplacian_weights, proxy_vertices=proxy_vertices, proxy_shared=proxy_shared,
                   denoise=denoise, cache_dir=cache_dir, n_jobs=n_jobs)
     several = several_parts(src, tgt)

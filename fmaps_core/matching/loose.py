@@ -12,9 +12,9 @@ import numpy as np
 from ..errors import OptionError
 from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
-from ..spectral.basis import Basis
+from ..spectral.basis import Basis, spread_to_loose
 
-__all__ = ["extended_basis", "in_faces", "on_surface", "restricted_basis", "restricted_inputs", "with_loose"]
+__all__ = ["in_faces", "on_surface", "renumbered_inputs", "restricted_basis", "restricted_inputs", "with_loose"]
 
 
 def in_faces(mesh: Mesh) -> np.ndarray:
@@ -42,41 +42,41 @@ def restricted_basis(basis: Basis | None, used: np.ndarray, role: str) -> Basis 
     return Basis(basis.evals, basis.evecs[used], basis.mass[used])
 
 
-def restricted_inputs(landmarks, regions, used_s: np.ndarray, used_t: np.ndarray) -> tuple:
-    """Landmarks and regions in the vertex numbering of the meshes without loose vertices."""
-    def renumber(used):
-        index = np.full(len(used), -1, dtype=np.int64)
-        index[used] = np.arange(int(used.sum()))
+def renumbered_inputs(landmarks, regions, source_vertices, target_vertices, n_source: int, n_target: int) -> tuple:
+    """Landmarks and regions in the numbering of a subset of each mesh's vertices (ascending index arrays).
+
+    Returns (the landmarks on kept vertices, renumbered, or ``landmarks`` itself when there are none; the mask of
+    the landmarks kept, or None; each region as a pair of boolean masks over the kept vertices).
+    """
+    def renumber(vertices, n):
+        index = np.full(n, -1, dtype=np.int64)
+        index[vertices] = np.arange(len(vertices))
         return index
 
-    is_, it = renumber(used_s), renumber(used_t)
+    kept = None
     if landmarks is not None and len(landmarks):
         lm = np.asarray(landmarks, dtype=np.int64)
-        if (is_[lm[:, 0]] < 0).any() or (it[lm[:, 1]] < 0).any():
-            raise OptionError("a landmark is at a vertex in no face: put landmarks on the surface.")
-        landmarks = np.column_stack([is_[lm[:, 0]], it[lm[:, 1]]])
+        a, b = renumber(source_vertices, n_source)[lm[:, 0]], renumber(target_vertices, n_target)[lm[:, 1]]
+        kept = (a >= 0) & (b >= 0)
+        landmarks = np.column_stack([a[kept], b[kept]])
     if regions is not None and len(regions):
         out = []
         for rs, rt in regions:
-            ms, mt = np.zeros(len(used_s), bool), np.zeros(len(used_t), bool)
+            ms, mt = np.zeros(n_source, bool), np.zeros(n_target, bool)
             ms[np.asarray(rs)] = True  # index lists and boolean masks alike
             mt[np.asarray(rt)] = True
-            out.append((ms[used_s], mt[used_t]))
+            out.append((ms[source_vertices], mt[target_vertices]))
         regions = out
+    return landmarks, kept, regions
+
+
+def restricted_inputs(landmarks, regions, used_s: np.ndarray, used_t: np.ndarray) -> tuple:
+    """Landmarks and regions in the vertex numbering of the meshes without loose vertices."""
+    landmarks, kept, regions = renumbered_inputs(landmarks, regions, np.flatnonzero(used_s), np.flatnonzero(used_t),
+                                                 len(used_s), len(used_t))
+    if kept is not None and not kept.all():
+        raise OptionError("a landmark is at a vertex in no face: put landmarks on the surface.")
     return landmarks, regions
-
-
-def extended_basis(basis: Basis, mesh: Mesh, used: np.ndarray) -> Basis:
-    """A basis of the surface vertices on the whole mesh: loose vertices take their nearest surface vertex's values."""
-    if used.all():
-        return basis
-    evecs = np.empty((mesh.n_vertices, basis.k))
-    evecs[used] = basis.evecs
-    near = nearest_neighbors(mesh.vertices[~used], mesh.vertices[used], "kdtree")
-    evecs[~used] = basis.evecs[near]
-    mass = np.zeros(mesh.n_vertices)
-    mass[used] = basis.mass
-    return Basis(basis.evals, evecs, mass)
 
 
 def with_loose(match, src: Mesh, tgt: Mesh, used_s: np.ndarray, used_t: np.ndarray):
@@ -90,5 +90,5 @@ def with_loose(match, src: Mesh, tgt: Mesh, used_s: np.ndarray, used_t: np.ndarr
                 target_vertices=tgt.n_vertices,
                 loose={"source": int((~used_s).sum()), "target": int((~used_t).sum()),
                        "note": "vertices in no face: matched without them, each then mapped as its nearest surface vertex"})
-    return type(match)(match.C, T, extended_basis(match.source_basis, src, used_s),  # a Match (result.py imports this module)
-                       extended_basis(match.target_basis, tgt, used_t), timings=match.timings, info=info)
+    bs, bt = spread_to_loose(match.source_basis, src.vertices, used_s), spread_to_loose(match.target_basis, tgt.vertices, used_t)
+    return type(match)(match.C, T, bs, bt, timings=match.timings, info=info)  # a Match (result.py imports this module)

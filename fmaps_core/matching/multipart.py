@@ -18,6 +18,7 @@ from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
 from ..spectral.basis import extend_basis
 from .large import match_single
+from .loose import renumbered_inputs
 from .options import MatchOptions
 from .progress import StageProgress
 from .result import Match
@@ -47,31 +48,14 @@ def _part_transform(part_points, body_t_points, body_tree, body_t_to_s, source_v
     return fit
 
 
-def _remap_indices(indices, part_vertices, n):
-    local = np.full(n, -1, dtype=np.int64)
-    local[part_vertices] = np.arange(len(part_vertices))
-    return local[np.asarray(indices, dtype=np.int64)]
-
-
 def _part_inputs(landmarks, regions, src, tgt, ps, pt):
-    """(landmarks, regions) restricted to a pair of parts, in the parts' vertex indices."""
-    lm = landmarks
-    if lm is not None and len(lm):
-        lm = np.asarray(lm)
-        a = _remap_indices(lm[:, 0], ps.vertices, src.n_vertices)
-        b = _remap_indices(lm[:, 1], pt.vertices, tgt.n_vertices)
-        ok = (a >= 0) & (b >= 0)
-        lm = np.column_stack([a[ok], b[ok]]) if ok.any() else None
-    if regions is not None and len(regions):
-        new = []
-        for rs, rt in regions:
-            ms, mt = np.zeros(src.n_vertices, bool), np.zeros(tgt.n_vertices, bool)
-            ms[np.asarray(rs)] = True  # index lists and boolean masks alike
-            mt[np.asarray(rt)] = True
-            if ms[ps.vertices].any() and mt[pt.vertices].any():
-                new.append((ms[ps.vertices], mt[pt.vertices]))
-        regions = new or None
-    return lm, regions
+    """(landmarks, regions) restricted to a pair of parts, in the parts' vertex indices; those off the parts dropped."""
+    lm, kept, rg = renumbered_inputs(landmarks, regions, ps.vertices, pt.vertices, src.n_vertices, tgt.n_vertices)
+    if kept is not None and not kept.any():
+        lm = None
+    if rg is not None and len(rg):
+        rg = [(ms, mt) for ms, mt in rg if ms.any() and mt.any()] or None
+    return lm, rg
 
 
 def match_parts(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=None, parts=None,

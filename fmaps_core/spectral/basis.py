@@ -17,7 +17,7 @@ from ..geometry.neighbors import nearest_neighbors
 from ..parallel import fork_map
 from .laplacian import laplacian
 
-__all__ = ["Basis", "compute_basis", "compute_bases"]
+__all__ = ["Basis", "compute_basis", "compute_bases", "spread_to_loose"]
 
 _CACHE_VERSION = 3  # 3: what the entry was built from, and a checksum, stored with it
 
@@ -244,15 +244,7 @@ def compute_basis(
     if not (np.all(np.isfinite(m)) and np.all(np.isfinite(v)) and m[m > 0].size):
         raise BasisError(f"{mesh.name}: coordinates of size {s:.3g} overflow the area computation; scale the mesh down.")
 
-    evecs = np.empty((mesh.n_vertices, k_eff))
-    evecs[active] = v
-    full_mass = np.zeros(mesh.n_vertices)
-    full_mass[active] = m
-    if not active.all():
-        # Loose vertices: nearest usable vertex in space, with zero mass so integrals are unchanged.
-        nearest = nearest_neighbors(mesh.vertices[~active], sub_vertices, "kdtree")
-        evecs[~active] = v[nearest]
-    basis = Basis(w, evecs, full_mass)
+    basis = spread_to_loose(Basis(w, v, m), mesh.vertices, active)
     if cache_path is not None:
         tmp = f"{cache_path}.{os.getpid()}.tmp.npz"
         try:
@@ -264,6 +256,23 @@ def compute_basis(
             if os.path.exists(tmp):
                 os.remove(tmp)
     return basis
+
+
+def spread_to_loose(basis: Basis, vertices, used) -> Basis:
+    """A basis of the vertices ``used`` (a mask of ``vertices``) on all of them.
+
+    Each other vertex takes the values of its nearest used vertex in space, with zero mass, so integrals
+    are unchanged. The basis itself when every vertex is used.
+    """
+    used = np.asarray(used, bool)
+    if used.all():
+        return basis
+    evecs = np.empty((len(used), basis.k))
+    evecs[used] = basis.evecs
+    evecs[~used] = basis.evecs[nearest_neighbors(vertices[~used], vertices[used], "kdtree")]
+    mass = np.zeros(len(used))
+    mass[used] = basis.mass
+    return Basis(basis.evals, evecs, mass)
 
 
 def compute_bases(meshes, k: int = 100, *, n_jobs: int = 1, **kwargs) -> list:
