@@ -25,7 +25,8 @@ def draw_stored_map(layout, obj):
         row.alert = True
         row.label(text=info["error"], icon="ERROR")
         return
-    box.label(text=f"Map on {obj.name}: from {info['source']}, k {info['k']}, {info['age']}")
+    precise = " (precise)" if info["precise"] else ""
+    box.label(text=f"Map on {obj.name}: from {info['source']}, k {info['k']}{precise}, {info['age']}")
     row = box.row()
     good = info["verdict"] in ("good", "unknown")
     row.alert = not good

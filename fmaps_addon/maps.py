@@ -17,7 +17,10 @@ import numpy as np
 
 from ._core import fc
 
-__all__ = ["bases", "cached_bases", "forget_bases", "geometry_key", "hint_key", "mismatch", "new_match", "remember"]
+__all__ = ["ANY_PRECISION", "bases", "cached_bases", "forget_bases", "geometry_key", "hint_key", "made_k_precise", "mismatch",
+           "new_match", "remember"]
+
+ANY_PRECISION = "any"  # for mismatch / map_status: a stored map fits whatever its precision stage (Refine Map, queries)
 
 
 def geometry_key(mesh):
@@ -63,12 +66,16 @@ def cached_bases(src, tgt, k):
     return {nm: _BASES.get((geometry_key(m), int(k))) for nm, m in (("source_basis", src), ("target_basis", tgt))}
 
 
-def remember(src, tgt, result, k):
-    """Keep the bases of a fresh match: per pair, and per mesh where they are the whole mesh's own."""
+def remember(src, tgt, result):
+    """Keep the bases of a fresh match: per pair, and per mesh where they are the whole mesh's own.
+
+    Kept under their own size: a precise match's bases have k_precise functions, and given to a match of size k
+    they would change its descriptors.
+    """
     _keep(_MATCH_BASES, _pair_key(src, tgt, result), (result.source_basis, result.target_basis))
     if "parts" not in result.info and "proxy" not in result.info:
-        _keep(_BASES, (geometry_key(src), int(k)), result.source_basis)
-        _keep(_BASES, (geometry_key(tgt), int(k)), result.target_basis)
+        _keep(_BASES, (geometry_key(src), result.source_basis.k), result.source_basis)
+        _keep(_BASES, (geometry_key(tgt), result.target_basis.k), result.target_basis)
 
 
 def bases(m, src, tgt, cache_dir=None):
@@ -88,25 +95,28 @@ def bases(m, src, tgt, cache_dir=None):
     return m.source_basis, m.target_basis
 
 
-def new_match(src, tgt, source_name, hints, *, k, orientation, evaluated, proxy_vertices, cache_dir=None,
-              progress=None):
+def new_match(src, tgt, source_name, hints, *, k, orientation, evaluated, proxy_vertices, k_precise=None,
+              cache_dir=None, progress=None):
     """A fresh Match of the fmaps_core meshes ``src`` -> ``tgt``, its bases set; nothing is written.
 
-    ``hints``: the hint constraints (names, regions, landmarks). ``info["blender"]`` says what the map was made
-    from (to tell later whether it still fits the objects, see :func:`mismatch`) and when (``created``).
+    ``hints``: the hint constraints (names, regions, landmarks). ``k_precise``: fmaps_core.match's precision stage
+    (None: off); C and the bases are then of that size. ``info["blender"]`` says what the map was made from (to
+    tell later whether it still fits the objects, see :func:`mismatch`) and when (``created``).
     ``progress``: fmaps_core.match's ``progress(stage, fraction)`` hook; what it raises ends the match.
     """
     t = time.perf_counter()
     names, regions, landmarks = hints
-    result = fc.match(src, tgt, k=k, orientation=orientation, regions=regions or None,
+    k_precise = None if k_precise is None else int(k_precise)
+    result = fc.match(src, tgt, k=k, k_precise=k_precise, orientation=orientation, regions=regions or None,
                       proxy_vertices=int(proxy_vertices), landmarks=landmarks if len(landmarks) else None,
                       cache_dir=cache_dir, progress=progress, **cached_bases(src, tgt, k))
-    remember(src, tgt, result, k)
+    remember(src, tgt, result)
     result.info["blender"] = {
         "source": source_name,
         "orientation": orientation,
         "evaluated": bool(evaluated),
         "proxy_vertices": int(proxy_vertices),  # the setting; basis_options has the size a proxy used, if any
+        "k_precise": k_precise,  # the precision stage asked for (None: off); a request with another is not served
         "source_geometry": geometry_key(src),
         "target_geometry": geometry_key(tgt),
         "version": fc.__version__,
@@ -120,13 +130,36 @@ def new_match(src, tgt, source_name, hints, *, k, orientation, evaluated, proxy_
     return result
 
 
-def mismatch(made, source_name, src, tgt, evaluated, hints, world_keys=None):
+def made_k_precise(made):
+    """The precision stage a stored map was made with, from its ``info["blender"]``: k_precise, or None (off).
+
+    Records written before the add-on offered the stage have no entry: they were made without it.
+    """
+    value = made.get("k_precise")
+    if value is None:
+        return None
+    try:
+        return int(value)
+    except (TypeError, ValueError):  # an edited record: a size no request asks for, so the map is made again
+        return str(value)
+
+
+def _precision_changed(asked, made):
+    """The report's words for a stored map made with another precision stage than the one asked for."""
+    if made is None:
+        return f"Precise Map on, {asked} functions; the stored map was made without it"
+    if asked is None:
+        return f"Precise Map off; the stored map was made with {made} precision functions"
+    return f"Precise Map with {asked} functions; the stored map was made with {made}"
+
+
+def mismatch(made, source_name, src, tgt, evaluated, hints, world_keys=None, k_precise=ANY_PRECISION):
     """None if a stored map still fits, else the sentence a report gives for computing a new map.
 
     It fits when its ``info["blender"]`` (``made``) names the source ``source_name`` and the meshes ``src``,
-    ``tgt`` (read as api reads them), the evaluation setting and the hint constraints ``hints``. ``world_keys``:
-    a function giving the two meshes' keys in world space, asked only when the keys differ (maps stored by
-    earlier versions).
+    ``tgt`` (read as api reads them), the evaluation setting, the hint constraints ``hints`` and, unless
+    ``k_precise`` is ANY_PRECISION, the precision stage asked for (None: off). ``world_keys``: a function giving
+    the two meshes' keys in world space, asked only when the keys differ (maps stored by earlier versions).
     """
     if made.get("source") != source_name:
         return f"the source changed (the stored map is from {made.get('source')})"
@@ -142,4 +175,8 @@ def mismatch(made, source_name, src, tgt, evaluated, hints, world_keys=None):
         return "the settings changed (Shape Keys & Modifiers " + ("on" if evaluated else "off") + ")"
     if made.get("hint_key") != hint_key(*hints):
         return "the fmaps: hint groups changed"
+    if k_precise != ANY_PRECISION:
+        asked = None if k_precise is None else int(k_precise)
+        if made_k_precise(made) != asked:
+            return f"the settings changed ({_precision_changed(asked, made_k_precise(made))})"
     return None

@@ -63,7 +63,7 @@ def _world_keys(source, target, evaluated):
                  for obj in (source, target))
 
 
-def map_status(source, target, evaluated: bool = False, meshes=None, hints=None):
+def map_status(source, target, evaluated: bool = False, meshes=None, hints=None, *, k_precise=maps.ANY_PRECISION):
     """(Match, None) if the target's stored map from ``source`` can be used, else (None, why).
 
     The Match is as :func:`stored_match` gives it; ``why`` is the sentence a report gives for computing a new map.
@@ -71,7 +71,8 @@ def map_status(source, target, evaluated: bool = False, meshes=None, hints=None)
     Checked in order: a stored map at all, that it can be read (a record of an earlier format too), its
     source object, the source's and the target's geometry (object space: moving, turning or scaling either
     keeps the map; a map keyed on world space by an earlier version says so), the Shape Keys & Modifiers
-    setting and the ``fmaps:`` hint groups. ``meshes``: the two fmaps_core meshes if already read;
+    setting, the ``fmaps:`` hint groups and, when ``k_precise`` is given, the precision stage (None: a map made
+    without it; a record without the entry was). ``meshes``: the two fmaps_core meshes if already read;
     ``hints``: :func:`hint_constraints` if already read.
     """
     if target.get(MAP_KEY) is None:
@@ -86,7 +87,7 @@ def map_status(source, target, evaluated: bool = False, meshes=None, hints=None)
     if hints is None:
         hints = hint_constraints(source, target, src.vertices, tgt.vertices)
     why = maps.mismatch(m.info.get("blender", {}), source.name, src, tgt, evaluated, hints,
-                        lambda: _world_keys(source, target, evaluated))
+                        lambda: _world_keys(source, target, evaluated), k_precise=k_precise)
     return (None, why) if why else (m, None)
 
 
@@ -145,7 +146,7 @@ def moved_weights(m, src, tgt, source_weights, method: str = "barycentric", cach
 
     ``src``, ``tgt``: the core meshes; ``method``: one of weights.TRANSFER_METHODS (see
     :func:`transfer_vertex_groups`). Bases not set on ``m`` are rebuilt (:func:`maps.bases`, ``cache_dir`` the
-    bases on disk).
+    bases on disk) at C's size, so a precise map's points come from its k_precise functions.
     """
     if method == "nearest":
         return m.pull_back(np.asarray(source_weights, float))

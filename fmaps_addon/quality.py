@@ -7,27 +7,40 @@ of targets too small to match.
 
 from __future__ import annotations
 
+import numbers
 import time
 
 import numpy as np
 
-from . import mesh_io, store
+from . import maps, mesh_io, store
 
-__all__ = ["CONFIDENCE_ATTRIBUTE", "MIN_VERTICES", "age_text", "check_matchable", "confidence_colours", "refusal",
+__all__ = ["CONFIDENCE_ATTRIBUTE", "MIN_VERTICES", "age_text", "check_k_precise", "check_matchable", "confidence_colours",
+           "refusal",
            "report_lines", "select_below", "summary", "verdict", "write_confidence_colours"]
 
 CONFIDENCE_ATTRIBUTE = "fmaps_confidence"  # FLOAT_COLOR, red = doubtful -> green = confident (optional)
 MIN_VERTICES = 20  # fewer vertices carry no shape a functional map could match
 
 
-def check_matchable(obj, k):
+def check_k_precise(k, k_precise):
+    """Raise AddonError unless ``k_precise`` is None (no precision stage) or a whole number above ``k``."""
+    if k_precise is None:
+        return
+    whole = isinstance(k_precise, numbers.Integral) and not isinstance(k_precise, bool)
+    if not whole or int(k_precise) <= int(k):
+        raise mesh_io.AddonError(f"precision functions (k_precise) must be a whole number above the eigenfunctions "
+                                 f"k = {int(k)}, got {k_precise!r}; set it higher or turn the precise map off.")
+
+
+def check_matchable(obj, k, k_precise=None):
     """Raise AddonError when the mesh object ``obj`` has too few vertices to be matched with ``k`` eigenfunctions.
 
-    Too few: fewer than MIN_VERTICES or fewer than k.
+    Too few: fewer than MIN_VERTICES, fewer than k, or fewer than ``k_precise`` (the precise map's size) if given.
     """
     n = len(obj.data.vertices)
-    if n < max(MIN_VERTICES, int(k)):
-        need = f"at least {MIN_VERTICES}" + (f" and at least k = {int(k)}" if int(k) > MIN_VERTICES else "")
+    name, size = ("k_precise", int(k_precise)) if k_precise is not None and int(k_precise) > int(k) else ("k", int(k))
+    if n < max(MIN_VERTICES, size):
+        need = f"at least {MIN_VERTICES}" + (f" and at least {name} = {size}" if size > MIN_VERTICES else "")
         raise mesh_io.AddonError(f"{obj.name}: {n} vertices are too few to match ({need}); use a finer mesh "
                                  "or fewer eigenfunctions.")
 
@@ -158,7 +171,8 @@ _SUMMARIES = {}  # (object name, stored JSON) -> summary: the panel redraws ofte
 def summary(obj):
     """What the panel shows of the map stored on ``obj``.
 
-    {"source", "k", "verdict", "reasons", "age"}, or None when it has none; {"error": ...} when it cannot be read.
+    {"source", "k" (C's size), "precise", "verdict", "reasons", "age"}, or None when it has none; {"error": ...}
+    when it cannot be read.
     """
     raw = obj.get(store.MAP_KEY) if obj is not None and obj.type == "MESH" else None
     if not isinstance(raw, str):
@@ -174,8 +188,8 @@ def summary(obj):
                 return None
             made = m.info.get("blender", {})
             v, reasons = verdict(m)
-            out = {"source": made.get("source", "?"), "k": int(max(m.C.shape)), "verdict": v, "reasons": reasons,
-                   "created": made.get("created")}
+            out = {"source": made.get("source", "?"), "k": int(max(m.C.shape)), "precise": maps.made_k_precise(made) is not None,
+                   "verdict": v, "reasons": reasons, "created": made.get("created")}
         _SUMMARIES.clear()  # one entry: the active object's
         _SUMMARIES[key] = out
     out = dict(_SUMMARIES[key])
