@@ -20,6 +20,8 @@ class FMAPS_PG_settings(bpy.types.PropertyGroup):
         description=f"Meshes above {_ABOVE:,} vertices are matched on proxies of about this many vertices and the "
                     "map lifted to every vertex: fewer is faster, more is finer. Used when a map is computed; a "
                     "stored map keeps the size it was made with until it is computed again")
+    precise: properties.PRECISE
+    k_precise: properties.K_PRECISE
     orientation: bpy.props.EnumProperty(
         name="Orientation",
         items=properties.ORIENTATION_ITEMS,
@@ -87,6 +89,11 @@ class FMAPS_PT_main(bpy.types.Panel):
         layout.prop(settings, "proxy_vertices")
         layout.prop(settings, "orientation")
         layout.prop(settings, "evaluated")
+        row = layout.row(align=True)
+        row.prop(settings, "precise")
+        sub = row.row(align=True)
+        sub.active = settings.precise
+        sub.prop(settings, "k_precise", text="")
         layout.prop(settings, "write_confidence")
         layout.operator("object.fmaps_compute_map")
         row = layout.row(align=True)

@@ -39,43 +39,51 @@ palette = objects.palette
 
 
 def compute_map(source, target, *, k: int = fc.BasisOptions.k, orientation: str = fc.MatchOptions.orientation,
-                evaluated: bool = False, meshes=None, proxy_vertices: int = fc.ProxyOptions.proxy_vertices):
+                evaluated: bool = False, meshes=None, proxy_vertices: int = fc.ProxyOptions.proxy_vertices,
+                k_precise: int | None = fc.RefineOptions.k_precise):
     """Functional map source -> target, stored on the target (custom data + INT point attribute).
 
     Vertex groups named ``fmaps:...`` on both meshes are constraints the map must keep: regions (e.g.
     ``fmaps:hand.L`` painted over the hand, §5.3) or, when only a vertex or a few are painted, landmarks.
     Meshes above 50,000 vertices are matched on proxies of about ``proxy_vertices`` vertices (fewer: faster,
     coarser).
+    ``k_precise`` [default None: off] adds fmaps_core's precision stage: the map refined again on every vertex in
+    bases of that many functions (above ``k``; C is then k_precise x k_precise). Part borders land more exactly
+    between different bodies, for about 1.7x the time at 150 on a 5k-vertex pair.
     With ``evaluated`` the meshes are taken with shape keys and deform modifiers applied. Everything is
     computed before anything is written, so a failure leaves the target as it was. ``meshes``: the two
-    fmaps_core meshes if already read. Refuses meshes of fewer than 20 vertices or fewer than ``k``. Returns
-    the Match, with fmaps_core's verdict in ``info["quality"]`` and the per-vertex ``confidence``.
+    fmaps_core meshes if already read. Refuses meshes of fewer than 20 vertices or fewer than ``k`` (or
+    ``k_precise``). Returns the Match, with fmaps_core's verdict in ``info["quality"]`` and the per-vertex
+    ``confidence``.
     """
+    quality.check_k_precise(k, k_precise)
     for obj in (source, target):
-        quality.check_matchable(obj, k)  # too few vertices: refused with a clear message
+        quality.check_matchable(obj, k, k_precise)  # too few vertices: refused with a clear message
     src, tgt = meshes or (objects.as_core_mesh(source, evaluated), objects.as_core_mesh(target, evaluated))
     hints = objects.hint_constraints(source, target, src.vertices, tgt.vertices)
     result = maps.new_match(src, tgt, source.name, hints, k=k, orientation=orientation, evaluated=evaluated,
-                            proxy_vertices=proxy_vertices, cache_dir=basis_cache_dir())
+                            proxy_vertices=proxy_vertices, k_precise=k_precise, cache_dir=basis_cache_dir())
     store.write_match(target, result)
     return result
 
 
-def stored_match(source, target, evaluated: bool = False, meshes=None):
+def stored_match(source, target, evaluated: bool = False, meshes=None, *, k_precise=maps.ANY_PRECISION):
     """The stored map as a ``fmaps_core.Match`` if it fits this source, else None.
 
     The Match has C, the point map and info (bases not set); it fits when made from this source, with both
-    geometries, the evaluation setting and the hint groups unchanged (see :func:`map_status`). ``meshes``: the two
-    fmaps_core meshes if already read. A stored map that cannot be read raises AddonError (compute the map again).
+    geometries, the evaluation setting and the hint groups unchanged (see :func:`map_status`) and, if
+    ``k_precise`` is given (None: without), with that precision stage; by default ("any") with any.
+    ``meshes``: the two fmaps_core meshes if already read. A stored map that cannot be read raises AddonError
+    (compute the map again).
     """
     if store.read_match(target) is None:
         return None
-    return objects.map_status(source, target, evaluated, meshes)[0]
+    return objects.map_status(source, target, evaluated, meshes, k_precise=k_precise)[0]
 
 
-def stored_point_map(source, target, evaluated: bool = False):
+def stored_point_map(source, target, evaluated: bool = False, *, k_precise=maps.ANY_PRECISION):
     """The stored target_to_source map (n_t,) if still valid (see :func:`stored_match`); None otherwise."""
-    m = stored_match(source, target, evaluated)
+    m = stored_match(source, target, evaluated, k_precise=k_precise)
     return None if m is None else m.target_to_source
 
 
@@ -141,7 +149,8 @@ def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int =
                            orientation: str = fc.MatchOptions.orientation, max_influences: int = 4, normalize: bool = True,
                            method: str = "barycentric", mode: str = "replace", factor: float = 1.0, evaluated: bool = False,
                            proxy_vertices: int = fc.ProxyOptions.proxy_vertices, locked: str = "skip",
-                           allow_doubtful: bool = False, allow_failed: bool = False):
+                           k_precise: int | None = fc.RefineOptions.k_precise, allow_doubtful: bool = False,
+                           allow_failed: bool = False):
     """Move the source's vertex groups onto the target; returns the names written.
 
     Groups: ``names``, or those matching the glob ``pattern`` (e.g. "*.L"), or all; matched by name, so
@@ -156,8 +165,9 @@ def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int =
     Per target vertex the ``max_influences`` largest weights are kept (0: all) and, with ``normalize``,
     scaled to sum 1 over the transferred groups. ``mode`` "replace" [default] overwrites the groups, "mix"
     blends (1 - factor) old + factor new, "add" adds factor new (clipped to 1). Uses the stored map while
-    valid, computes one otherwise. Only the transferred groups are touched; missing ones are created at the
-    end of the list, replaced ones keep their place and lock.
+    valid and made with the same ``k_precise`` (the precision stage, see :func:`compute_map`; with it the
+    barycentric points come from the precise C and bases), computes one otherwise. Only the transferred
+    groups are touched; missing ones are created at the end of the list, replaced ones keep their place and lock.
 
     ``locked``: "skip" [default] leaves the target's locked groups as they are (an AddonWarning names them;
     with ``normalize`` the written groups share what they leave of each vertex's 1), "overwrite" replaces them
@@ -168,7 +178,7 @@ def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int =
     ``allow_failed`` through any (the panel's Write Anyway); the verdict's warning then comes as AddonWarning.
     """
     options = {"k": k, "orientation": orientation, "evaluated": evaluated, "proxy_vertices": proxy_vertices,
-               "group_names": None if names is None else list(names), "group_pattern": pattern,
+               "k_precise": k_precise, "group_names": None if names is None else list(names), "group_pattern": pattern,
                "transfer_method": method, "blend_mode": mode, "mix_factor": factor, "max_influences": max_influences,
                "normalize": normalize, "lock_handling": locked}
     _, job = _transfer("vertex_groups", source, target, options, allow_doubtful, allow_failed)
@@ -177,31 +187,36 @@ def transfer_vertex_groups(source, target, *, names=None, pattern=None, k: int =
 
 def transfer_coordinates(source, target, *, k: int = fc.BasisOptions.k, orientation: str = fc.MatchOptions.orientation,
                          evaluated: bool = False, proxy_vertices: int = fc.ProxyOptions.proxy_vertices,
-                         allow_doubtful: bool = False, allow_failed: bool = False):
+                         k_precise: int | None = fc.RefineOptions.k_precise, allow_doubtful: bool = False,
+                         allow_failed: bool = False):
     """The paper's Figure 7: source XYZ as colours, and their image on the target through C alone.
 
     Writes the FLOAT_COLOR point attribute ``fmaps_coordinates`` on both objects (source: its own
     coordinates scaled to [0, 1]; target: the same functions moved by C, no point map involved, clipped
     to [0, 1]; ``fmaps_core.transfer_coordinates``). Returns the target's colours (n_t, 3). A failed or
-    doubtful map is refused as by :func:`transfer_vertex_groups` (``allow_doubtful``, ``allow_failed``).
+    doubtful map is refused as by :func:`transfer_vertex_groups` (``allow_doubtful``, ``allow_failed``);
+    ``k_precise`` as there.
     """
-    options = {"k": k, "orientation": orientation, "evaluated": evaluated, "proxy_vertices": proxy_vertices}
+    options = {"k": k, "orientation": orientation, "evaluated": evaluated, "proxy_vertices": proxy_vertices,
+               "k_precise": k_precise}
     out, _ = _transfer("coordinates", source, target, options, allow_doubtful, allow_failed)
     return out["moved"]
 
 
 def transfer_segmentation(source, target, *, attribute=None, groups_pattern=None, k: int = fc.BasisOptions.k,
                           orientation: str = fc.MatchOptions.orientation, evaluated: bool = False,
-                          proxy_vertices: int = fc.ProxyOptions.proxy_vertices, allow_doubtful: bool = False,
+                          proxy_vertices: int = fc.ProxyOptions.proxy_vertices,
+                          k_precise: int | None = fc.RefineOptions.k_precise, allow_doubtful: bool = False,
                           allow_failed: bool = False):
     """The paper's Figure 12: source segments as indicator functions through C, argmax on the target.
 
     Segments come from an INT point attribute of the source or, by default, from its vertex groups (the
     strongest group per vertex; -1 where a vertex is in none, a segment of its own). Writes ``fmaps_segment``
     (INT) and ``fmaps_segment_color`` (FLOAT_COLOR) on both objects. Returns the target labels (n_t,). A failed
-    or doubtful map is refused as by :func:`transfer_vertex_groups` (``allow_doubtful``, ``allow_failed``).
+    or doubtful map is refused as by :func:`transfer_vertex_groups` (``allow_doubtful``, ``allow_failed``);
+    ``k_precise`` as there.
     """
     options = {"k": k, "orientation": orientation, "evaluated": evaluated, "proxy_vertices": proxy_vertices,
-               "segment_attribute": attribute, "group_pattern": groups_pattern}
+               "k_precise": k_precise, "segment_attribute": attribute, "group_pattern": groups_pattern}
     out, _ = _transfer("segmentation", source, target, options, allow_doubtful, allow_failed)
     return out["labels"]

@@ -74,6 +74,10 @@ def _parser():
     p.add_argument("--coordinates", action="store_true", help="write the coordinate colours (Figure 7)")
     p.add_argument("--confidence", action="store_true", help="write the colour attribute fmaps_confidence on each target")
     p.add_argument("--k", type=int, default=declared("k").default)
+    p.add_argument("--k-precise", type=int, default=declared("k_precise").default, metavar="N",
+                   help=f"precise map: refine it again on every vertex in bases of N functions, above --k "
+                        f"(e.g. {properties.PRECISE_SIZE}): part borders more exact between different bodies, about "
+                        f"1.7x the time at {properties.PRECISE_SIZE} [off]; a stored map made otherwise is computed again")
     proxy, above = declared("proxy_vertices").default, declared("proxy_above").default
     p.add_argument("--proxy-vertices", type=int, default=proxy,
                    help=f"proxy size for meshes above {above:,} vertices [{proxy}]: fewer is faster, more is finer")
@@ -123,7 +127,7 @@ def _check_objects(args, objects, error):
 
 
 def _options(args):
-    return {"k": args.k, "orientation": args.orientation, "evaluated": args.evaluated,
+    return {"k": args.k, "k_precise": args.k_precise, "orientation": args.orientation, "evaluated": args.evaluated,
             "proxy_vertices": args.proxy_vertices, "write_confidence": args.confidence,
             "group_pattern": args.groups, "transfer_method": args.method, "max_influences": args.max_influences,
             "normalize": args.normalize, "blend_mode": args.mode, "mix_factor": args.factor,

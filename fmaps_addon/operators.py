@@ -55,7 +55,7 @@ def _poll(cls, context):
 class _Settings:
     """Operator properties with the panel's values as defaults."""
 
-    _options = ("k", "orientation", "evaluated", "proxy_vertices", "write_confidence")
+    _options = ("k", "precise", "k_precise", "orientation", "evaluated", "proxy_vertices", "write_confidence")
 
     def _fill_from_scene(self, context):
         """Properties the caller did not set take the panel's values.
@@ -68,7 +68,11 @@ class _Settings:
                 setattr(self, name, getattr(settings, name))
 
     def _option_values(self):
-        return {name: getattr(self, name) for name in self._options}
+        """The options for tasks.py; the Precise Map toggle and its size become the core's ``k_precise``."""
+        values = {name: getattr(self, name) for name in self._options}
+        if "precise" in values:
+            values["k_precise"] = properties.k_precise_option(values.pop("precise"), values["k_precise"])
+        return values
 
 
 class _SolveOperator(_Settings):
@@ -258,8 +262,10 @@ class FMAPS_OT_transfer_vertex_groups(properties.TransferProperties, properties.
         else:
             layout.prop(self, "mask_group")
         layout.label(text="New map:")
-        for name in ("k", "orientation", "proxy_vertices", "evaluated"):
+        for name in ("k", "orientation", "proxy_vertices", "evaluated", "precise"):
             layout.prop(self, name)
+        if self.precise:
+            layout.prop(self, "k_precise")
 
 
 class FMAPS_OT_transfer_coordinates(properties.MapProperties, _SolveOperator, bpy.types.Operator):

@@ -30,6 +30,17 @@ WRITE_CONFIDENCE = BoolProperty(
     name="Confidence Colours", default=False,
     description="Write the colour attribute fmaps_confidence on each target: red where the map is doubtful, "
                 "green where it is confident")
+PRECISE_SIZE = 150  # the size measured in docs/benchmarks.md (precision stage): 200 gives no more and costs more
+PRECISE = BoolProperty(
+    name="Precise Map", default=False,
+    description="After the match, refine the map again on every vertex in larger bases (Precision Functions): "
+                "part borders land more exactly between different bodies (two people, not two poses of one). "
+                f"Costs about 1.7x the time at {PRECISE_SIZE} on a 5,000-vertex pair. For a new map; a stored map "
+                "made without it (or with another size) is computed again")
+K_PRECISE = IntProperty(
+    name="Precision Functions", default=PRECISE_SIZE, min=_K.ui[0] + 1, max=2 * _K.ui[1],
+    description=f"Eigenfunctions per mesh of the precise map, above Eigenfunctions ({PRECISE_SIZE}: the measured "
+                "best; more costs more and gives no more)")
 ALLOW_DOUBTFUL = BoolProperty(
     name="Write Anyway", default=False,
     description="Write the weights even when a map's verdict is 'failed' (the shapes seem too unlike to match); "
@@ -53,7 +64,14 @@ class MapProperties:
     proxy_vertices: IntProperty(name="Proxy Size", default=_PROXY.default, min=_PROXY.ui[0], max=_PROXY.ui[1],
                                 description=f"Meshes above {_DECLARED('proxy_above').default:,} vertices are matched "
                                             "on proxies of about this many vertices, for a new map")
+    precise: PRECISE
+    k_precise: K_PRECISE
     write_confidence: WRITE_CONFIDENCE
+
+
+def k_precise_option(precise, k_precise):
+    """The core's ``k_precise`` from the toggle and the size: the size when on, None (no precision stage) when off."""
+    return int(k_precise) if precise else None
 
 
 class TransferProperties:
@@ -79,6 +97,6 @@ class TransferProperties:
 TRANSFER_OPTIONS = ("group_pattern", "transfer_method", "max_influences", "normalize", "blend_mode", "mix_factor",
                     "lock_handling", "deform_only", "mask_group", "allow_doubtful")
 
-__all__ = ["ALLOW_DOUBTFUL", "BLEND_ITEMS", "LOCK_ITEMS", "METHOD_ITEMS", "ORIENTATION_ITEMS", "REFINE_ITEMS", "TRANSFER_OPTIONS",
-           "WRITE_CONFIDENCE",
-           "MapProperties", "TransferProperties", "default"]
+__all__ = ["ALLOW_DOUBTFUL", "BLEND_ITEMS", "K_PRECISE", "LOCK_ITEMS", "METHOD_ITEMS", "ORIENTATION_ITEMS", "PRECISE",
+           "PRECISE_SIZE", "REFINE_ITEMS", "TRANSFER_OPTIONS", "WRITE_CONFIDENCE",
+           "MapProperties", "TransferProperties", "default", "k_precise_option"]

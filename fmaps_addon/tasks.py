@@ -138,9 +138,10 @@ def check(kind, source, targets, options):
         objects.check_distinct(source, tgt)
     if not targets:
         raise AddonError("no target meshes: select the targets, then the source last (active).")
-    k = int(options.get("k", fc.BasisOptions.k))
+    k, k_precise = int(options.get("k", fc.BasisOptions.k)), options.get("k_precise")
+    quality.check_k_precise(k, k_precise)
     for obj in (source, *targets):  # too small to match: refused before anything is read or solved
-        quality.check_matchable(obj, k)
+        quality.check_matchable(obj, k, k_precise)
     if kind == "vertex_groups":
         names = transfer_names(source, options)
         for tgt in targets:
@@ -175,7 +176,8 @@ def read(kind, source, targets, options):
         else:
             if options.get("refuse_unreadable"):
                 store.read_match(obj)  # an unreadable record raises here rather than being replaced
-            match, reason = objects.map_status(source, obj, evaluated, (src, tgt), hints)
+            match, reason = objects.map_status(source, obj, evaluated, (src, tgt), hints,
+                                               k_precise=options.get("k_precise"))
         job = Job(obj, tgt, hints, match, reason)
         if kind == "vertex_groups":
             job.inputs = _read_target_groups(source, obj, inputs["names"], options, notes)
@@ -234,7 +236,7 @@ def _new_map(work, job, progress, i):
                           orientation=o.get("orientation", fc.MatchOptions.orientation),
                           evaluated=bool(o.get("evaluated", False)), cache_dir=work.cache_dir,
                           proxy_vertices=int(o.get("proxy_vertices", fc.ProxyOptions.proxy_vertices)),
-                          progress=stage)
+                          k_precise=o.get("k_precise"), progress=stage)
 
 
 def _moved_groups(work, job, m):

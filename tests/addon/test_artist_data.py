@@ -263,7 +263,11 @@ def test_redo_panel_draws_the_operator_settings(scene):
     op.layout = _Layout()
     op._fill_from_scene(fake_context(src, tgt))
     op.draw(fake_context(src, tgt))
-    assert op.layout.log == ["group_pattern", "deform_only", "transfer_method", "blend_mode", "mix_factor",
-                             "max_influences", "normalize", "lock_handling", "allow_doubtful", "write_confidence",
-                             ("mask_group", "Base", "vertex_groups"),
-                             "k", "orientation", "proxy_vertices", "evaluated"]
+    drawn = ["group_pattern", "deform_only", "transfer_method", "blend_mode", "mix_factor",
+             "max_influences", "normalize", "lock_handling", "allow_doubtful", "write_confidence",
+             ("mask_group", "Base", "vertex_groups"),
+             "k", "orientation", "proxy_vertices", "evaluated", "precise"]
+    assert op.layout.log == drawn
+    op.precise, op.layout = True, _Layout()  # the size of the precise map only when it is on
+    op.draw(fake_context(src, tgt))
+    assert op.layout.log == [*drawn, "k_precise"]

@@ -54,6 +54,7 @@ def test_the_options_take_the_operators_and_the_cores_defaults():
     assert args.locked == properties.default(tp, "lock_handling")
     assert args.orientation == fc.matching.options.declared("orientation").default
     assert args.k == fc.matching.options.declared("k").default
+    assert args.k_precise is None and args.k_precise == fc.matching.options.declared("k_precise").default
     locked = next(a for a in batch._parser()._actions if a.dest == "locked")
     assert locked.choices == [item[0] for item in properties.LOCK_ITEMS]
 
@@ -78,6 +79,25 @@ print(json.dumps([[g.name for g in t.vertex_groups], json.loads(t["fmaps_map"])[
     assert r.stdout.strip().splitlines()[-1] == '[["top.L"], "good", "any", true]'
 
 
+def test_k_precise_makes_and_stores_a_precise_map(blend, tmp_path):
+    out = tmp_path / "precise.blend"
+    p = _run(blend, "--source", "Body", "--targets", "Twin", "--vertex-groups", "--k", "30", "--k-precise", "40",
+             "--out", out)
+    assert p.returncode == 0, p.stderr
+    assert "Body -> Twin: 2 groups (new map), verdict " in p.stdout
+    check = f"""
+import json, bpy
+bpy.ops.wm.open_mainfile(filepath={str(out)!r})
+t = bpy.data.objects["Twin"]
+r = json.loads(t["fmaps_map"])
+print(json.dumps([len(r["C"]), len(r["C"][0]), r["info"]["k_precise"], r["info"]["blender"]["k_precise"],
+                  [g.name for g in t.vertex_groups]]))
+"""
+    r = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == '[40, 40, 40, 40, ["top.L", "bottom.R"]]'
+
+
 def test_require_good_exits_3_and_writes_nothing(blend, tmp_path):
     out = tmp_path / "never.blend"
     p = _run(blend, "--source", "Body", "--targets", "Twin", "Tube", "--vertex-groups", "--k", "30",
@@ -94,7 +114,8 @@ def test_require_good_exits_3_and_writes_nothing(blend, tmp_path):
 
 
 @pytest.mark.parametrize("case", ["missing out folder", "not a blend", "no such file", "source as target",
-                                  "not a mesh", "no such object", "out not a blend", "bad choice", "too small k"])
+                                  "not a mesh", "no such object", "out not a blend", "bad choice", "too small k",
+                                  "k-precise not above k", "k-precise not a number"])
 def test_bad_input_is_one_line_exit_2_before_any_solve(blend, tmp_path, case):
     out = tmp_path / "out.blend"
     text = tmp_path / "notes.txt"
@@ -114,6 +135,11 @@ def test_bad_input_is_one_line_exit_2_before_any_solve(blend, tmp_path, case):
                             f"--out {tmp_path / 'out.txt'}: the output must be a .blend file."),
         "bad choice": ([blend, "--targets", "Twin", "--locked", "steal", "--out", out], None),
         "too small k": ([blend, "--targets", "Twin", "--k", "5000", "--out", out], None),
+        "k-precise not above k": ([blend, "--targets", "Twin", "--k", "30", "--k-precise", "30", "--out", out],
+                                  "precision functions (k_precise) must be a whole number above the eigenfunctions "
+                                  "k = 30, got 30; set it higher or turn the precise map off."),
+        "k-precise not a number": ([blend, "--targets", "Twin", "--k-precise", "many", "--out", out],
+                                   "argument --k-precise: invalid int value: 'many'"),
     }[case]
     p = _run(*args[:1], "--source", "Body", *args[1:], "--vertex-groups")
     assert p.returncode == 2, (p.stdout, p.stderr)

@@ -327,8 +327,8 @@ def test_panel_draws_every_setting_and_the_preview(pair):
     bpy.context.scene.fmaps.preview_image = api.preview_map(pair["tgt"])
     fmaps_addon.FMAPS_PT_main.draw(Panel, bpy.context)
     drawn = Panel.layout.log
-    for name in ("k", "orientation", "evaluated", "refine_method", "group_pattern", "transfer_method", "blend_mode",
-                 "max_influences", "normalize"):
+    for name in ("k", "orientation", "evaluated", "precise", "k_precise", "refine_method", "group_pattern",
+                 "transfer_method", "blend_mode", "max_influences", "normalize"):
         assert ("prop", name) in drawn
     for op in ("compute_map", "refine_map", "transfer_vertex_groups", "transfer_coordinates",
                "transfer_segmentation", "preview_map"):
