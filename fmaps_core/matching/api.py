@@ -258,7 +258,7 @@ def match(
                         route)
         result = with_loose(inner, src, tgt, used_s, used_t)
     report("quality", QUALITY_AT)
-    return attach_quality(result, src, tgt, options.orientation)  # info["quality"] and confidence: see quality.py
+    return attach_quality(result, src, tgt, options.orientation, options.n_jobs)  # info["quality"] and confidence: see quality.py
 
 
 def _routed(src, tgt, options, landmarks, regions, source_basis, target_basis, progress):

@@ -35,6 +35,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
+from ..parallel import fork_map
 from ..spectral.basis import Basis
 from ..spectral.descriptors import ball_heights, vertex_normals, wks
 
@@ -180,24 +181,24 @@ def _orientation_balance(ys, xt, ns, nt, faces, keep):
     return float((weight * side_t * side_s).sum() / total) if total > 0 else 0.0
 
 
-def attach(match, source_mesh: Mesh, target_mesh: Mesh, orientation: str = "preserving"):
+def attach(match, source_mesh: Mesh, target_mesh: Mesh, orientation: str = "preserving", n_jobs: int = 1):
     """Set ``match.info["quality"]`` and ``match.confidence`` by :func:`assess`; the match is returned."""
     t = time.perf_counter()
     match.info["quality"], match.confidence = assess(source_mesh, target_mesh, match.C, match.target_to_source,
-                                                     match.source_basis, match.target_basis, orientation)
+                                                     match.source_basis, match.target_basis, orientation, n_jobs)
     match.timings["quality"] = time.perf_counter() - t
     return match
 
 
 def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_basis: Basis, target_basis: Basis,
-           orientation: str = "preserving"):
+           orientation: str = "preserving", n_jobs: int = 1):
     """(quality, confidence) of a map.
 
     ``quality`` = {"verdict", "reasons", figures...}, ``confidence``
     (n_target,) in [0, 1]. ``orientation`` as asked of the match: with "reversing" a mirrored map is the
-    wanted one, with "any" orientation is not judged.
+    wanted one, with "any" orientation is not judged. ``n_jobs``: processes for the two meshes' functions.
     """
-    judge = Judge(source_mesh, target_mesh, source_basis, target_basis, orientation)
+    judge = Judge(source_mesh, target_mesh, source_basis, target_basis, orientation, n_jobs)
     if judge.empty:
         return {"verdict": "failed", "reasons": ["no surface to judge the map on"]}, np.zeros(target_mesh.n_vertices)
     figures, local = judge.figures(C, target_to_source, local=True)
@@ -217,7 +218,7 @@ class Judge:
     """
 
     def __init__(self, source_mesh: Mesh, target_mesh: Mesh, source_basis: Basis, target_basis: Basis,
-                 orientation: str = "preserving"):
+                 orientation: str = "preserving", n_jobs: int = 1):
         self.target_mesh, self.target_basis, self.orientation = target_mesh, target_basis, orientation
         ms, mt = np.asarray(source_basis.mass, float), np.asarray(target_basis.mass, float)
         main_s, main_t = _main_surface(source_mesh, ms), _main_surface(target_mesh, mt)
@@ -233,10 +234,13 @@ class Judge:
         self.ns = vertex_normals(source_mesh.vertices, source_mesh.faces)
         self.nt = vertex_normals(target_mesh.vertices, target_mesh.faces)
         radii = height_radii(min(int(main_s.sum()), int(main_t.sum())))  # the same balls on both meshes
-        self.Ds, self.Dt = _kept(source_basis, ("wks", N_WKS), lambda: wks(source_basis, N_WKS)), _kept(
-            target_basis, ("wks", N_WKS), lambda: wks(target_basis, N_WKS))
-        self.Hs = _kept(source_basis, ("heights", radii), lambda: _heights(self.ns, source_basis, self.xs, main_s, radii))
-        self.Ht = _kept(target_basis, ("heights", radii), lambda: _heights(self.nt, target_basis, self.xt, main_t, radii))
+        sides = [(source_basis, self.ns, self.xs, main_s), (target_basis, self.nt, self.xt, main_t)]
+        missing = [side for side in sides if _functions_key(radii) not in side[0]._cache]
+        # Each mesh's functions are independent of the other's: with n_jobs=2, one process each.
+        for side, functions in zip(missing, fork_map(lambda side: _mesh_functions(*side, radii), missing, n_jobs),
+                                   strict=True):
+            side[0]._cache[_functions_key(radii)] = functions
+        (self.Ds, self.Hs), (self.Dt, self.Ht) = (side[0]._cache[_functions_key(radii)] for side in sides)
         self.var_D, self.var_H = _robust_variance(self.Dt, self.wt), _robust_variance(self.Ht, self.wt)
         edges = target_mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # inner edges twice: shares unchanged
         self.edges = edges[main_t[edges].all(axis=1)]
@@ -300,12 +304,14 @@ class Judge:
         return confidence
 
 
-def _kept(basis: Basis, key, compute):
-    """A per-mesh function kept on the basis (its cache) under ``key``: computed once per basis."""
-    key = ("quality",) + tuple(key)
-    if key not in basis._cache:
-        basis._cache[key] = compute()
-    return basis._cache[key]
+def _functions_key(radii) -> tuple:
+    """Where a basis keeps its mesh's functions for the judge (its cache is per basis, so per mesh)."""
+    return ("quality", N_WKS, tuple(radii))
+
+
+def _mesh_functions(basis: Basis, normals, x, main, radii) -> tuple:
+    """(wave kernel signature, heights) of one mesh: what the judge compares through a map."""
+    return wks(basis, N_WKS), _heights(normals, basis, x, main, radii)
 
 
 def verdict(figures) -> dict:

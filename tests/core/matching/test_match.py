@@ -207,7 +207,7 @@ def test_two_processes_give_the_serial_result(bilateral_pair, default, monkeypat
     np.testing.assert_allclose(two.C, one.C, atol=1e-10)
     np.testing.assert_array_equal(two.target_to_source, one.target_to_source)
     assert [c["start"] for c in two.info["candidates"]] == [c["start"] for c in one.info["candidates"]]
-    assert len(forks) == 2  # bases, then candidates
+    assert len(forks) == 3  # bases, candidates, then the judge's mesh functions
 
 
 def test_an_overriding_near_tie_is_reported_and_saved(bilateral_pair, bilateral_bases, monkeypatch, tmp_path):

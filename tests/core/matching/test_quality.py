@@ -176,3 +176,25 @@ def test_one_judge_scores_several_maps_as_assess_does(pair):
     right, wrong = judge.figures(_fmap(p.truth, bs, bt), p.truth), judge.figures(_fmap(shuffled, bs, bt), shuffled)
     assert wrong["descriptor_misfit"] > 3 * right["descriptor_misfit"] and wrong["tear"] > 3 * right["tear"]
     assert Judge(p.source, p.target, bs, bt).Hs is judge.Hs  # computed once per basis
+
+
+@pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")
+def test_the_meshes_functions_in_two_processes_give_the_same_verdict(pair, monkeypatch):
+    """With n_jobs=2 each mesh's judge functions come from its own process: the same figures and confidence."""
+    from fmaps_core import parallel
+    from fmaps_core.matching import quality
+
+    monkeypatch.setattr(parallel, "_can_fork", lambda: True)  # pytest's worker runs threads: fork anyway
+    spread = []
+    monkeypatch.setattr(quality, "fork_map", lambda fn, items, n_jobs: (
+        spread.append(parallel.n_processes(n_jobs, len(items))), parallel.fork_map(fn, items, n_jobs))[1])
+    p, bs, bt = pair
+    results = []
+    for n_jobs in (1, 2):
+        for b in (bs, bt):
+            for key in [key for key in b._cache if key[0] == "quality"]:
+                del b._cache[key]
+        results.append(assess(p.source, p.target, _fmap(p.truth, bs, bt), p.truth, bs, bt, n_jobs=n_jobs))
+    (q1, c1), (q2, c2) = results
+    assert spread == [1, 2]
+    assert q1 == q2 and np.array_equal(c1, c2)
