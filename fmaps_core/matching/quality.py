@@ -50,6 +50,10 @@ N_COVER = 1000  # source points drawn by area to measure the coverage (+-1.5% at
 TEAR_RADIUS = 0.1  # of sqrt(area): an edge whose ends land further apart is torn (the selection's seam radius)
 SMOOTH_RADIUS = 0.05  # of sqrt(area): confidence is a local figure at about a hand's size on a body
 N_WKS = 30  # energies of the wave kernel signature compared
+# The signature is read in at most the first WKS_K eigenfunctions, the default k at which THRESHOLDS were set:
+# its bands span the spectrum it is given, so a larger basis (k_precise) sharpens them and raises the misfit of
+# the same map.
+WKS_K = 100
 # Confidence = exp(-badness), badness = TEAR_WEIGHT x the local torn share of edge length + how far the local
 # stretch (image / target edge length, smoothed) is beyond a factor STRETCH_FREE either way + the local WKS
 # misfit / MISFIT_SCALE: a vertex whose edges are all torn gets exp(-4) = 0.02; right maps stretch vertex maps
@@ -306,12 +310,12 @@ class Judge:
 
 def _functions_key(radii) -> tuple:
     """Where a basis keeps its mesh's functions for the judge (its cache is per basis, so per mesh)."""
-    return ("quality", N_WKS, tuple(radii))
+    return ("quality", N_WKS, WKS_K, tuple(radii))
 
 
 def _mesh_functions(basis: Basis, normals, x, main, radii) -> tuple:
     """(wave kernel signature, heights) of one mesh: what the judge compares through a map."""
-    return wks(basis, N_WKS), _heights(normals, basis, x, main, radii)
+    return wks(basis.truncate(min(basis.k, WKS_K)), N_WKS), _heights(normals, basis, x, main, radii)
 
 
 def verdict(figures) -> dict:

@@ -198,3 +198,17 @@ def test_the_meshes_functions_in_two_processes_give_the_same_verdict(pair, monke
     (q1, c1), (q2, c2) = results
     assert spread == [1, 2]
     assert q1 == q2 and np.array_equal(c1, c2)
+
+
+def test_a_larger_basis_judges_the_same_map_alike(pair):
+    """The signature is compared in the first WKS_K functions: a k_precise-size basis gives the map the same misfit."""
+    from fmaps_core.matching.quality import WKS_K
+
+    p, _, _ = pair
+    big_s, big_t = match_bases(p.source, p.target, WKS_K + 30)
+    small_s, small_t = big_s.truncate(WKS_K), big_t.truncate(WKS_K)
+    T = p.truth
+    big = assess(p.source, p.target, _fmap(T, big_s, big_t), T, big_s, big_t)[0]
+    small = assess(p.source, p.target, _fmap(T, small_s, small_t), T, small_s, small_t)[0]
+    assert np.isclose(big["descriptor_misfit"], small["descriptor_misfit"], rtol=1e-9)
+    assert big["verdict"] == small["verdict"] == "good"
