@@ -258,7 +258,7 @@ class Judge:
         T = np.asarray(target_to_source, dtype=np.int64)
         xs, xt, wt = self.xs, self.xt, self.wt
         d_per, d_mean = _function_misfit(self.Dt, self.Ds[T], wt, self.var_D)
-        h_mean = self.height_misfit(T)
+        h_mean = _function_misfit(self.Ht, self.Hs[T], wt, self.var_H)[1]
         # Tearing along the target's edges on the main surface.
         a, b = self.edges[:, 0], self.edges[:, 1]
         length_s = np.linalg.norm(xs[T[a]] - xs[T[b]], axis=1)
@@ -283,10 +283,6 @@ class Judge:
         figures = {"height_misfit": h_mean, "descriptor_misfit": d_mean, "ortho_error": ortho, "tear": tear,
                    "coverage": coverage, "orientation": ori}
         return (figures, (d_per, length_s, torn)) if local else figures
-
-    def height_misfit(self, target_to_source) -> float:
-        """The height figure alone: how badly the map preserves the fine local heights (the verification's judge too)."""
-        return _function_misfit(self.Ht, self.Hs[np.asarray(target_to_source, dtype=np.int64)], self.wt, self.var_H)[1]
 
     def confidence(self, d_per, length_s, torn) -> np.ndarray:
         """(n_target,) in [0, 1]: local badness (tearing, stretch, descriptor misfit), smoothed over SMOOTH_RADIUS."""

@@ -13,16 +13,21 @@ import numpy as np
 
 from ..geometry.mesh import Mesh
 from ..parallel import fork_map, n_processes
+from ..spectral.descriptors import height_functions
 from .options import MatchOptions
-from .quality import Judge
 from .refinement import grow
 from .sides import Sides
 
 __all__ = ["JUDGE_SAMPLES", "PART_SHARE", "SEAM_MARGIN", "SEAM_RADIUS", "SEAM_RATIO", "TURN_SHARE", "VERIFY_MARGIN",
-           "VERIFY_WINDOW", "apart", "contenders", "seam", "verdict", "verified_maps", "verify_reason"]
+           "VERIFY_PROBES", "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "contenders",
+           "height_misfit", "seam", "verdict", "verified_maps", "verify_reason"]
 
-# The refined contenders are judged by the quality verdict's fine heights (quality.Judge), which the verdict of
-# the map returned then reuses.
+# The heights that judge the refined contenders: ball radii (fractions of sqrt(area)) finer than the
+# descriptors' (0.04, 0.08, 0.16), to see noses and toes, and dense sampling, so that sampling noise in a
+# ball of radius 0.02 does not make a wrong map look better than the truth.
+VERIFY_RADII = (0.02, 0.04, 0.08)
+VERIFY_QUERIES = 4000
+VERIFY_PROBES = 20000
 # The heights veto, the score decides, and only between maps that differ on most of the surface: the chosen
 # map stays unless such a map has a height misfit this much lower (relatively); then the best-scoring map
 # that no such map rules out is taken. A swapped leg changes the heights as a pose does, either way, so
@@ -75,6 +80,19 @@ def contenders(chosen, candidates, n: int, radius: float, wanted: float, window:
 def _area_weights(mass) -> np.ndarray:
     """Lumped masses as weights summing to 1."""
     return np.asarray(mass, float) / max(float(np.sum(mass)), 1e-300)
+
+
+def height_misfit(heights_source, heights_target, target_to_source, target_mass) -> float:
+    """How badly a point map preserves functions (0 exact, about 1 or more for an unrelated map).
+
+    The mass-weighted squared misfit of each pulled-back function relative to its variance on the target,
+    averaged over the functions.
+    """
+    w = _area_weights(target_mass)
+    Ht = np.asarray(heights_target, float)
+    diff = Ht - np.asarray(heights_source, float)[target_to_source]
+    var = (w[:, None] * (Ht - w @ Ht) ** 2).sum(axis=0)
+    return float(np.mean((w[:, None] * diff**2).sum(axis=0) / np.maximum(var, 1e-300)))
 
 
 def verdict(misfits, scores, shares, seams) -> tuple:
@@ -132,8 +150,7 @@ def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: Matc
     # The grown maps are independent jobs, and so are the two meshes' heights: with n_jobs=2, two processes
     # (each single-threaded then; the results do not depend on it).
     threads = 1 if n_processes(options.n_jobs, len(contenders_)) > 1 else options.n_jobs
-    grown = fork_map(lambda cand: grow(cand, sides, options, n_threads=threads, n_samples=n_judged), contenders_,
-                     options.n_jobs)
+    grown = fork_map(lambda cand: grow(cand, sides, options, n_threads=threads, n_samples=n_judged), contenders_, options.n_jobs)
     unit_src = src.vertices / np.sqrt(max(src.area, 1e-300))
     shares = apart([T for _, T in grown], unit_src, bt.mass, options.selection.consensus_radius)
     edges = tgt.edges()[0]
@@ -142,9 +159,10 @@ def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: Matc
     # The heights judge only maps that differ on most of the surface: computed only when two maps do.
     misfits = [None] * len(grown)
     if any(share > TURN_SHARE for row in shares for share in row):
-        judge = Judge(src, tgt, bs, bt, options.orientation, options.n_jobs)
-        if not judge.empty:
-            misfits = [judge.height_misfit(T) for _, T in grown]
+        heights = dict(radii=VERIFY_RADII, k=sides.k, n_queries=VERIFY_QUERIES, n_probes=VERIFY_PROBES)
+        Hs, Ht = fork_map(lambda side: height_functions(side[0].vertices, side[0].faces, side[1], **heights),
+                          [(src, bs), (tgt, bt)], options.n_jobs)
+        misfits = [height_misfit(Hs, Ht, T, bt.mass) for _, T in grown]
     maps = [(m, cand, C, T) for m, cand, (C, T) in zip(misfits, contenders_, grown, strict=True)]
     index, why = verdict([v[0] for v in maps], [v[1]["score"] for v in maps], shares, seams)
     return {"index": index, "why": why, "maps": maps, "apart": shares, "seams": seams}
@@ -164,5 +182,4 @@ def verify_reason(why: str, maps, seams) -> str:
     figures = ("height misfit: " + ", ".join(f"{v[1]['start']} {v[0]:.3f}" for v in maps) + "; "
                if maps[0][0] is not None else "")
     torn = ", ".join(f"{v[1]['start']} {s:.2f}" for v, s in zip(maps, seams, strict=True))
-    return (f"; compared with the next best distinct maps (each grown to k on {JUDGE_SAMPLES} vertices), {text} "
-            f"({figures}seam: {torn})")
+    return f"; compared with the next best distinct maps (each grown to k on {JUDGE_SAMPLES} vertices), {text} ({figures}seam: {torn})"

@@ -303,12 +303,13 @@ def test_contenders_are_distinct_and_keep_the_orientation():
 
 
 def test_height_misfit_is_zero_for_the_truth_and_about_one_for_an_unrelated_map(bilateral_pair, bilateral_bases):
-    """The verification's judge (quality.Judge's heights): near 0 for the true map, about 1 or more for a shuffle."""
-    from fmaps_core.matching.quality import Judge
-
+    module = verification
+    from fmaps_core.spectral.descriptors import height_functions
+    src, tgt = bilateral_pair.source, bilateral_pair.target
     bs, bt = bilateral_bases
-    judge = Judge(bilateral_pair.source, bilateral_pair.target, bs, bt)
-    truth = judge.height_misfit(bilateral_pair.truth)
-    shuffled = judge.height_misfit(np.random.default_rng(0).permutation(bilateral_pair.truth))
+    Hs = height_functions(src.vertices, src.faces, bs, radii=module.VERIFY_RADII, k=K)
+    Ht = height_functions(tgt.vertices, tgt.faces, bt, radii=module.VERIFY_RADII, k=K)
+    truth = module.height_misfit(Hs, Ht, bilateral_pair.truth, bt.mass)
+    shuffled = module.height_misfit(Hs, Ht, np.random.default_rng(0).permutation(bilateral_pair.truth), bt.mass)
     assert truth < 0.2  # the bend changes heights a little
     assert 0.8 < shuffled < 3.0
