@@ -52,8 +52,12 @@ SMOOTH_RADIUS = 0.05  # of sqrt(area): confidence is a local figure at about a h
 N_WKS = 30  # energies of the wave kernel signature compared
 # The signature is read in at most the first WKS_K eigenfunctions, the default k at which THRESHOLDS were set:
 # its bands span the spectrum it is given, so a larger basis (k_precise) sharpens them and raises the misfit of
-# the same map.
+# the same map. Nor beyond what the coarser mesh resolves: eigenfunction j of a mesh of n vertices has a
+# wavelength of about 1.65 sqrt(n / j) edge lengths (Weyl's law, lambda_j ~ 4 pi j / area), and with fewer than
+# SAMPLES_PER_WAVELENGTH two meshings of one surface disagree on it (the true map of two 1,500-vertex meshings:
+# misfit 0.89 in 100 functions, 0.25 in 50).
 WKS_K = 100
+SAMPLES_PER_WAVELENGTH = 10.0
 # Confidence = exp(-badness), badness = TEAR_WEIGHT x the local torn share of edge length + how far the local
 # stretch (image / target edge length, smoothed) is beyond a factor STRETCH_FREE either way + the local WKS
 # misfit / MISFIT_SCALE: a vertex whose edges are all torn gets exp(-4) = 0.02; right maps stretch vertex maps
@@ -143,6 +147,11 @@ def _function_misfit(Ft, Fs_pulled, w, variance):
     """
     per = np.minimum(((Ft - Fs_pulled) ** 2 / variance).mean(axis=1), MISFIT_CLIP)
     return per, float(w @ per)
+
+
+def resolved_functions(n_vertices: int) -> int:
+    """How many eigenfunctions a mesh of ``n_vertices`` resolves with SAMPLES_PER_WAVELENGTH edges per wavelength."""
+    return int(n_vertices * (1.65 / SAMPLES_PER_WAVELENGTH) ** 2)
 
 
 def height_radii(n_vertices: int) -> tuple:
@@ -237,14 +246,16 @@ class Judge:
         self.xs, self.xt = xs - (ws @ xs), xt - (self.wt @ xt)
         self.ns = vertex_normals(source_mesh.vertices, source_mesh.faces)
         self.nt = vertex_normals(target_mesh.vertices, target_mesh.faces)
-        radii = height_radii(min(int(main_s.sum()), int(main_t.sum())))  # the same balls on both meshes
+        n_main = min(int(main_s.sum()), int(main_t.sum()))
+        radii = height_radii(n_main)  # the same balls on both meshes
+        k_wks = min(source_basis.k, target_basis.k, WKS_K, max(resolved_functions(n_main), 10))
         sides = [(source_basis, self.ns, self.xs, main_s), (target_basis, self.nt, self.xt, main_t)]
-        missing = [side for side in sides if _functions_key(radii) not in side[0]._cache]
+        missing = [side for side in sides if _functions_key(k_wks, radii) not in side[0]._cache]
         # Each mesh's functions are independent of the other's: with n_jobs=2, one process each.
-        for side, functions in zip(missing, fork_map(lambda side: _mesh_functions(*side, radii), missing, n_jobs),
+        for side, functions in zip(missing, fork_map(lambda side: _mesh_functions(*side, k_wks, radii), missing, n_jobs),
                                    strict=True):
-            side[0]._cache[_functions_key(radii)] = functions
-        (self.Ds, self.Hs), (self.Dt, self.Ht) = (side[0]._cache[_functions_key(radii)] for side in sides)
+            side[0]._cache[_functions_key(k_wks, radii)] = functions
+        (self.Ds, self.Hs), (self.Dt, self.Ht) = (side[0]._cache[_functions_key(k_wks, radii)] for side in sides)
         self.var_D, self.var_H = _robust_variance(self.Dt, self.wt), _robust_variance(self.Ht, self.wt)
         edges = target_mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # inner edges twice: shares unchanged
         self.edges = edges[main_t[edges].all(axis=1)]
@@ -308,14 +319,14 @@ class Judge:
         return confidence
 
 
-def _functions_key(radii) -> tuple:
+def _functions_key(k_wks, radii) -> tuple:
     """Where a basis keeps its mesh's functions for the judge (its cache is per basis, so per mesh)."""
-    return ("quality", N_WKS, WKS_K, tuple(radii))
+    return ("quality", N_WKS, k_wks, tuple(radii))
 
 
-def _mesh_functions(basis: Basis, normals, x, main, radii) -> tuple:
-    """(wave kernel signature, heights) of one mesh: what the judge compares through a map."""
-    return wks(basis.truncate(min(basis.k, WKS_K)), N_WKS), _heights(normals, basis, x, main, radii)
+def _mesh_functions(basis: Basis, normals, x, main, k_wks, radii) -> tuple:
+    """(wave kernel signature in the first k_wks eigenfunctions, heights) of one mesh: what the judge compares."""
+    return wks(basis.truncate(k_wks), N_WKS), _heights(normals, basis, x, main, radii)
 
 
 def verdict(figures) -> dict:

@@ -182,4 +182,5 @@ def verify_reason(why: str, maps, seams) -> str:
     figures = ("height misfit: " + ", ".join(f"{v[1]['start']} {v[0]:.3f}" for v in maps) + "; "
                if maps[0][0] is not None else "")
     torn = ", ".join(f"{v[1]['start']} {s:.2f}" for v, s in zip(maps, seams, strict=True))
-    return f"; compared with the next best distinct maps (each grown to k on {JUDGE_SAMPLES} vertices), {text} ({figures}seam: {torn})"
+    return (f"; compared with the next best distinct maps (each grown to k on {JUDGE_SAMPLES} vertices), {text} "
+            f"({figures}seam: {torn})")

@@ -147,9 +147,10 @@ def test_height_balls_hold_enough_vertices_of_the_coarser_mesh():
     assert np.isclose(np.pi * coarse[0] ** 2 * 1500, BALL_VERTICES)
 
 
-def test_a_right_map_between_two_coarse_meshings_is_good():
+@pytest.mark.parametrize("k", [30, 100])
+def test_a_right_map_between_two_coarse_meshings_is_good(k):
     """Two meshings of one coarse surface (1500 and 1700 vertices): the true map is judged good, not doubtful
-    for heights that only the meshing changes."""
+    for heights or (at k=100) high eigenfunctions that only the meshing changes."""
     import sys
     from pathlib import Path
 
@@ -157,7 +158,7 @@ def test_a_right_map_between_two_coarse_meshings_is_good():
     from make_pair import make_pair
 
     source, target, truth = make_pair(1500, 1700, bend=0.2)[:3]
-    m = fc.match(source, target, k=30)
+    m = fc.match(source, target, k=k)
     assert 100 * fc.geodesic_errors(source, m.target_to_source, truth).mean() < 5
     assert m.info["quality"]["verdict"] == "good", m.info["quality"]["reasons"]
 
