@@ -35,6 +35,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
+from ..parallel import fork_map
 from ..spectral.basis import Basis
 from ..spectral.descriptors import ball_heights, vertex_normals, wks
 
@@ -49,6 +50,14 @@ N_COVER = 1000  # source points drawn by area to measure the coverage (+-1.5% at
 TEAR_RADIUS = 0.1  # of sqrt(area): an edge whose ends land further apart is torn (the selection's seam radius)
 SMOOTH_RADIUS = 0.05  # of sqrt(area): confidence is a local figure at about a hand's size on a body
 N_WKS = 30  # energies of the wave kernel signature compared
+# The signature is read in at most the first WKS_K eigenfunctions, the default k at which THRESHOLDS were set:
+# its bands span the spectrum it is given, so a larger basis (k_precise) sharpens them and raises the misfit of
+# the same map. Nor beyond what the coarser mesh resolves: eigenfunction j of a mesh of n vertices has a
+# wavelength of about 1.65 sqrt(n / j) edge lengths (Weyl's law, lambda_j ~ 4 pi j / area), and with fewer than
+# SAMPLES_PER_WAVELENGTH two meshings of one surface disagree on it (the true map of two 1,500-vertex meshings:
+# misfit 0.89 in 100 functions, 0.25 in 50).
+WKS_K = 100
+SAMPLES_PER_WAVELENGTH = 10.0
 # Confidence = exp(-badness), badness = TEAR_WEIGHT x the local torn share of edge length + how far the local
 # stretch (image / target edge length, smoothed) is beyond a factor STRETCH_FREE either way + the local WKS
 # misfit / MISFIT_SCALE: a vertex whose edges are all torn gets exp(-4) = 0.02; right maps stretch vertex maps
@@ -140,6 +149,11 @@ def _function_misfit(Ft, Fs_pulled, w, variance):
     return per, float(w @ per)
 
 
+def resolved_functions(n_vertices: int) -> int:
+    """How many eigenfunctions a mesh of ``n_vertices`` resolves with SAMPLES_PER_WAVELENGTH edges per wavelength."""
+    return int(n_vertices * (1.65 / SAMPLES_PER_WAVELENGTH) ** 2)
+
+
 def height_radii(n_vertices: int) -> tuple:
     """The ball radii (of sqrt(area)) for meshes whose coarser main surface has ``n_vertices`` vertices.
 
@@ -180,24 +194,24 @@ def _orientation_balance(ys, xt, ns, nt, faces, keep):
     return float((weight * side_t * side_s).sum() / total) if total > 0 else 0.0
 
 
-def attach(match, source_mesh: Mesh, target_mesh: Mesh, orientation: str = "preserving"):
+def attach(match, source_mesh: Mesh, target_mesh: Mesh, orientation: str = "preserving", n_jobs: int = 1):
     """Set ``match.info["quality"]`` and ``match.confidence`` by :func:`assess`; the match is returned."""
     t = time.perf_counter()
     match.info["quality"], match.confidence = assess(source_mesh, target_mesh, match.C, match.target_to_source,
-                                                     match.source_basis, match.target_basis, orientation)
+                                                     match.source_basis, match.target_basis, orientation, n_jobs)
     match.timings["quality"] = time.perf_counter() - t
     return match
 
 
 def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_basis: Basis, target_basis: Basis,
-           orientation: str = "preserving"):
+           orientation: str = "preserving", n_jobs: int = 1):
     """(quality, confidence) of a map.
 
     ``quality`` = {"verdict", "reasons", figures...}, ``confidence``
     (n_target,) in [0, 1]. ``orientation`` as asked of the match: with "reversing" a mirrored map is the
-    wanted one, with "any" orientation is not judged.
+    wanted one, with "any" orientation is not judged. ``n_jobs``: processes for the two meshes' functions.
     """
-    judge = Judge(source_mesh, target_mesh, source_basis, target_basis, orientation)
+    judge = Judge(source_mesh, target_mesh, source_basis, target_basis, orientation, n_jobs)
     if judge.empty:
         return {"verdict": "failed", "reasons": ["no surface to judge the map on"]}, np.zeros(target_mesh.n_vertices)
     figures, local = judge.figures(C, target_to_source, local=True)
@@ -217,7 +231,7 @@ class Judge:
     """
 
     def __init__(self, source_mesh: Mesh, target_mesh: Mesh, source_basis: Basis, target_basis: Basis,
-                 orientation: str = "preserving"):
+                 orientation: str = "preserving", n_jobs: int = 1):
         self.target_mesh, self.target_basis, self.orientation = target_mesh, target_basis, orientation
         ms, mt = np.asarray(source_basis.mass, float), np.asarray(target_basis.mass, float)
         main_s, main_t = _main_surface(source_mesh, ms), _main_surface(target_mesh, mt)
@@ -232,11 +246,16 @@ class Judge:
         self.xs, self.xt = xs - (ws @ xs), xt - (self.wt @ xt)
         self.ns = vertex_normals(source_mesh.vertices, source_mesh.faces)
         self.nt = vertex_normals(target_mesh.vertices, target_mesh.faces)
-        radii = height_radii(min(int(main_s.sum()), int(main_t.sum())))  # the same balls on both meshes
-        self.Ds, self.Dt = _kept(source_basis, ("wks", N_WKS), lambda: wks(source_basis, N_WKS)), _kept(
-            target_basis, ("wks", N_WKS), lambda: wks(target_basis, N_WKS))
-        self.Hs = _kept(source_basis, ("heights", radii), lambda: _heights(self.ns, source_basis, self.xs, main_s, radii))
-        self.Ht = _kept(target_basis, ("heights", radii), lambda: _heights(self.nt, target_basis, self.xt, main_t, radii))
+        n_main = min(int(main_s.sum()), int(main_t.sum()))
+        radii = height_radii(n_main)  # the same balls on both meshes
+        k_wks = min(source_basis.k, target_basis.k, WKS_K, max(resolved_functions(n_main), 10))
+        sides = [(source_basis, self.ns, self.xs, main_s), (target_basis, self.nt, self.xt, main_t)]
+        missing = [side for side in sides if _functions_key(k_wks, radii) not in side[0]._cache]
+        # Each mesh's functions are independent of the other's: with n_jobs=2, one process each.
+        for side, functions in zip(missing, fork_map(lambda side: _mesh_functions(*side, k_wks, radii), missing, n_jobs),
+                                   strict=True):
+            side[0]._cache[_functions_key(k_wks, radii)] = functions
+        (self.Ds, self.Hs), (self.Dt, self.Ht) = (side[0]._cache[_functions_key(k_wks, radii)] for side in sides)
         self.var_D, self.var_H = _robust_variance(self.Dt, self.wt), _robust_variance(self.Ht, self.wt)
         edges = target_mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # inner edges twice: shares unchanged
         self.edges = edges[main_t[edges].all(axis=1)]
@@ -300,12 +319,14 @@ class Judge:
         return confidence
 
 
-def _kept(basis: Basis, key, compute):
-    """A per-mesh function kept on the basis (its cache) under ``key``: computed once per basis."""
-    key = ("quality",) + tuple(key)
-    if key not in basis._cache:
-        basis._cache[key] = compute()
-    return basis._cache[key]
+def _functions_key(k_wks, radii) -> tuple:
+    """Where a basis keeps its mesh's functions for the judge (its cache is per basis, so per mesh)."""
+    return ("quality", N_WKS, k_wks, tuple(radii))
+
+
+def _mesh_functions(basis: Basis, normals, x, main, k_wks, radii) -> tuple:
+    """(wave kernel signature in the first k_wks eigenfunctions, heights) of one mesh: what the judge compares."""
+    return wks(basis.truncate(k_wks), N_WKS), _heights(normals, basis, x, main, radii)
 
 
 def verdict(figures) -> dict:

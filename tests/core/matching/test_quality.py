@@ -147,9 +147,10 @@ def test_height_balls_hold_enough_vertices_of_the_coarser_mesh():
     assert np.isclose(np.pi * coarse[0] ** 2 * 1500, BALL_VERTICES)
 
 
-def test_a_right_map_between_two_coarse_meshings_is_good():
+@pytest.mark.parametrize("k", [30, 100])
+def test_a_right_map_between_two_coarse_meshings_is_good(k):
     """Two meshings of one coarse surface (1500 and 1700 vertices): the true map is judged good, not doubtful
-    for heights that only the meshing changes."""
+    for heights or (at k=100) high eigenfunctions that only the meshing changes."""
     import sys
     from pathlib import Path
 
@@ -157,7 +158,7 @@ def test_a_right_map_between_two_coarse_meshings_is_good():
     from make_pair import make_pair
 
     source, target, truth = make_pair(1500, 1700, bend=0.2)[:3]
-    m = fc.match(source, target, k=30)
+    m = fc.match(source, target, k=k)
     assert 100 * fc.geodesic_errors(source, m.target_to_source, truth).mean() < 5
     assert m.info["quality"]["verdict"] == "good", m.info["quality"]["reasons"]
 
@@ -176,3 +177,39 @@ def test_one_judge_scores_several_maps_as_assess_does(pair):
     right, wrong = judge.figures(_fmap(p.truth, bs, bt), p.truth), judge.figures(_fmap(shuffled, bs, bt), shuffled)
     assert wrong["descriptor_misfit"] > 3 * right["descriptor_misfit"] and wrong["tear"] > 3 * right["tear"]
     assert Judge(p.source, p.target, bs, bt).Hs is judge.Hs  # computed once per basis
+
+
+@pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")
+def test_the_meshes_functions_in_two_processes_give_the_same_verdict(pair, monkeypatch):
+    """With n_jobs=2 each mesh's judge functions come from its own process: the same figures and confidence."""
+    from fmaps_core import parallel
+    from fmaps_core.matching import quality
+
+    monkeypatch.setattr(parallel, "_can_fork", lambda: True)  # pytest's worker runs threads: fork anyway
+    spread = []
+    monkeypatch.setattr(quality, "fork_map", lambda fn, items, n_jobs: (
+        spread.append(parallel.n_processes(n_jobs, len(items))), parallel.fork_map(fn, items, n_jobs))[1])
+    p, bs, bt = pair
+    results = []
+    for n_jobs in (1, 2):
+        for b in (bs, bt):
+            for key in [key for key in b._cache if key[0] == "quality"]:
+                del b._cache[key]
+        results.append(assess(p.source, p.target, _fmap(p.truth, bs, bt), p.truth, bs, bt, n_jobs=n_jobs))
+    (q1, c1), (q2, c2) = results
+    assert spread == [1, 2]
+    assert q1 == q2 and np.array_equal(c1, c2)
+
+
+def test_a_larger_basis_judges_the_same_map_alike(pair):
+    """The signature is compared in the first WKS_K functions: a k_precise-size basis gives the map the same misfit."""
+    from fmaps_core.matching.quality import WKS_K
+
+    p, _, _ = pair
+    big_s, big_t = match_bases(p.source, p.target, WKS_K + 30)
+    small_s, small_t = big_s.truncate(WKS_K), big_t.truncate(WKS_K)
+    T = p.truth
+    big = assess(p.source, p.target, _fmap(T, big_s, big_t), T, big_s, big_t)[0]
+    small = assess(p.source, p.target, _fmap(T, small_s, small_t), T, small_s, small_t)[0]
+    assert np.isclose(big["descriptor_misfit"], small["descriptor_misfit"], rtol=1e-9)
+    assert big["verdict"] == small["verdict"] == "good"
