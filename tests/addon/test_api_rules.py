@@ -40,7 +40,8 @@ def scene(tmp_path_factory):
     os.environ[api.BASES_CACHE_ENV] = str(tmp_path_factory.mktemp("bases"))
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
-    source, target, _ = make_pair(800, 900, bend=0.2)  # judged good at k=30
+    # Judged good at k=30, though a turned map of this coarse shape: these tests check what is written.
+    source, target, _ = make_pair(800, 900, bend=0.2)
     src = new_object("Source", source)
     _paint(src, source.vertices)
     base = new_object("Base", target)
@@ -132,21 +133,32 @@ def test_a_failed_map_is_refused_by_every_transfer(unrelated, action):
     del tube[api.MAP_KEY]
 
 
+def _top_cut_off(mesh, share):
+    """The mesh without the faces above the ``share`` quantile of face heights (and the vertices left in none)."""
+    z = mesh.vertices[mesh.faces].mean(axis=1)[:, 2]
+    faces = mesh.faces[z < np.quantile(z, share)]
+    used = np.unique(faces)
+    index = np.full(mesh.n_vertices, -1)
+    index[used] = np.arange(len(used))
+    return fc.Mesh(mesh.vertices[used], index[faces], name=mesh.name)
+
+
 def test_a_doubtful_map_is_refused_unless_allowed():
-    source, target, _ = make_pair(1500, 1700, bend=0.2)  # at k=80 the fine WKS modes of these meshes differ
-    src, tgt = new_object("Coarse", source), new_object("Finer", target)
+    source, target, _ = make_pair(1500, 1700, bend=0.2)
+    # A quarter of the target cut away: no map fits it well (error about 14; heights, WKS and confidence doubtful).
+    src, tgt = new_object("Whole", source), new_object("Cut", _top_cut_off(target, 0.75))
     _paint(src, source.vertices)
-    api.compute_map(src, tgt, k=80)
+    api.compute_map(src, tgt, k=30)
     assert quality.verdict(api.stored_match(src, tgt))[0] == "doubtful"
     before = {o.name: snapshot(o) for o in (src, tgt)}
     with pytest.raises(api.AddonError) as caught:
-        api.transfer_vertex_groups(src, tgt, k=80)
+        api.transfer_vertex_groups(src, tgt, k=30)
     text = str(caught.value)
-    assert text.startswith("the map from Coarse is doubtful (Finer: the map preserves the wave kernel signature poorly")
+    assert text.startswith("the map from Whole is doubtful (Cut: the map preserves local surface heights poorly")
     assert "nothing was written" in text and "pass allow_doubtful=True to write anyway" in text
     with pytest.raises(api.AddonError, match="is doubtful"):
-        api.transfer_segmentation(src, tgt, k=80)
+        api.transfer_segmentation(src, tgt, k=30)
     assert {o.name: snapshot(o) for o in (src, tgt)} == before
-    names, said = _transfer(src, tgt, k=80, allow_doubtful=True)
+    names, said = _transfer(src, tgt, k=30, allow_doubtful=True)
     assert names == NAMES and [g.name for g in tgt.vertex_groups] == NAMES
-    assert any(t.startswith("Finer: the map is doubtful: ") for t in said)
+    assert any(t.startswith("Cut: the map is doubtful: ") for t in said)

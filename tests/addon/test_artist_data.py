@@ -34,7 +34,8 @@ def scene(tmp_path_factory):
     os.environ[api.BASES_CACHE_ENV] = str(tmp_path_factory.mktemp("bases"))
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
-    source, target, _ = make_pair(800, 900, bend=0.2)  # judged good at k=30
+    # Judged good at k=30, though a turned map of this coarse shape: these tests check what is written.
+    source, target, _ = make_pair(800, 900, bend=0.2)
     src = new_object("Source", source)
     v = source.vertices
     z = (v[:, 2] - v[:, 2].min()) / np.ptp(v[:, 2])

@@ -33,7 +33,8 @@ def scene(tmp_path_factory):
     api.forget_bases()  # bases other modules left in memory would not reach the disk
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
-    source, target, _ = make_pair(800, 900, bend=0.2)  # judged good at k=30
+    # Judged good at k=30, though a turned map of this coarse shape: these tests check what is written.
+    source, target, _ = make_pair(800, 900, bend=0.2)
     src, tgt = new_object("Source", source), new_object("Target", target)
     paint(src, "head", np.clip(source.vertices[:, 2], 0, 1))
     api.compute_map(src, tgt, k=K)
