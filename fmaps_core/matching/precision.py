@@ -2,8 +2,10 @@
 
 Off by default (``k_precise=None``). With ``k_precise`` set, both meshes get a basis of that many
 functions (one more eigenproblem per mesh, the stage's main cost; reused from ``cache_dir`` when cached),
-and the refined point map is refined again by ZoomOut on every vertex from k to k_precise
-(:func:`fmaps_core.maps.precise.precise_map`). The match's C and bases are then of size k_precise.
+and the refined point map is refined again by ZoomOut on every vertex from k to k_precise, then by
+rounds of a smooth deformation of the source onto the target with matching in 3-D
+(:func:`fmaps_core.maps.precise.precise_map`). The match's C (the projection of its point map) and bases
+are then of size k_precise.
 """
 
 from __future__ import annotations
@@ -33,12 +35,14 @@ def precision_stage(src: Mesh, tgt: Mesh, sides: Sides, options: MatchOptions, C
         return C, T, sides
     t = time.perf_counter()
     bs, bt = sides.bs, sides.bt
+    b = options.basis
+    # The same denoised copies as the sides' bases (and match_bases, which rebuilds these); the
+    # deformation rounds align these copies too.
+    src_op, tgt_op = denoised(src, b.denoise), denoised(tgt, b.denoise)
     if min(bs.k, bt.k) < k_precise:
-        b = options.basis
-        # The same denoised copies as the sides' bases (and match_bases, which rebuilds these).
-        jobs = [(denoised(src, b.denoise), None, k_precise, b.laplacian_weights, b.cache_dir, "source"),
-                (denoised(tgt, b.denoise), None, k_precise, b.laplacian_weights, b.cache_dir, "target")]
+        jobs = [(src_op, None, k_precise, b.laplacian_weights, b.cache_dir, "source"),
+                (tgt_op, None, k_precise, b.laplacian_weights, b.cache_dir, "target")]
         bs, bt = fork_map(lambda job: unit_basis(*job), jobs, options.n_jobs)
-    C, T = precise_map(T, bs, bt, k_start=C.shape[0], k_final=k_precise, n_threads=options.n_jobs)
+    C, T = precise_map(T, bs, bt, src_op, tgt_op, k_start=C.shape[0], k_final=k_precise, n_threads=options.n_jobs)
     timings["precise"] = time.perf_counter() - t
     return C, T, dataclasses.replace(sides, bs=bs, bt=bt)

@@ -36,8 +36,8 @@ def test_precise_match_round_trip_rebuilds_its_bases(tmp_path, bent_pair, precis
     back = Match.load(tmp_path / "m.npz")
     bs, bt = back.rebuild_bases(bent_pair.source, bent_pair.target)
     assert bs.k == 60 and bt.k == 60
-    again = fc.pointwise_from_fmap(back.C, bs, bt)
-    assert np.mean(again == precise.target_to_source) > 0.99  # the stored C still gives its point map
+    # The stored C is the projection of the point map in the bases it was made in: the rebuilt ones.
+    assert np.allclose(fc.fmap_from_pointwise(precise.target_to_source, bs, bt, 60, 60), back.C, atol=1e-6)
 
 
 @pytest.mark.parametrize("kwargs, message", [
