@@ -33,6 +33,15 @@ from .pointwise import fmap_from_pointwise
 
 __all__ = ["deformed_maps"]
 
+# Weights of the product space against unit-area coordinates, measured on FAUST-LPS -> FAUST pairs across
+# subjects (docs/benchmarks.md): the spectral embedding at 0.01 (0.005 left one pair 12 % worse than the default match, 0.05 kept
+# more of the start map), unit normals at 0.03 (they keep the two sides of a thin part apart; without them
+# the rounds gained 2 % instead of 5 %), and the Dirichlet penalty mu on the displacement, relative to the
+# mass-weighted fit (1e-3 cost 3 %).
+SPECTRAL_WEIGHT = 0.01
+NORMAL_WEIGHT = 0.03
+SMOOTHNESS = 1e-5
+
 
 def _projection(target_to_source, source_basis, target_basis, k):
     return fmap_from_pointwise(target_to_source, source_basis, target_basis, k, k)
@@ -46,9 +55,7 @@ def _unit_area(vertices, faces):
 
 def deformed_maps(C: ArrayLike, target_to_source: ArrayLike, source_basis: Basis, target_basis: Basis,
                   source_vertices: ArrayLike, source_faces: ArrayLike, target_vertices: ArrayLike,
-                  target_faces: ArrayLike, n_rounds: int = 5, spectral_weight: float = 0.01,
-                  normal_weight: float = 0.03, smoothness: float = 1e-5,
-                  n_threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+                  target_faces: ArrayLike, n_rounds: int = 5, n_threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Alternate a smooth deformation of the source onto the target and both point maps in 3-D.
 
     Parameters
@@ -63,13 +70,6 @@ def deformed_maps(C: ArrayLike, target_to_source: ArrayLike, source_basis: Basis
         The meshes the bases belong to (vertex rows in the bases' order).
     n_rounds : int, optional
         Rounds of (deformation, point maps); each is two searches over every vertex in 3 + 3 + k dimensions.
-    spectral_weight : float, optional
-        Weight of the spectral embedding against unit-area coordinates (0.01 measured best; 0.05 keeps
-        more of the start map, 0.005 lets gross errors in).
-    normal_weight : float, optional
-        Weight of the unit normals (keeps the two sides of a thin part apart).
-    smoothness : float, optional
-        Dirichlet penalty mu on the displacement, relative to the mass-weighted fit.
     n_threads : int, optional
         Threads for the nearest-neighbour searches; the result does not depend on it.
 
@@ -82,23 +82,20 @@ def deformed_maps(C: ArrayLike, target_to_source: ArrayLike, source_basis: Basis
     Raises
     ------
     OptionError
-        If ``n_rounds < 1`` or a weight is negative.
+        If ``n_rounds < 1``.
     """
     if n_rounds < 1:
         raise OptionError(f"a deformed map needs at least one round, got n_rounds={n_rounds}.")
-    if min(spectral_weight, normal_weight, smoothness) < 0:
-        raise OptionError("the weights of a deformed map must not be negative, got "
-                          f"spectral_weight={spectral_weight}, normal_weight={normal_weight}, smoothness={smoothness}.")
     C = np.asarray(C, float)
     k = C.shape[0]
     T = np.asarray(target_to_source, np.int64)
     bs, bt = source_basis, target_basis
     Ps, Pt = bs.evecs[:, :k], bt.evecs[:, :k]
     Xs, Xt = _unit_area(source_vertices, source_faces), _unit_area(target_vertices, target_faces)
-    Nt = normal_weight * vertex_normals(Xt, target_faces)
+    Nt = NORMAL_WEIGHT * vertex_normals(Xt, target_faces)
     S = nearest_neighbors(Ps, Pt @ C, "auto", n_threads)  # source -> target, C as the inverse map
     ws, wt = np.sqrt(bs.mass)[:, None], np.sqrt(bt.mass)[:, None]
-    penalty = smoothness * np.diag(bs.evals[:k])
+    penalty = SMOOTHNESS * np.diag(bs.evals[:k])
     for _ in range(n_rounds):
         # 1. Displacement tau (k, 3): min sum_i m_t |Phi_s[T_i] tau - (X_t,i - X_s,T_i)|^2
         #    + sum_j m_s |Phi_s[j] tau - (X_t,S_j - X_s,j)|^2 + mu sum_l lambda_l |tau_l|^2.
@@ -106,11 +103,11 @@ def deformed_maps(C: ArrayLike, target_to_source: ArrayLike, source_basis: Basis
         R = np.vstack([wt * (Xt - Xs[T]), ws * (Xt[S] - Xs)])
         tau = np.linalg.solve(A.T @ A + penalty, A.T @ R)
         D = Xs + Ps @ tau
-        Nd = normal_weight * vertex_normals(D, source_faces)
+        Nd = NORMAL_WEIGHT * vertex_normals(D, source_faces)
         # 2. Both point maps in the product space of position, normal and spectral embedding.
-        T = nearest_neighbors(np.hstack([Xt, Nt, spectral_weight * Pt]),
-                              np.hstack([D, Nd, spectral_weight * (Ps @ C.T)]), "auto", n_threads)
-        S = nearest_neighbors(np.hstack([D, Nd, spectral_weight * Ps]),
-                              np.hstack([Xt, Nt, spectral_weight * (Pt @ C)]), "auto", n_threads)
+        T = nearest_neighbors(np.hstack([Xt, Nt, SPECTRAL_WEIGHT * Pt]),
+                              np.hstack([D, Nd, SPECTRAL_WEIGHT * (Ps @ C.T)]), "auto", n_threads)
+        S = nearest_neighbors(np.hstack([D, Nd, SPECTRAL_WEIGHT * Ps]),
+                              np.hstack([Xt, Nt, SPECTRAL_WEIGHT * (Pt @ C)]), "auto", n_threads)
         C = 0.5 * (_projection(T, bs, bt, k) + _projection(S, bt, bs, k).T)
     return _projection(T, bs, bt, k), T

@@ -52,11 +52,9 @@ def test_a_rigid_copy_keeps_its_exact_map_at_any_scale(rigid_pair):
     assert rigid_pair.error(T) < 1e-3
 
 
-def test_bad_options_raise(rigid_pair):
+def test_no_rounds_is_refused(rigid_pair):
     bs, bt = [compute_basis(m, 20).scaled_to_unit_area() for m in (rigid_pair.source, rigid_pair.target)]
     args = (np.eye(20), rigid_pair.truth, bs, bt, rigid_pair.source.vertices, rigid_pair.source.faces,
             rigid_pair.target.vertices, rigid_pair.target.faces)
     with pytest.raises(fc.OptionError, match="at least one round"):
         deformed_maps(*args, n_rounds=0)
-    with pytest.raises(fc.OptionError, match="must not be negative"):
-        deformed_maps(*args, normal_weight=-1.0)
