@@ -35,7 +35,7 @@ PRECISE = BoolProperty(
     name="Precise Map", default=False,
     description="After the match, refine the map again on every vertex in larger bases (Precision Functions): "
                 "part borders land more exactly between different bodies (two people, not two poses of one). "
-                f"Costs about 1.7x the time at {PRECISE_SIZE} on a 5,000-vertex pair. For a new map; a stored map "
+                f"Costs about 2.3x the time at {PRECISE_SIZE} on a 5,000-vertex pair. For a new map; a stored map "
                 "made without it (or with another size) is computed again")
 K_PRECISE = IntProperty(
     name="Precision Functions", default=PRECISE_SIZE, min=_K.ui[0] + 1, max=2 * _K.ui[1],
