@@ -6,7 +6,8 @@
 4. verification: the best distinct maps grown to k on fewer vertices and judged by heights and seams
    (verification.py);
 5. refinement and point map of the chosen map (refinement.py);
-6. precision, with k_precise only: ZoomOut on every vertex into larger bases (precision.py); then the info record.
+6. precision, with k_precise only: ZoomOut on every vertex into larger bases, then rounds of a smooth
+   deformation of the source onto the target (precision.py); then the info record.
 """
 
 from __future__ import annotations
