@@ -3,8 +3,7 @@
 1. sides: bases, descriptors and operators of both meshes (sides.py);
 2. candidates: energy solves from several starts (candidates.py);
 3. selection: each start refined cheaply, scored, one chosen (selection.py);
-4. verification: the best distinct maps grown to k on fewer vertices and judged by heights and seams
-   (verification.py);
+4. verification: the best distinct maps refined to k and judged by heights and seams (verification.py);
 5. refinement and point map of the chosen map (refinement.py);
 6. precision, with k_precise only: ZoomOut on every vertex into larger bases, then rounds of a smooth
    deformation of the source onto the target (precision.py); then the info record.
@@ -65,11 +64,12 @@ def match_direct(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, re
         taken = contenders(chosen, candidates, n, sel.consensus_radius, WANTED[options.orientation])
         if len(taken) > 1:
             verification = verified_maps(src, tgt, sd, taken, options)
-            winner = verification["maps"][verification["index"]][1]
+            _, winner, C, T = verification["maps"][verification["index"]]
             if winner is not chosen:
                 agreeing = []  # a near tie's consensus, if any, went to the map the verification replaced
             chosen = winner
-    C, T = refined(chosen, sd, options)  # the winner in full (the verification's maps are coarser)
+    if verification is None:
+        C, T = refined(chosen, sd, options)
     timings["refine"] = time.perf_counter() - t
     C, T, sd = precision_stage(src, tgt, sd, options, C, T, timings)  # with k_precise only
     info = _info(src, tgt, sd, options, candidates, chosen, agreeing, verification)

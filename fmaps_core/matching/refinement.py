@@ -12,19 +12,16 @@ from .sides import Sides
 __all__ = ["grow", "padded", "refined"]
 
 
-def grow(candidate, sides: Sides, options: MatchOptions, n_threads: int | None = None,
-         n_samples: int | None = -1) -> tuple:
+def grow(candidate, sides: Sides, options: MatchOptions, n_threads: int | None = None) -> tuple:
     """ZoomOut of a candidate's start to size k: (C of shape (k, k), target_to_source).
 
     The start is grown to k_orient one band at a time, then to k in steps of zoomout_step with
-    n_samples vertices (default options.refine.n_samples): finer than going on from the candidate's cheap
-    k_select map. ``n_threads`` for the nearest-neighbour searches (default options.n_jobs); the result
-    does not depend on it.
+    n_samples vertices: finer than going on from the candidate's cheap k_select map. ``n_threads`` for the
+    nearest-neighbour searches (default options.n_jobs); the result does not depend on it.
     """
     r = options.refine
     C = zoomout(candidate["C0"], sides.bs, sides.bt, k_final=sides.k_orient, n_samples=500, point_map=False)
-    return zoomout(C, sides.bs, sides.bt, k_final=sides.k, step=r.zoomout_step,
-                   n_samples=r.n_samples if n_samples == -1 else n_samples,
+    return zoomout(C, sides.bs, sides.bt, k_final=sides.k, step=r.zoomout_step, n_samples=r.n_samples,
                    n_threads=options.n_jobs if n_threads is None else n_threads)
 
 

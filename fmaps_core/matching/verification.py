@@ -18,9 +18,9 @@ from .options import MatchOptions
 from .refinement import grow
 from .sides import Sides
 
-__all__ = ["JUDGE_SAMPLES", "PART_SHARE", "SEAM_MARGIN", "SEAM_RADIUS", "SEAM_RATIO", "TURN_SHARE", "VERIFY_MARGIN",
-           "VERIFY_PROBES", "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "contenders",
-           "height_misfit", "seam", "verdict", "verified_maps", "verify_reason"]
+__all__ = ["PART_SHARE", "SEAM_MARGIN", "SEAM_RADIUS", "SEAM_RATIO", "TURN_SHARE", "VERIFY_MARGIN", "VERIFY_PROBES",
+           "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "contenders", "height_misfit", "seam", "verdict",
+           "verified_maps", "verify_reason"]
 
 # The heights that judge the refined contenders: ball radii (fractions of sqrt(area)) finer than the
 # descriptors' (0.04, 0.08, 0.16), to see noses and toes, and dense sampling, so that sampling noise in a
@@ -48,10 +48,6 @@ SEAM_MARGIN = 0.2
 # of relative descriptor misfit (0.3: 30% more misfit, or the like in penalties), so the window is absolute; on
 # 50 FAUST and FAUST-LPS pairs the map the verification took scored at most 0.14 above the lowest: twice that.
 VERIFY_WINDOW = 0.3
-# The contenders are grown on this many vertices per shape, a quarter of the refinement's searches: the maps
-# they reach are told apart as well (the same winner on 64 FAUST and FAUST-LPS pairs), and only the winner is
-# refined in full.
-JUDGE_SAMPLES = 1000
 
 
 def contenders(chosen, candidates, n: int, radius: float, wanted: float, window: float = VERIFY_WINDOW) -> list:
@@ -139,18 +135,17 @@ def seam(point_map, source_points, target_points, target_edges) -> float:
 
 
 def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: MatchOptions) -> dict:
-    """Grow each contender to k on JUDGE_SAMPLES vertices (:func:`grow`) and judge them (:func:`verdict`).
+    """Refine each contender to k (:func:`grow`) and judge them (:func:`verdict`).
 
     Returns {"index": the winner's index in ``contenders_``, "why", "maps": [(height misfit, candidate, C,
     target_to_source)], "apart": shares between the maps, "seams"}; the misfits are None when no two maps
     differ on most of the surface (the heights would not be consulted).
     """
     bs, bt = sides.bs, sides.bt
-    n_judged = JUDGE_SAMPLES if options.refine.n_samples is None else min(JUDGE_SAMPLES, options.refine.n_samples)
     # The grown maps are independent jobs, and so are the two meshes' heights: with n_jobs=2, two processes
     # (each single-threaded then; the results do not depend on it).
     threads = 1 if n_processes(options.n_jobs, len(contenders_)) > 1 else options.n_jobs
-    grown = fork_map(lambda cand: grow(cand, sides, options, n_threads=threads, n_samples=n_judged), contenders_, options.n_jobs)
+    grown = fork_map(lambda cand: grow(cand, sides, options, n_threads=threads), contenders_, options.n_jobs)
     unit_src = src.vertices / np.sqrt(max(src.area, 1e-300))
     shares = apart([T for _, T in grown], unit_src, bt.mass, options.selection.consensus_radius)
     edges = tgt.edges()[0]
@@ -182,5 +177,4 @@ def verify_reason(why: str, maps, seams) -> str:
     figures = ("height misfit: " + ", ".join(f"{v[1]['start']} {v[0]:.3f}" for v in maps) + "; "
                if maps[0][0] is not None else "")
     torn = ", ".join(f"{v[1]['start']} {s:.2f}" for v, s in zip(maps, seams, strict=True))
-    return (f"; compared with the next best distinct maps (each grown to k on {JUDGE_SAMPLES} vertices), {text} "
-            f"({figures}seam: {torn})")
+    return f"; refined with the next best distinct maps, {text} ({figures}seam: {torn})"
