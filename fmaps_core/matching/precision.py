@@ -43,6 +43,12 @@ def precision_stage(src: Mesh, tgt: Mesh, sides: Sides, options: MatchOptions, C
         jobs = [(src_op, None, k_precise, b.laplacian_weights, b.cache_dir, "source"),
                 (tgt_op, None, k_precise, b.laplacian_weights, b.cache_dir, "target")]
         bs, bt = fork_map(lambda job: unit_basis(*job), jobs, options.n_jobs)
-    C, T = precise_map(T, bs, bt, src_op, tgt_op, k_start=C.shape[0], k_final=k_precise, n_threads=options.n_jobs)
+    # A part of a multi-part mesh may have fewer vertices than k_precise (the whole meshes are checked before
+    # the match): its bases hold what it has, and a part with no more functions than k keeps its refined map.
+    k_final = min(k_precise, bs.k, bt.k)
+    if k_final > C.shape[0]:
+        C, T = precise_map(T, bs, bt, src_op, tgt_op, k_start=C.shape[0], k_final=k_final, n_threads=options.n_jobs)
+    else:
+        bs, bt = sides.bs, sides.bt
     timings["precise"] = time.perf_counter() - t
     return C, T, dataclasses.replace(sides, bs=bs, bt=bt)

@@ -54,3 +54,27 @@ def test_k_precise_is_declared_off_by_default():
     spec = declared("k_precise")
     assert spec.default is None and "no precision stage" in spec.none
     assert match.__kwdefaults__["k_precise"] is None
+
+
+def test_a_part_with_fewer_vertices_than_k_precise_keeps_what_it_has():
+    """A second part of 240 vertices matched spectrally beside a body: k_precise above its size is no error."""
+    from shapes import bend_z, creature, tube
+
+    body = creature(symmetric=False, subdivisions=4)
+    tv, tf = tube(n_around=12, n_along=20, radius=0.5, length=2.5)
+
+    def with_tube(vertices, shift, name):
+        return fc.Mesh(np.vstack([vertices, tv + shift]), np.vstack([body.faces, tf + len(vertices)]), name=name)
+
+    src = with_tube(body.vertices, [3.0, 0.0, 0.0], "source")
+    tgt = with_tube(bend_z(body.vertices, 3.0), [3.0, 0.1, 0.0], "target")
+    m = match(src, tgt, k=40, k_precise=len(tv) + 10)
+    assert [p["treatment"].split(" ")[0] for p in m.info["parts"]] == ["spectral", "spectral"]  # the tube too
+    assert m.C.shape == (len(tv) + 10,) * 2
+    n_body = body.n_vertices
+    tube_images = m.target_to_source[n_body:]
+    assert (tube_images >= n_body).all()  # the tube's vertices land on the source's tube
+    # The body's vertex i is the same point on both sides: its precise map stays close to the truth.
+    body_images = m.target_to_source[:n_body]
+    miss = np.linalg.norm(body.vertices[body_images] - body.vertices, axis=1) / np.sqrt(body.area)
+    assert miss.mean() < 0.08  # a right map (0.04 here); a turned or mirrored body is off by 0.3 or more
