@@ -109,5 +109,6 @@ def deformed_maps(C: ArrayLike, target_to_source: ArrayLike, source_basis: Basis
                               np.hstack([D, Nd, SPECTRAL_WEIGHT * (Ps @ C.T)]), "auto", n_threads)
         S = nearest_neighbors(np.hstack([D, Nd, SPECTRAL_WEIGHT * Ps]),
                               np.hstack([Xt, Nt, SPECTRAL_WEIGHT * (Pt @ C)]), "auto", n_threads)
-        C = 0.5 * (_projection(T, bs, bt, k) + _projection(S, bt, bs, k).T)
-    return _projection(T, bs, bt, k), T
+        C_T = _projection(T, bs, bt, k)
+        C = 0.5 * (C_T + _projection(S, bt, bs, k).T)
+    return C_T, T

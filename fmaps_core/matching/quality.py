@@ -226,8 +226,8 @@ def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_bas
 class Judge:
     """The figures of any map between one pair of meshes (see the module doc), per-mesh work done once.
 
-    The per-mesh functions (wave kernel signatures, heights) are kept on the bases, so the selection's
-    judging of several maps and the final verdict share them.
+    The per-mesh functions (wave kernel signatures, heights) are kept on the bases, so later judges of the
+    same bases (several maps, a second assessment) reuse them.
     """
 
     def __init__(self, source_mesh: Mesh, target_mesh: Mesh, source_basis: Basis, target_basis: Basis,
@@ -250,12 +250,13 @@ class Judge:
         radii = height_radii(n_main)  # the same balls on both meshes
         k_wks = min(source_basis.k, target_basis.k, WKS_K, max(resolved_functions(n_main), 10))
         sides = [(source_basis, self.ns, self.xs, main_s), (target_basis, self.nt, self.xt, main_t)]
-        missing = [side for side in sides if _functions_key(k_wks, radii) not in side[0]._cache]
+        key = ("quality", N_WKS, k_wks, radii)  # each basis's cache is its mesh's
+        missing = [side for side in sides if key not in side[0]._cache]
         # Each mesh's functions are independent of the other's: with n_jobs=2, one process each.
         for side, functions in zip(missing, fork_map(lambda side: _mesh_functions(*side, k_wks, radii), missing, n_jobs),
                                    strict=True):
-            side[0]._cache[_functions_key(k_wks, radii)] = functions
-        (self.Ds, self.Hs), (self.Dt, self.Ht) = (side[0]._cache[_functions_key(k_wks, radii)] for side in sides)
+            side[0]._cache[key] = functions
+        (self.Ds, self.Hs), (self.Dt, self.Ht) = (side[0]._cache[key] for side in sides)
         self.var_D, self.var_H = _robust_variance(self.Dt, self.wt), _robust_variance(self.Ht, self.wt)
         edges = target_mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # inner edges twice: shares unchanged
         self.edges = edges[main_t[edges].all(axis=1)]
@@ -317,11 +318,6 @@ class Judge:
             on = np.flatnonzero(main_t)
             confidence[~main_t] = confidence[on[nearest_neighbors(self.xt[~main_t], self.xt[on], "brute")]]
         return confidence
-
-
-def _functions_key(k_wks, radii) -> tuple:
-    """Where a basis keeps its mesh's functions for the judge (its cache is per basis, so per mesh)."""
-    return ("quality", N_WKS, k_wks, tuple(radii))
 
 
 def _mesh_functions(basis: Basis, normals, x, main, k_wks, radii) -> tuple:

@@ -48,6 +48,23 @@ def group_weights(obj, name):
     return out
 
 
+SKIN_GROUPS = ["head", "side.L", "side.R"]
+
+
+def skin_weights(x, ref=None):
+    """Smooth skin-like weights at points x: a head group and one per side (x > 0, x < 0), scaled to ref's extent."""
+    ref = x if ref is None else ref
+    z = (x[:, 2] - ref[:, 2].min()) / np.ptp(ref[:, 2])
+    side = x[:, 0] / np.abs(ref[:, 0]).max() * 2
+    return {"head": np.clip((z - 0.7) / 0.3, 0, 1), "side.L": np.clip(side, 0, 1), "side.R": np.clip(-side, 0, 1)}
+
+
+def paint_skin(obj, vertices):
+    """The SKIN_GROUPS of :func:`skin_weights` painted on obj."""
+    for name, w in skin_weights(vertices).items():
+        paint(obj, name, w)
+
+
 def paint(obj, name, w):
     """Create the group ``name`` with weights ``w`` (vertices with weight 0 left out)."""
     vg = obj.vertex_groups.new(name=name)

@@ -13,7 +13,7 @@ sys.path.insert(0, str(ROOT / "sample_scenes"))
 sys.path.insert(0, str(ROOT))
 from bpy_helpers import group_weights as _target_weights  # noqa: E402
 from bpy_helpers import new_object as _object  # noqa: E402
-from bpy_helpers import paint  # noqa: E402
+from bpy_helpers import paint, skin_weights  # noqa: E402
 from bpy_helpers import point_attribute as _attribute  # noqa: E402
 from bpy_helpers import select as _select  # noqa: E402
 from make_pair import make_pair  # noqa: E402
@@ -22,23 +22,13 @@ import fmaps_addon  # noqa: E402
 from fmaps_addon import api  # noqa: E402
 
 
-def _source_weights(v):
-    """Smooth skin-like weights: a head group and one group per side (x > 0 and x < 0)."""
-    z = (v[:, 2] - v[:, 2].min()) / np.ptp(v[:, 2])
-    return {
-        "head": np.clip((z - 0.7) / 0.3, 0, 1),
-        "side.L": np.clip(v[:, 0] / np.abs(v[:, 0]).max() * 2, 0, 1),
-        "side.R": np.clip(-v[:, 0] / np.abs(v[:, 0]).max() * 2, 0, 1),
-    }
-
-
 @pytest.fixture(scope="module")
 def scene():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
     source, target, truth = make_pair(1500, 1700, bend=0.2)
     src = _object("Source", source)
-    weights = _source_weights(source.vertices)
+    weights = skin_weights(source.vertices)
     for name, w in weights.items():
         paint(src, name, w)
     tgt = _object("Target", target)

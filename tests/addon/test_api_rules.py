@@ -17,7 +17,7 @@ sys.path.insert(0, str(ROOT / "tests" / "core"))
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import shapes  # noqa: E402
-from bpy_helpers import copy_object, group_weights, new_object, paint, snapshot  # noqa: E402
+from bpy_helpers import SKIN_GROUPS, copy_object, group_weights, new_object, paint, paint_skin, snapshot  # noqa: E402
 from make_pair import make_pair  # noqa: E402
 
 import fmaps_addon  # noqa: E402
@@ -25,14 +25,7 @@ import fmaps_core as fc  # noqa: E402
 from fmaps_addon import api, quality, store  # noqa: E402
 
 K = 30
-NAMES = ["head", "side.L", "side.R"]
-
-
-def _paint(obj, v):
-    z = (v[:, 2] - v[:, 2].min()) / np.ptp(v[:, 2])
-    side = v[:, 0] / np.abs(v[:, 0]).max() * 2
-    for name, w in zip(NAMES, (np.clip((z - 0.7) / 0.3, 0, 1), np.clip(side, 0, 1), np.clip(-side, 0, 1)), strict=True):
-        paint(obj, name, w)
+NAMES = SKIN_GROUPS
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +36,7 @@ def scene(tmp_path_factory):
     # Judged good at k=30, though a turned map of this coarse shape: these tests check what is written.
     source, target, _ = make_pair(800, 900, bend=0.2)
     src = new_object("Source", source)
-    _paint(src, source.vertices)
+    paint_skin(src, source.vertices)
     base = new_object("Base", target)
     assert quality.verdict(api.compute_map(src, base, k=K))[0] == "good"
     yield {"src": src, "base": base}
@@ -103,7 +96,7 @@ def test_every_group_locked_is_refused_with_what_to_do(scene):
 def unrelated(scene):
     """A sphere onto a long bent tube: a map the core judges failed."""
     sphere = new_object("Sphere", shapes.icosphere(3))
-    _paint(sphere, shapes.icosphere(3).vertices)
+    paint_skin(sphere, shapes.icosphere(3).vertices)
     tv, tf = shapes.tube(16, 60, 0.15, 4.0)
     tube = new_object("Tube", fc.Mesh(shapes.bend_z(tv, 1.0), tf))
     assert quality.verdict(api.compute_map(sphere, tube, k=K))[0] == "failed"
@@ -147,7 +140,7 @@ def test_a_doubtful_map_is_refused_unless_allowed():
     source, target, _ = make_pair(1500, 1700, bend=0.2)
     # A quarter of the target cut away: no map fits it well (error about 14; heights, WKS and confidence doubtful).
     src, tgt = new_object("Whole", source), new_object("Cut", _top_cut_off(target, 0.75))
-    _paint(src, source.vertices)
+    paint_skin(src, source.vertices)
     api.compute_map(src, tgt, k=30)
     assert quality.verdict(api.stored_match(src, tgt))[0] == "doubtful"
     before = {o.name: snapshot(o) for o in (src, tgt)}

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "sample_scenes"))
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bpy_helpers import copy_object, group_weights, new_object, paint, select  # noqa: E402
+from bpy_helpers import SKIN_GROUPS, copy_object, group_weights, new_object, paint, paint_skin, select  # noqa: E402
 from fake_ui import FakeOperator, fake_context  # noqa: E402
 from make_pair import make_pair  # noqa: E402
 
@@ -25,7 +25,7 @@ import fmaps_core as fc  # noqa: E402
 from fmaps_addon import api, operators  # noqa: E402
 
 K = 30
-NAMES = ["head", "side.L", "side.R"]
+NAMES = SKIN_GROUPS
 TRANSFER = operators.FMAPS_OT_transfer_vertex_groups
 
 
@@ -37,11 +37,7 @@ def scene(tmp_path_factory):
     # Judged good at k=30, though a turned map of this coarse shape: these tests check what is written.
     source, target, _ = make_pair(800, 900, bend=0.2)
     src = new_object("Source", source)
-    v = source.vertices
-    z = (v[:, 2] - v[:, 2].min()) / np.ptp(v[:, 2])
-    side = v[:, 0] / np.abs(v[:, 0]).max() * 2
-    for name, w in zip(NAMES, (np.clip((z - 0.7) / 0.3, 0, 1), np.clip(side, 0, 1), np.clip(-side, 0, 1)), strict=True):
-        paint(src, name, w)
+    paint_skin(src, source.vertices)
     base = new_object("Base", target)
     api.compute_map(src, base, k=K)
     yield {"src": src, "base": base}

@@ -17,8 +17,8 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tools"))
 sys.path.insert(0, str(ROOT / "sample_scenes"))
 import build_extension  # noqa: E402
+from bpy_helpers import skin_weights  # noqa: E402
 from make_pair import make_pair  # noqa: E402
-from test_addon import _source_weights  # noqa: E402
 
 import fmaps_core as fc  # noqa: E402
 
@@ -92,7 +92,7 @@ def test_installed_extension_runs_its_operators(extension_zip, tmp_path):
     """Install + enable in a fresh session with only the zip's scipy/trimesh/fmaps_core importable, then run
     Compute Map and Transfer Vertex Groups on a generated pair and check what they wrote."""
     source, target, truth = make_pair(1500, 1700, bend=0.2)
-    weights = _source_weights(source.vertices)
+    weights = skin_weights(source.vertices)
     names = list(weights)
     pair, out = tmp_path / "pair.npz", tmp_path / "out.json"
     np.savez(pair, source_v=source.vertices, source_f=source.faces, target_v=target.vertices,

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "sample_scenes"))
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bpy_helpers import group_weights, new_object, paint, select, snapshot  # noqa: E402
+from bpy_helpers import SKIN_GROUPS, group_weights, new_object, paint, paint_skin, select, snapshot  # noqa: E402
 from fake_ui import FakeOperator, event, fake_context, run_modal  # noqa: E402
 from make_pair import make_pair  # noqa: E402
 
@@ -24,14 +24,7 @@ import fmaps_core as fc  # noqa: E402
 from fmaps_addon import api, operators, store  # noqa: E402
 
 K = 30
-NAMES = ["head", "side.L", "side.R"]
-
-
-def _paint_weights(obj, v):
-    z = (v[:, 2] - v[:, 2].min()) / np.ptp(v[:, 2])
-    side = v[:, 0] / np.abs(v[:, 0]).max() * 2
-    for name, w in zip(NAMES, (np.clip((z - 0.7) / 0.3, 0, 1), np.clip(side, 0, 1), np.clip(-side, 0, 1)), strict=True):
-        paint(obj, name, w)
+NAMES = SKIN_GROUPS
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +36,7 @@ def pair(tmp_path_factory):
     fmaps_addon.register()
     source, target, truth = make_pair(800, 900, bend=0.2)  # judged good at k=30
     src = new_object("Source", source)
-    _paint_weights(src, source.vertices)
+    paint_skin(src, source.vertices)
     made = []
 
     def target_object(name):

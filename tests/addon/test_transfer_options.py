@@ -13,7 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "sample_scenes"))
 sys.path.insert(0, str(ROOT))
-from bpy_helpers import group_weights, new_object, paint, select  # noqa: E402
+from bpy_helpers import group_weights, new_object, paint, select, skin_weights  # noqa: E402
 from make_pair import creature, make_pair, sphere_mesh  # noqa: E402
 
 import fmaps_addon  # noqa: E402
@@ -24,25 +24,18 @@ N_SOURCE, N_TARGET = 1500, 1700
 K_MAP = 60  # the pair's stored map: judged good (at k=80 these meshes' fine WKS modes already differ)
 
 
-def _weights_at(x, ref):
-    """Skin-like weights as functions of a position on the unbent creature (ref: the source vertices)."""
-    z = (x[:, 2] - ref[:, 2].min()) / np.ptp(ref[:, 2])
-    side = x[:, 0] / np.abs(ref[:, 0]).max() * 2
-    return {"head": np.clip((z - 0.7) / 0.3, 0, 1), "side.L": np.clip(side, 0, 1), "side.R": np.clip(-side, 0, 1)}
-
-
 @pytest.fixture(scope="module")
 def pair():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
     source, target, truth = make_pair(N_SOURCE, N_TARGET, bend=0.2)
     src, tgt = new_object("Source", source), new_object("Target", target)
-    ws = _weights_at(source.vertices, source.vertices)
+    ws = skin_weights(source.vertices, source.vertices)
     for name, w in ws.items():
         paint(src, name, w)
     # Exact weights on the target: the same functions at each target vertex's own point of the creature
     # (its sphere parameter), not at a source vertex.
-    exact = _weights_at(creature(sphere_mesh(N_TARGET, seed=2)[0]), source.vertices)
+    exact = skin_weights(creature(sphere_mesh(N_TARGET, seed=2)[0]), source.vertices)
     api.compute_map(src, tgt, k=K_MAP)
     yield {"src": src, "tgt": tgt, "truth": truth, "source": source, "exact": exact, "names": list(ws)}
     fmaps_addon.unregister()
