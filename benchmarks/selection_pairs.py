@@ -53,13 +53,18 @@ def run(args) -> None:
         err = 100 * fc.geodesic_errors(S, m.target_to_source[idx], idx, geodesics=geodesics[(d, a)]).mean()
         name = f"{d}{a:02d}->{b:02d}"
         results[name] = {"err": float(err), "sec": seconds, "timings": m.timings, "chosen": m.info["chosen"],
-                         "verified": m.info["verified"]}
-        print(f"{name:20s} {err:6.2f} {seconds:5.1f}s {m.info['chosen']:36s} verified {len(m.info['verified'])}",
-              flush=True)
+                         "verified": m.info["verified"], "verdict": m.info["quality"]["verdict"],
+                         "rival": m.info.get("rival")}
+        print(f"{name:20s} {err:6.2f} {seconds:5.1f}s {m.info['chosen']:36s} verified {len(m.info['verified'])} "
+              f"{m.info['quality']['verdict']}", flush=True)
         with open(out, "w") as f:
             json.dump(results, f, indent=1, default=float)
     e = [r["err"] for r in results.values()]
-    print(f"mean error {np.mean(e):.3f}, above 10: {sum(x > 10 for x in e)}, wrote {out}")
+    good = [r["verdict"] == "good" for r in results.values()]
+    right = [g for x, g in zip(e, good, strict=True) if x < 5]
+    wrong = [g for x, g in zip(e, good, strict=True) if x > 10]
+    print(f"mean error {np.mean(e):.3f}, above 10: {len(wrong)} ({sum(wrong)} of them good), below 5: {len(right)} "
+          f"({sum(right)} good), wrote {out}")
 
 
 def compare(base_path: str, new_path: str) -> None:

@@ -77,6 +77,15 @@ def match_direct(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, re
     return Match(C, T, sd.bs, sd.bt, timings=timings, info=info)
 
 
+def _rival(verification):
+    """The verification's :func:`~.verification.rival` of the returned map as a record, or None."""
+    if verification is None or verification["rival"] is None:
+        return None
+    misfit, cand = verification["maps"][verification["rival"]][:2]
+    return {"start": cand["start"], "height_misfit": misfit,
+            "chosen_height_misfit": verification["maps"][verification["index"]][0]}
+
+
 def _info(src, tgt, sd, options, candidates, chosen, agreeing, verification) -> dict:
     """The record of a match: sizes, options, the candidates' scores, which was chosen and why."""
     sel = options.selection
@@ -107,4 +116,5 @@ def _info(src, tgt, sd, options, candidates, chosen, agreeing, verification) -> 
                       "share_apart_from_pick": shares[0][i], "differs_from_pick": shares[0][i] > TURN_SHARE}
                      for i, v in enumerate(maps)],
         "candidates": [{kk: v for kk, v in c.items() if kk not in ("C0", "C", "images")} for c in candidates],
+        "rival": _rival(verification),
     }

@@ -195,10 +195,24 @@ def _orientation_balance(ys, xt, ns, nt, faces, keep):
 
 
 def attach(match, source_mesh: Mesh, target_mesh: Mesh, orientation: str = "preserving", n_jobs: int = 1):
-    """Set ``match.info["quality"]`` and ``match.confidence`` by :func:`assess`; the match is returned."""
+    """Set ``match.info["quality"]`` and ``match.confidence`` by :func:`assess`; the match is returned.
+
+    A map is at best doubtful when the match's verification left it a rival (``info["rival"]``): a map
+    that sends most of the surface elsewhere and fits the fine heights about as well, so that only the
+    coarse score chose between them.
+    """
     t = time.perf_counter()
-    match.info["quality"], match.confidence = assess(source_mesh, target_mesh, match.C, match.target_to_source,
-                                                     match.source_basis, match.target_basis, orientation, n_jobs)
+    quality, match.confidence = assess(source_mesh, target_mesh, match.C, match.target_to_source,
+                                       match.source_basis, match.target_basis, orientation, n_jobs)
+    rival = match.info.get("rival")
+    if rival:
+        quality["reasons"].append(
+            f"another map that sends most of the surface elsewhere ({rival['start']}) preserves the fine heights "
+            f"about as well ({rival['height_misfit']:.2f} against {rival['chosen_height_misfit']:.2f}): "
+            "the body may be turned")
+        if quality["verdict"] == "good":
+            quality["verdict"] = "doubtful"
+    match.info["quality"] = quality
     match.timings["quality"] = time.perf_counter() - t
     return match
 

@@ -19,8 +19,8 @@ from .refinement import grow
 from .sides import Sides
 
 __all__ = ["PART_SHARE", "SEAM_MARGIN", "SEAM_RADIUS", "SEAM_RATIO", "TURN_SHARE", "VERIFY_MARGIN", "VERIFY_PROBES",
-           "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "contenders", "height_misfit", "seam", "verdict",
-           "verified_maps", "verify_reason"]
+           "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "contenders", "height_misfit", "rival", "seam",
+           "verdict", "verified_maps", "verify_reason"]
 
 # The heights that judge the refined contenders: ball radii (fractions of sqrt(area)) finer than the
 # descriptors' (0.04, 0.08, 0.16), to see noses and toes, and dense sampling, so that sampling noise in a
@@ -113,6 +113,20 @@ def verdict(misfits, scores, shares, seams) -> tuple:
     return pick, why
 
 
+def rival(index: int, misfits, shares):
+    """A refined map that differs from map ``index`` on most of the surface and that it is not clearly better than.
+
+    Clearly better is a height misfit more than VERIFY_MARGIN lower, as in :func:`verdict`; when no map is, the
+    choice between two maps that send most of the surface to different places (a body turned front to back)
+    rested on the coarse score alone. The lowest-misfit such map's index, or None.
+    """
+    if misfits[index] is None:
+        return None
+    close = [j for j in range(len(misfits)) if j != index and shares[index][j] > TURN_SHARE
+             and not misfits[index] < (1.0 - VERIFY_MARGIN) * misfits[j]]
+    return min(close, key=lambda j: misfits[j]) if close else None
+
+
 def apart(point_maps, source_points, target_mass, radius: float) -> list:
     """shares[i][j]: the share of the target's area that refined point maps i and j send apart.
 
@@ -138,8 +152,8 @@ def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: Matc
     """Refine each contender to k (:func:`grow`) and judge them (:func:`verdict`).
 
     Returns {"index": the winner's index in ``contenders_``, "why", "maps": [(height misfit, candidate, C,
-    target_to_source)], "apart": shares between the maps, "seams"}; the misfits are None when no two maps
-    differ on most of the surface (the heights would not be consulted).
+    target_to_source)], "apart": shares between the maps, "seams", "rival": :func:`rival` of the winner}; the
+    misfits are None when no two maps differ on most of the surface (the heights would not be consulted).
     """
     bs, bt = sides.bs, sides.bt
     # The grown maps are independent jobs, and so are the two meshes' heights: with n_jobs=2, two processes
@@ -160,7 +174,8 @@ def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: Matc
         misfits = [height_misfit(Hs, Ht, T, bt.mass) for _, T in grown]
     maps = [(m, cand, C, T) for m, cand, (C, T) in zip(misfits, contenders_, grown, strict=True)]
     index, why = verdict([v[0] for v in maps], [v[1]["score"] for v in maps], shares, seams)
-    return {"index": index, "why": why, "maps": maps, "apart": shares, "seams": seams}
+    return {"index": index, "why": why, "maps": maps, "apart": shares, "seams": seams,
+            "rival": rival(index, [v[0] for v in maps], shares)}
 
 
 def verify_reason(why: str, maps, seams) -> str:

@@ -33,8 +33,8 @@ def scene(tmp_path_factory):
     os.environ[api.BASES_CACHE_ENV] = str(tmp_path_factory.mktemp("bases"))
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
-    # Judged good at k=30, though a turned map of this coarse shape: these tests check what is written.
-    source, target, _ = make_pair(800, 900, bend=0.2)
+    # A right map at k=30 (error 1.4), judged good.
+    source, target, _ = make_pair(700, 800, bend=0.2)
     src = new_object("Source", source)
     paint_skin(src, source.vertices)
     base = new_object("Base", target)

@@ -34,8 +34,8 @@ def scene(tmp_path_factory):
     os.environ[api.BASES_CACHE_ENV] = str(tmp_path_factory.mktemp("bases"))
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
-    # Judged good at k=30, though a turned map of this coarse shape: these tests check what is written.
-    source, target, _ = make_pair(800, 900, bend=0.2)
+    # A right map at k=30 (error 1.4), judged good.
+    source, target, _ = make_pair(700, 800, bend=0.2)
     src = new_object("Source", source)
     paint_skin(src, source.vertices)
     base = new_object("Base", target)
@@ -126,7 +126,7 @@ def test_linked_duplicate_and_the_source_are_refused(scene):
 def test_several_targets_all_or_nothing(scene, monkeypatch):
     src = scene["src"]
     ready = copy_object(scene["base"], "Ready")  # has a stored map: solved first, without a match
-    bare = new_object("NeedsMatch", make_pair(800, 900)[1])
+    bare = new_object("NeedsMatch", make_pair(700, 800)[1])
 
     def fail(*args, **kwargs):
         raise fc.BasisError("NeedsMatch: the eigensolver did not converge")

@@ -33,8 +33,8 @@ def scene(tmp_path_factory):
     api.forget_bases()  # bases other modules left in memory would not reach the disk
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
-    # Judged good at k=30, though a turned map of this coarse shape: these tests check what is written.
-    source, target, _ = make_pair(800, 900, bend=0.2)
+    # A right map at k=30 (error 1.4), judged good.
+    source, target, _ = make_pair(700, 800, bend=0.2)
     src, tgt = new_object("Source", source), new_object("Target", target)
     paint(src, "head", np.clip(source.vertices[:, 2], 0, 1))
     api.compute_map(src, tgt, k=K)
@@ -128,7 +128,7 @@ def test_the_report_says_why_a_map_was_recomputed(scene):
     legacy[api.MAP_KEY] = json.dumps(record)
     assert api.map_status(src, legacy)[1] == "the stored map was keyed on world-space geometry (an earlier version of the add-on)"
 
-    bare = new_object("Bare", make_pair(800, 900)[1])
+    bare = new_object("Bare", make_pair(700, 800)[1])
     assert api.map_status(src, bare)[1] == "no map was stored"
     assert "Bare: 1 groups (new map)" in _transfer(src, bare)
     # map_status and stored_match agree on what is usable.
@@ -155,7 +155,7 @@ def test_bases_cached_on_disk_spare_the_eigensolve(scene, monkeypatch):
     assert api.basis_cache_dir() == str(scene["cache"]) and list(scene["cache"].glob("*.npz"))
     calls = _count_eigensolves(monkeypatch)
     api.forget_bases()  # this session's memory cache gone
-    fresh = new_object("Fresh", make_pair(800, 900)[1])
+    fresh = new_object("Fresh", make_pair(700, 800)[1])
     select(src, fresh)
     assert bpy.ops.object.fmaps_compute_map(k=K) == {"FINISHED"}
     assert calls == []  # both bases came from the disk

@@ -34,7 +34,7 @@ def pair(tmp_path_factory):
     os.environ[api.BASES_CACHE_ENV] = str(tmp_path_factory.mktemp("bases"))
     bpy.ops.wm.read_factory_settings(use_empty=True)
     fmaps_addon.register()
-    source, target, truth = make_pair(800, 900, bend=0.2)  # judged good at k=30
+    source, target, truth = make_pair(700, 800, bend=0.2)  # a right map at k=30, judged good
     src = new_object("Source", source)
     paint_skin(src, source.vertices)
     made = []

@@ -163,6 +163,20 @@ def test_a_right_map_between_two_coarse_meshings_is_good(k):
     assert m.info["quality"]["verdict"] == "good", m.info["quality"]["reasons"]
 
 
+def test_a_map_with_a_rival_is_at_best_doubtful(pair):
+    """When the verification left a turned map the heights cannot tell from the returned one, the verdict says so."""
+    p, bs, bt = pair
+    C = _fmap(p.truth, bs, bt)
+    plain = attach(fc.Match(C, p.truth, bs, bt, info={"rival": None}), p.source, p.target)
+    assert plain.info["quality"]["verdict"] == "good", plain.info["quality"]["reasons"]
+    rival = {"start": "rigid alignment 1", "height_misfit": 0.57, "chosen_height_misfit": 0.54}
+    doubted = attach(fc.Match(C, p.truth, bs, bt, info={"rival": rival}), p.source, p.target)
+    quality = doubted.info["quality"]
+    assert quality["verdict"] == "doubtful"
+    assert any("rigid alignment 1" in r and "0.57 against 0.54" in r for r in quality["reasons"])
+    assert np.array_equal(doubted.confidence, plain.confidence)  # the per-vertex figures are the map's own
+
+
 def test_one_judge_scores_several_maps_as_assess_does(pair):
     """A Judge gives each map the figures assess gives it; its per-mesh functions are kept on the bases."""
     from fmaps_core.matching.quality import Judge
