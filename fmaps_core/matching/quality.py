@@ -83,7 +83,7 @@ HEIGHT_PROBES = 8000
 # see docs/benchmarks.md for the confusion table.
 THRESHOLDS = {
     # maps with error < 5: at most 0.68 (deflated, remeshed targets); bodies turned or mirrored and unrelated shapes
-    # (cat, lion onto a man) 0.88-1.27, except two turned maps at 0.42-0.43 that no figure here tells
+    # (cat, lion onto a man) 0.88-1.27, except two turned maps at 0.42-0.43 that no figure here tells (their rival does)
     "height_misfit": (0.75, 1.1),
     # WKS is intrinsic, blind to turns and mirrors: right maps at most 0.36, deflated and unrelated 0.43-0.65
     "descriptor_misfit": (0.45, 1.0),
