@@ -91,6 +91,11 @@ def height_misfit(heights_source, heights_target, target_to_source, target_mass)
     return float(np.mean((w[:, None] * diff**2).sum(axis=0) / np.maximum(var, 1e-300)))
 
 
+def _clearly_better(misfit, other) -> bool:
+    """A height misfit more than VERIFY_MARGIN lower (relatively) than another."""
+    return misfit < (1.0 - VERIFY_MARGIN) * other
+
+
 def verdict(misfits, scores, shares, seams) -> tuple:
     """(index of the refined map to return, why: "kept", "heights" or "seam").
 
@@ -101,7 +106,7 @@ def verdict(misfits, scores, shares, seams) -> tuple:
     A misfit is read only for a pair that differs on most of the surface (None elsewhere will do).
     """
     n = len(misfits)
-    ruled_out = [any(shares[i][j] > TURN_SHARE and misfits[j] < (1.0 - VERIFY_MARGIN) * misfits[i] for j in range(n))
+    ruled_out = [any(shares[i][j] > TURN_SHARE and _clearly_better(misfits[j], misfits[i]) for j in range(n))
                  for i in range(n)]
     pick, why = 0, "kept"
     if ruled_out[0]:
@@ -116,14 +121,14 @@ def verdict(misfits, scores, shares, seams) -> tuple:
 def rival(index: int, misfits, shares):
     """A refined map that differs from map ``index`` on most of the surface and that it is not clearly better than.
 
-    Clearly better is a height misfit more than VERIFY_MARGIN lower, as in :func:`verdict`; when no map is, the
+    Clearly better is what lets :func:`verdict` rule a map out (:func:`_clearly_better`); when it is not, the
     choice between two maps that send most of the surface to different places (a body turned front to back)
     rested on the coarse score alone. The lowest-misfit such map's index, or None.
     """
     if misfits[index] is None:
         return None
     close = [j for j in range(len(misfits)) if j != index and shares[index][j] > TURN_SHARE
-             and not misfits[index] < (1.0 - VERIFY_MARGIN) * misfits[j]]
+             and not _clearly_better(misfits[index], misfits[j])]
     return min(close, key=lambda j: misfits[j]) if close else None
 
 
@@ -173,9 +178,9 @@ def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: Matc
                           [(src, bs), (tgt, bt)], options.n_jobs)
         misfits = [height_misfit(Hs, Ht, T, bt.mass) for _, T in grown]
     maps = [(m, cand, C, T) for m, cand, (C, T) in zip(misfits, contenders_, grown, strict=True)]
-    index, why = verdict([v[0] for v in maps], [v[1]["score"] for v in maps], shares, seams)
+    index, why = verdict(misfits, [v[1]["score"] for v in maps], shares, seams)
     return {"index": index, "why": why, "maps": maps, "apart": shares, "seams": seams,
-            "rival": rival(index, [v[0] for v in maps], shares)}
+            "rival": rival(index, misfits, shares)}
 
 
 def verify_reason(why: str, maps, seams) -> str:
