@@ -68,6 +68,31 @@ def test_brute_and_kdtree_agree(n_queries, n_points, dim, seed):
     assert np.all(np.abs(d_brute - d_tree) <= tol)
 
 
+@settings(max_examples=25)
+@given(st.integers(1, 300), st.integers(1, 400), st.integers(1, 24), st.integers(0, 2**32 - 1))
+def test_clusters_find_the_nearest_points(n_queries, n_points, dim, seed):
+    # Gaussian points, where the clusters' bounds prune least: still the nearest within float32 rounding.
+    rng = np.random.default_rng(seed)
+    X, Y = rng.standard_normal((n_queries, dim)), rng.standard_normal((n_points, dim))
+    d_exact = np.min(((X[:, None] - Y[None]) ** 2).sum(axis=2), axis=1)
+    d_found = np.sum((X - Y[nearest_neighbors(X, Y, "clusters")]) ** 2, axis=1)
+    tol = 1e-6 * dim * (np.sum(X**2, axis=1) + np.sum(Y**2, axis=1).max())
+    assert np.all(d_found - d_exact <= tol)
+
+
+def test_clusters_find_the_nearest_points_of_a_spectral_embedding(unit):
+    # A surface's embedding, where the bounds leave a few clusters per query: the same point as one product
+    # over all points, or a tie at float32 rounding; and one answer whatever the threads.
+    rng = np.random.default_rng(3)
+    Y = unit.evecs[:, :K]
+    X = Y[rng.integers(0, len(Y), 3000)] + 0.05 * rng.standard_normal((3000, K))
+    clusters, brute = nearest_neighbors(X, Y, "clusters"), nearest_neighbors(X, Y, "brute")
+    d_c, d_b = (np.sum((X - Y[T]) ** 2, axis=1) for T in (clusters, brute))
+    assert np.mean(clusters == brute) > 0.99
+    assert np.all(d_c - d_b <= 1e-5 * (1 + d_b))
+    np.testing.assert_array_equal(nearest_neighbors(X, Y, "clusters", 2), clusters)
+
+
 def test_brute_and_kdtree_agree_on_spectral_embedding(bent_pair):
     bs, bt = (compute_basis(m, 30).scaled_to_unit_area() for m in (bent_pair.source, bent_pair.target))
     C = fmap_from_pointwise(bent_pair.truth, bs, bt)
