@@ -91,16 +91,14 @@ def _each(run, jobs, n_threads):
 
 
 def _centre_distances(P, centres):
-    """(len(P), len(centres)) Euclidean distances, in float32 blocks as the search's products."""
+    """(first row, distances of a block of rows of P to every centre): float32 blocks, as the search's products."""
     c2 = np.einsum("ij,ij->i", centres, centres)
-    out = np.empty((len(P), len(centres)), dtype=np.float32)
     for s in range(0, len(P), _BLOCK_ROWS):
         p = P[s : s + _BLOCK_ROWS]
         d = p @ (-2.0 * centres.T)
         d += c2
         d += np.einsum("ij,ij->i", p, p)[:, None]
-        out[s : s + _BLOCK_ROWS] = np.sqrt(np.maximum(d, 0.0))
-    return out
+        yield s, np.sqrt(np.maximum(d, 0.0))
 
 
 def _clustered(X, Y, n_threads):
@@ -116,21 +114,22 @@ def _clustered(X, Y, n_threads):
     Yf = np.asarray(Y).astype(np.float32)
     n_centres = int(min(len(Y), _CENTRES_PER_ROOT * np.sqrt(len(Y))))
     centres = Yf[np.linspace(0, len(Y) - 1, n_centres).astype(np.int64)]
-    dy = _centre_distances(Yf, centres)
-    cluster = np.argmin(dy, axis=1)
+    cluster = np.empty(len(Y), dtype=np.int64)
     radius = np.zeros(n_centres, dtype=np.float32)
-    np.maximum.at(radius, cluster, dy[np.arange(len(Y)), cluster])
-    del dy
+    for s, d in _centre_distances(Yf, centres):
+        c = cluster[s : s + len(d)] = np.argmin(d, axis=1)
+        np.maximum.at(radius, c, d[np.arange(len(d)), c])
     order = np.argsort(cluster, kind="stable")
     bounds = np.searchsorted(cluster[order], np.arange(n_centres + 1))
-    dx = _centre_distances(Xf, centres)
-    nearest = np.argmin(dx, axis=1)
-    # The bounds are in float32 too: a cluster they drop wrongly holds at best a near tie at that rounding,
-    # which the products could break either way; the margin keeps those few.
-    reach = dx[np.arange(len(X)), nearest] * np.float32(1.001)
-    dx -= radius  # lower bounds of the distance to any point of each cluster
-    may_hold = dx <= reach[:, None]
-    del dx
+    nearest = np.empty(len(X), dtype=np.int64)
+    may_hold = np.empty((len(X), n_centres), dtype=bool)
+    for s, d in _centre_distances(Xf, centres):
+        c = nearest[s : s + len(d)] = np.argmin(d, axis=1)
+        # The bounds are in float32 too: a cluster they drop wrongly holds at best a near tie at that
+        # rounding, which the products could break either way; the margin keeps those few.
+        reach = d[np.arange(len(d)), c] * np.float32(1.001)
+        d -= radius  # lower bounds of the distance to any point of each cluster
+        may_hold[s : s + len(d)] = d <= reach[:, None]
     y2 = np.einsum("ij,ij->i", Yf, Yf)
     Yf *= -2.0
     q_order = np.argsort(nearest, kind="stable")
