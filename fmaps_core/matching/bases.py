@@ -47,7 +47,7 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
         bs, bt = match_bases(ms.submesh(src, "part0"), mt.submesh(tgt, "part0"), k, proxy_above=proxy_above, **common)
         return extend_basis(bs, ms.vertices, src.n_vertices), extend_basis(bt, mt.vertices, tgt.n_vertices)
     if proxy_above is not None and max(src.n_vertices, tgt.n_vertices) > proxy_above:  # as match_proxy
-        ps, pt, _ = proxies(src, tgt, proxy_vertices, proxy_above, proxy_shared)
+        ps, pt, _ = proxies(src, tgt, proxy_vertices, proxy_above, proxy_shared, n_jobs)
         bs, bt = match_bases(ps.mesh if ps else src, pt.mesh if pt else tgt, k, proxy_above=None, **common)
         return lift_basis(bs, ps, src), lift_basis(bt, pt, tgt)
     # As the pipeline's sides: the bases of the denoised copies (given bases are used as they are).

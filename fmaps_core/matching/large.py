@@ -44,7 +44,7 @@ def match_proxy(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, reg
     t0 = time.perf_counter()
     p = options.proxy
     above, size = p.proxy_above, p.proxy_vertices
-    ps, pt, shared = proxies(src, tgt, size, above, p.proxy_shared)
+    ps, pt, shared = proxies(src, tgt, size, above, p.proxy_shared, options.n_jobs)
     t_proxy = time.perf_counter() - t0
     inner_options = replace(options, proxy=replace(p, proxy_above=None))
     lm = landmarks

@@ -20,6 +20,7 @@ from ..errors import MeshError
 from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
 from ..geometry.triangles import closest_on_triangles
+from ..parallel import fork_map
 from ..spectral.basis import Basis
 from .options import ProxyOptions
 
@@ -147,18 +148,19 @@ def shared_proxy(proxy: Proxy, mesh: Mesh) -> Proxy:
                  proxy.seeds)
 
 
-def proxies(src: Mesh, tgt: Mesh, size: int, above: int, shared: bool = True):
+def proxies(src: Mesh, tgt: Mesh, size: int, above: int, shared: bool = True, n_jobs: int = 1):
     """(source proxy or None, target proxy or None, whether they are one proxy).
 
     A proxy for each mesh above ``above`` vertices; with ``shared``, two meshes of the same connectivity
-    get one, moved to each.
+    get one, moved to each. With ``n_jobs`` > 1, two proxies are built in two processes.
     """
     # Two proxies built apart are two samplings of the surfaces, and their discrete bases differ by more than
     # the pose does; one proxy leaves the pose as the only difference, as between the full meshes.
-    ps = cluster_proxy(src, size) if src.n_vertices > above else None
-    if shared and ps is not None and same_connectivity(src, tgt):
+    if shared and src.n_vertices > above and same_connectivity(src, tgt):
+        ps = cluster_proxy(src, size)
         return ps, shared_proxy(ps, tgt), True
-    return ps, cluster_proxy(tgt, size) if tgt.n_vertices > above else None, False
+    ps, pt = fork_map(lambda mesh: cluster_proxy(mesh, size) if mesh.n_vertices > above else None, [src, tgt], n_jobs)
+    return ps, pt, False
 
 
 def _locate(points, cluster, pv, pf):

@@ -22,6 +22,9 @@ def _positive(basis: Basis):
     keep = basis.evals > 1e-8 * max(basis.evals[-1], 1e-300)
     if keep.sum() < 2:
         raise OptionError("the basis has fewer than two non-constant eigenfunctions; use a larger k.")
+    first = int(np.argmax(keep))
+    if keep[first:].all():  # ascending eigenvalues (as computed): the kept ones are the last, a view, not a copy
+        return basis.evals[first:], basis.evecs[:, first:]
     return basis.evals[keep], basis.evecs[:, keep]
 
 

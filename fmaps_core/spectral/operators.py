@@ -49,7 +49,9 @@ def orientation_sign(vertices: np.ndarray, faces: np.ndarray) -> float:
         +1.0 when the signed volume about the centroid of the used vertices is non-negative, else -1.0.
     """
     v0, v1, v2 = (vertices[faces[:, i]] for i in range(3))
-    c = vertices[np.unique(faces)].mean(axis=0)
+    used = np.zeros(len(vertices), dtype=bool)
+    used[faces] = True  # the vertices in faces, in order, without np.unique's sort
+    c = vertices[used].mean(axis=0)
     vol = np.einsum("ij,ij->i", v0 - c, np.cross(v1 - c, v2 - c)).sum()
     return 1.0 if vol >= 0 else -1.0
 

@@ -122,6 +122,16 @@ def bent(dense):
     return fc.Mesh(bend_z(dense.vertices, 3.0) @ rotation([0.3, 0.6, 0.9]).T, dense.faces, name="bent")
 
 
+def test_two_proxies_built_in_two_processes_are_those_built_in_one(dense, bent):
+    one = proxies(dense, bent, 600, 1000, shared=False)
+    two = proxies(dense, bent, 600, 1000, shared=False, n_jobs=2)
+    assert not one[2] and not two[2]
+    for a, b in zip(one[:2], two[:2], strict=True):
+        assert np.array_equal(a.mesh.faces, b.mesh.faces) and np.array_equal(a.mesh.vertices, b.mesh.vertices)
+        assert np.array_equal(a.corners, b.corners) and np.array_equal(a.weights, b.weights)
+        assert np.array_equal(a.seeds, b.seeds) and a.cell == b.cell
+
+
 def test_one_proxy_for_two_poses_of_one_base_mesh(dense, bent):
     """Same connectivity: the target's proxy is the source's moved to the target's positions, so the
     proxies' identity lifts to the exact identity; a shuffled vertex order is another connectivity."""
