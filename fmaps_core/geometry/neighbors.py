@@ -16,13 +16,14 @@ _BLOCK_ROWS = 1024  # queries per block at most, whatever n_threads, so that thr
 # against the searches within the clusters (4, 8 and 16 took 1.41, 1.18 and 2.05 s on 28k x 28k x 100).
 _CLUSTER_POINTS = 16384
 _CENTRES_PER_ROOT = 8
+_QUERY_BLOCK = 4096  # queries whose centre distances and clusters are held at once in the clustered search
 
 
 def nearest_neighbors(queries: ArrayLike, points: ArrayLike, method: str = "auto", n_threads: int = 1) -> np.ndarray:
     """Find the nearest row of ``points`` for every row of ``queries`` (Euclidean).
 
-    The brute-force search works in float32 blocks with one matrix product each (BLAS), so memory stays
-    bounded whatever the sizes.
+    The brute-force and clustered searches work in float32 blocks with one matrix product each (BLAS), so
+    memory stays bounded whatever the sizes.
 
     Parameters
     ----------
@@ -34,7 +35,8 @@ def nearest_neighbors(queries: ArrayLike, points: ArrayLike, method: str = "auto
         "auto": the tree in low dimension (d <= 8), where it wins, clusters from 16384 points on, blocks
         otherwise.
     n_threads : int, optional
-        Threads for "brute" (the products release the GIL); the result is the same with any number.
+        Threads for "brute" and "clusters" (the products release the GIL); the result is the same with any
+        number.
 
     Returns
     -------
@@ -90,58 +92,73 @@ def _each(run, jobs, n_threads):
             run(job)
 
 
-def _centre_distances(P, centres):
-    """(first row, distances of a block of rows of P to every centre): float32 blocks, as the search's products."""
-    c2 = np.einsum("ij,ij->i", centres, centres)
-    for s in range(0, len(P), _BLOCK_ROWS):
-        p = P[s : s + _BLOCK_ROWS]
-        d = p @ (-2.0 * centres.T)
-        d += c2
-        d += np.einsum("ij,ij->i", p, p)[:, None]
-        yield s, np.sqrt(np.maximum(d, 0.0))
+def _centre_distances(P, centres, c2):
+    """Distances of the rows of P to every centre (float32, as the search's products); c2: the centres' |c|^2."""
+    d = P @ (-2.0 * centres.T)
+    d += c2
+    d += np.einsum("ij,ij->i", P, P)[:, None]
+    return np.sqrt(np.maximum(d, 0.0))
 
 
 def _clustered(X, Y, n_threads):
     """The brute-force search restricted by the triangle inequality: the same nearest points, fewer products.
 
-    Points are split into clusters around evenly spaced centres (each point joins its nearest), of radius r.
-    A query's nearest point is no farther than its nearest centre (itself a point), at distance u, so only
-    clusters with |query - centre| - r < u can hold it. Queries that share a nearest centre are searched
-    together, among the union of their clusters: one product per centre. On a map's spectral embeddings
-    (smooth on the surface) about 3 % of the products remain at 28k points.
+    Points are split into clusters around centres taken at evenly spaced rows of Y (each point joins its
+    nearest centre; each centre its own cluster), of radius r. A query's nearest point is no farther than its
+    nearest centre (itself a point), at distance u, so only clusters with |query - centre| - r <= u can hold it;
+    the comparison allows for the float32 rounding of the three distances. Queries of one block of rows that
+    share a nearest centre are searched together, among the union of their clusters. A block whose clusters
+    would leave over half of the products is searched by the plain products. On a map's spectral embeddings
+    (smooth on the surface) about 3% of the products remain at 28k points.
     """
     Xf = np.asarray(X).astype(np.float32)
     Yf = np.asarray(Y).astype(np.float32)
+    out = np.empty(len(X), dtype=np.int64)
+    if not len(X):
+        return out
     n_centres = int(min(len(Y), _CENTRES_PER_ROOT * np.sqrt(len(Y))))
-    centres = Yf[np.linspace(0, len(Y) - 1, n_centres).astype(np.int64)]
+    at = np.linspace(0, len(Y) - 1, n_centres).astype(np.int64)
+    centres = Yf[at]
+    c2 = np.einsum("ij,ij->i", centres, centres)
+    y2 = np.einsum("ij,ij->i", Yf, Yf)
+    # float32 distances are off by up to about sqrt(d eps (|x|^2 + |y|^2)) (cancellation in the expansion).
+    slack = np.float32(np.sqrt(8 * Yf.shape[1] * np.finfo(np.float32).eps))
     cluster = np.empty(len(Y), dtype=np.int64)
+    for s in range(0, len(Y), _BLOCK_ROWS):
+        cluster[s : s + _BLOCK_ROWS] = np.argmin(_centre_distances(Yf[s : s + _BLOCK_ROWS], centres, c2), axis=1)
+    cluster[at] = np.arange(n_centres)  # a duplicate row may round nearer to another copy: no cluster stays empty
     radius = np.zeros(n_centres, dtype=np.float32)
-    for s, d in _centre_distances(Yf, centres):
-        c = cluster[s : s + len(d)] = np.argmin(d, axis=1)
-        np.maximum.at(radius, c, d[np.arange(len(d)), c])
+    np.maximum.at(radius, cluster, np.linalg.norm(Yf - centres[cluster], axis=1))
+    radius += slack * np.sqrt(y2.max() + c2.max())
     order = np.argsort(cluster, kind="stable")
     bounds = np.searchsorted(cluster[order], np.arange(n_centres + 1))
-    nearest = np.empty(len(X), dtype=np.int64)
-    may_hold = np.empty((len(X), n_centres), dtype=bool)
-    for s, d in _centre_distances(Xf, centres):
-        c = nearest[s : s + len(d)] = np.argmin(d, axis=1)
-        # The bounds are in float32 too: a cluster they drop wrongly holds at best a near tie at that
-        # rounding, which the products could break either way; the margin keeps those few.
-        reach = d[np.arange(len(d)), c] * np.float32(1.001)
-        d -= radius  # lower bounds of the distance to any point of each cluster
-        may_hold[s : s + len(d)] = d <= reach[:, None]
-    y2 = np.einsum("ij,ij->i", Yf, Yf)
-    Yf *= -2.0
-    q_order = np.argsort(nearest, kind="stable")
-    groups = np.split(q_order, np.flatnonzero(np.diff(nearest[q_order])) + 1)
-    out = np.empty(len(X), dtype=np.int64)
+    sizes = np.diff(bounds)
+    Yn = Yf * np.float32(-2.0)
 
-    def run(group):
-        held = np.flatnonzero(may_hold[group].any(axis=0))
-        cand = np.concatenate([order[bounds[c] : bounds[c + 1]] for c in held])
-        d = Xf[group] @ Yf[cand].T
-        d += y2[cand]
-        out[group] = cand[np.argmin(d, axis=1)]
+    def search(rows, cand):
+        step = max(1, _BLOCK_ELEMENTS // max(len(cand), 1))
+        for s in range(0, len(rows), step):
+            r = rows[s : s + step]
+            d = Xf[r] @ Yn[cand].T
+            d += y2[cand]
+            out[r] = cand[np.argmin(d, axis=1)]
 
-    _each(run, groups, n_threads)
+    def run_block(s):
+        rows = np.arange(s, min(s + _QUERY_BLOCK, len(X)))
+        d = _centre_distances(Xf[rows], centres, c2)
+        nearest = np.argmin(d, axis=1)
+        margin = slack * np.sqrt(np.einsum("ij,ij->i", Xf[rows], Xf[rows]) + c2.max())
+        reach = d[np.arange(len(rows)), nearest] + 2 * margin  # u, and the rounding of u and of |x - c|
+        d -= radius  # lower bounds of the distance to any point of each cluster (radius with its rounding)
+        may_hold = d <= reach[:, None]
+        q_order = np.argsort(nearest, kind="stable")
+        groups = np.split(q_order, np.flatnonzero(np.diff(nearest[q_order])) + 1)
+        held = [np.flatnonzero(may_hold[g].any(axis=0)) for g in groups]
+        if sum(len(g) * sizes[h].sum() for g, h in zip(groups, held, strict=True)) > 0.5 * len(rows) * len(Y):
+            search(rows, np.arange(len(Y)))  # the bounds prune little here (points in no surface-like order)
+            return
+        for g, h in zip(groups, held, strict=True):
+            search(rows[g], np.concatenate([order[bounds[c] : bounds[c + 1]] for c in h]))
+
+    _each(run_block, range(0, len(X), _QUERY_BLOCK), n_threads)
     return out

@@ -151,10 +151,10 @@ class FunctionalMap:
 
         Parameters
         ----------
-        method : {"auto", "brute", "kdtree"}, optional
+        method : {"auto", "brute", "clusters", "kdtree"}, optional
             Nearest-neighbour search, see :func:`pointwise_from_fmap`.
         n_threads : int, optional
-            Threads for the brute-force search; the result does not depend on it.
+            Threads for the products of the search; the result does not depend on it.
 
         Returns
         -------

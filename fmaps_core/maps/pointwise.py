@@ -25,10 +25,10 @@ def pointwise_from_fmap(C: ArrayLike, source_basis: Basis, target_basis: Basis, 
         Functional map; target coefficients are ``C @ a`` for source coefficients ``a``.
     source_basis, target_basis : Basis
         Bases of the two shapes, with at least ``k_source`` and ``k_target`` functions.
-    method : {"auto", "brute", "kdtree"}, optional
+    method : {"auto", "brute", "clusters", "kdtree"}, optional
         Nearest-neighbour search, see :func:`~fmaps_core.geometry.neighbors.nearest_neighbors`.
     n_threads : int, optional
-        Threads for the brute-force search; the result does not depend on it.
+        Threads for the products of the search; the result does not depend on it.
 
     Returns
     -------

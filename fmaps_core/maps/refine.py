@@ -120,7 +120,7 @@ def icp(C: ArrayLike, source_basis: Basis, target_basis: Basis, n_iter: int = 20
         Maximum number of steps.
     tol : float, optional
         Stop when ||C_new - C||_F falls below this.
-    method : {"auto", "brute", "kdtree"}, optional
+    method : {"auto", "brute", "clusters", "kdtree"}, optional
         Nearest-neighbour search of the point maps.
     point_map : bool, optional
         Also return the point map of the final C.
@@ -184,7 +184,7 @@ def zoomout(
         Vertices per shape used inside the loop (None: all).
     bidirectional : bool, optional
         Average the target-to-source and source-to-target estimates of each step.
-    method : {"auto", "brute", "kdtree"}, optional
+    method : {"auto", "brute", "clusters", "kdtree"}, optional
         Nearest-neighbour search of the point maps.
     point_map : bool, optional
         Also return the point map of the final C.

@@ -159,8 +159,9 @@ def proxies(src: Mesh, tgt: Mesh, size: int, above: int, shared: bool = True, n_
     if shared and src.n_vertices > above and same_connectivity(src, tgt):
         ps = cluster_proxy(src, size)
         return ps, shared_proxy(ps, tgt), True
-    ps, pt = fork_map(lambda mesh: cluster_proxy(mesh, size) if mesh.n_vertices > above else None, [src, tgt], n_jobs)
-    return ps, pt, False
+    large = [mesh for mesh in (src, tgt) if mesh.n_vertices > above]
+    built = iter(fork_map(lambda mesh: cluster_proxy(mesh, size), large, n_jobs))
+    return (next(built) if src.n_vertices > above else None), (next(built) if tgt.n_vertices > above else None), False
 
 
 def _locate(points, cluster, pv, pf):

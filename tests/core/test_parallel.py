@@ -110,6 +110,8 @@ before = (list(got), signal.SIGTERM in signal.sigpending())
 release_signals(held)
 print(before, got, signal.SIGTERM in signal.sigpending())
 """
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    # One BLAS thread: OpenBLAS's own threads would not block the signal and could take it.
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60,
+                         env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["([],", "True)", "[15]", "False"]

@@ -68,16 +68,44 @@ def test_brute_and_kdtree_agree(n_queries, n_points, dim, seed):
     assert np.all(np.abs(d_brute - d_tree) <= tol)
 
 
-@settings(max_examples=25)
-@given(st.integers(1, 300), st.integers(1, 400), st.integers(1, 24), st.integers(0, 2**32 - 1))
-def test_clusters_find_the_nearest_points(n_queries, n_points, dim, seed):
-    # Gaussian points, where the clusters' bounds prune least: still the nearest within float32 rounding.
+def _clouds(layout, n_queries, n_points, dim, seed):
     rng = np.random.default_rng(seed)
+    if layout == "tight and far from 0":  # float32-exact inputs, as a mesh read from a file is
+        centre = 20.0 * rng.standard_normal(dim)
+        Y = (centre + 0.007 * rng.standard_normal((n_points, dim))).astype(np.float32).astype(float)
+        return (centre + 2.0 * rng.standard_normal((n_queries, dim))).astype(np.float32).astype(float), Y
     X, Y = rng.standard_normal((n_queries, dim)), rng.standard_normal((n_points, dim))
-    d_exact = np.min(((X[:, None] - Y[None]) ** 2).sum(axis=2), axis=1)
-    d_found = np.sum((X - Y[nearest_neighbors(X, Y, "clusters")]) ** 2, axis=1)
-    tol = 1e-6 * dim * (np.sum(X**2, axis=1) + np.sum(Y**2, axis=1).max())
-    assert np.all(d_found - d_exact <= tol)
+    if layout == "duplicates":  # copies of a few points, a little apart, away from 0
+        Y = 10.0 + Y[rng.integers(0, max(1, n_points // 40), n_points)] + 1e-4 * rng.standard_normal((n_points, dim))
+        X = Y[rng.integers(0, n_points, n_queries)] + 1e-4 * X
+    return X, Y
+
+
+def _assert_nearest(X, Y, found):
+    assert found.shape == (len(X),)
+    if len(X):
+        d_exact = np.min(((X[:, None] - Y[None]) ** 2).sum(axis=2), axis=1)
+        d_found = np.sum((X - Y[found]) ** 2, axis=1)
+        tol = 1e-6 * X.shape[1] * (np.sum(X**2, axis=1) + np.sum(Y**2, axis=1).max())
+        assert np.all(d_found - d_exact <= tol)
+
+
+@settings(max_examples=40)
+@given(st.integers(0, 300), st.integers(1, 400), st.integers(1, 24), st.integers(0, 2**32 - 1),
+       st.sampled_from(["gaussian", "tight and far from 0", "duplicates"]))
+def test_clusters_find_the_nearest_points(n_queries, n_points, dim, seed, layout):
+    # Gaussian points, where the clusters' bounds prune least: the nearest within float32 rounding.
+    X, Y = _clouds(layout, n_queries, n_points, dim, seed)
+    _assert_nearest(X, Y, nearest_neighbors(X, Y, "clusters"))
+
+
+@pytest.mark.parametrize("layout", ["tight and far from 0", "duplicates"])
+def test_clusters_find_the_nearest_points_where_float32_rounds_coarsely(layout):
+    # A tight cloud far from the origin: float32 distances round coarsely against the clusters' radii. Many
+    # copies of a few points: a copy may round nearer to another copy than to itself, leaving a cluster empty.
+    for seed in range(60):
+        X, Y = _clouds(layout, 200, 373 if layout == "tight and far from 0" else 2400, 10, seed)
+        _assert_nearest(X, Y, nearest_neighbors(X, Y, "clusters"))
 
 
 def test_clusters_find_the_nearest_points_of_a_spectral_embedding(unit):
