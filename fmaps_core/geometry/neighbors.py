@@ -12,8 +12,8 @@ __all__ = ["nearest_neighbors"]
 _BLOCK_ELEMENTS = 1 << 23  # distances held at once in the brute-force search (64 MiB of float64)
 _BLOCK_ROWS = 1024  # queries per block at most, whatever n_threads, so that threads have blocks to share
 # "auto" searches by clusters from this many points on (measured: one product is as fast at 7k points, the
-# clusters 2.7x faster at 28k); CENTRES_PER_ROOT x sqrt(points) centres balance the centre distances
-# against the searches within the clusters (4, 8 and 16 took 1.41, 1.18 and 2.05 s on 28k x 28k x 100).
+# clusters 3x faster at 28k); CENTRES_PER_ROOT x sqrt(points) centres balance the centre distances against
+# the searches within the clusters (4, 8 and 16 took 1.41, 1.18 and 2.05 s on 28k x 28k x 100).
 _CLUSTER_POINTS = 16384
 _CENTRES_PER_ROOT = 8
 _QUERY_BLOCK = 4096  # queries whose centre distances and clusters are held at once in the clustered search
@@ -31,9 +31,9 @@ def nearest_neighbors(queries: ArrayLike, points: ArrayLike, method: str = "auto
     points : array_like, shape (p, d)
     method : {"auto", "brute", "clusters", "kdtree"}, optional
         "brute": blocks of matrix products; "clusters": the same products, only against the clusters of
-        points that can hold a query's nearest (exact, see :func:`_clustered`); "kdtree": scipy's cKDTree;
-        "auto": the tree in low dimension (d <= 8), where it wins, clusters from 16384 points on, blocks
-        otherwise.
+        points that can hold a query's nearest (the same points up to float32 ties, see
+        :func:`_clustered`); "kdtree": scipy's cKDTree; "auto": the tree in low dimension (d <= 8), where it
+        wins, clusters from 16384 points on, blocks otherwise.
     n_threads : int, optional
         Threads for "brute" and "clusters" (the products release the GIL); the result is the same with any
         number.
