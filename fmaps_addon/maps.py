@@ -176,7 +176,7 @@ def mismatch(made, source_name, src, tgt, evaluated, hints, world_keys=None, k_p
     if made.get("hint_key") != hint_key(*hints):
         return "the fmaps: hint groups changed"
     if k_precise != ANY_PRECISION:
-        asked = None if k_precise is None else int(k_precise)
-        if made_k_precise(made) != asked:
-            return f"the settings changed ({_precision_changed(asked, made_k_precise(made))})"
+        asked, had = None if k_precise is None else int(k_precise), made_k_precise(made)
+        if had != asked:
+            return f"the settings changed ({_precision_changed(asked, had)})"
     return None

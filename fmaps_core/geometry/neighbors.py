@@ -62,22 +62,37 @@ def nearest_neighbors(queries: ArrayLike, points: ArrayLike, method: str = "auto
         return _clustered(X, Y, n_threads)
     if method != "brute":
         raise MapError(f"nearest-neighbour method must be 'auto', 'brute', 'clusters' or 'kdtree', got {method!r}.")
-    Yf = Y.astype(np.float32)
-    y2 = np.einsum("ij,ij->i", Yf, Yf)
-    Yf *= -2.0  # exact (a power of two), and one pass over the distances fewer
+    Xf, Yn, y2 = _float32_terms(X, Y)
     out = np.empty(len(X), dtype=np.int64)
     # The blocks never depend on n_threads: float32 products round differently with the row count of
     # the product (BLAS picks kernels by shape), and a near-tie could then pick another point.
     block = max(1, min(_BLOCK_ELEMENTS // max(len(Y), 1), _BLOCK_ROWS))
-
-    def run(s):
-        # |x - y|^2 = |x|^2 - 2 x.y + |y|^2; |x|^2 is constant per row and drops out of the argmin.
-        d = X[s : s + block].astype(np.float32) @ Yf.T
-        d += y2
-        out[s : s + block] = np.argmin(d, axis=1)
-
-    _each(run, range(0, len(X), block), n_threads)
+    _each(lambda s: _nearest_among(Xf, Yn, y2, np.arange(s, min(s + block, len(X))), out), range(0, len(X), block),
+          n_threads)
     return out
+
+
+def _float32_terms(X, Y):
+    """(X, -2 Y, |Y|^2) in float32, the terms of |x - y|^2 = |x|^2 - 2 x.y + |y|^2 that the argmin needs.
+
+    |x|^2 is constant per query and drops out; -2 is exact (a power of two) and saves a pass over the distances.
+    """
+    Yf = np.asarray(Y).astype(np.float32)
+    y2 = np.einsum("ij,ij->i", Yf, Yf)
+    Yf *= -2.0
+    return np.asarray(X).astype(np.float32), Yf, y2
+
+
+def _nearest_among(Xf, Yn, y2, rows, out, cand=None):
+    """out[rows] = the nearest of the points ``cand`` (None: all) to those queries, one product per block of rows."""
+    P, p2 = (Yn, y2) if cand is None else (Yn[cand], y2[cand])
+    step = max(1, _BLOCK_ELEMENTS // max(len(P), 1))
+    for s in range(0, len(rows), step):
+        r = rows[s : s + step]
+        d = Xf[r] @ P.T
+        d += p2
+        best = np.argmin(d, axis=1)
+        out[r] = best if cand is None else cand[best]
 
 
 def _each(run, jobs, n_threads):
@@ -111,8 +126,8 @@ def _clustered(X, Y, n_threads):
     would leave over half of the products is searched by the plain products. On a map's spectral embeddings
     (smooth on the surface) about 3% of the products remain at 28k points.
     """
-    Xf = np.asarray(X).astype(np.float32)
-    Yf = np.asarray(Y).astype(np.float32)
+    Xf, Yn, y2 = _float32_terms(X, Y)
+    Yf = np.asarray(Y, dtype=np.float32)  # the points themselves, for the centres and radii
     out = np.empty(len(X), dtype=np.int64)
     if not len(X):
         return out
@@ -120,7 +135,6 @@ def _clustered(X, Y, n_threads):
     at = np.linspace(0, len(Y) - 1, n_centres).astype(np.int64)
     centres = Yf[at]
     c2 = np.einsum("ij,ij->i", centres, centres)
-    y2 = np.einsum("ij,ij->i", Yf, Yf)
     # float32 distances are off by up to about sqrt(d eps (|x|^2 + |y|^2)) (cancellation in the expansion).
     slack = np.float32(np.sqrt(8 * Yf.shape[1] * np.finfo(np.float32).eps))
     cluster = np.empty(len(Y), dtype=np.int64)
@@ -133,15 +147,6 @@ def _clustered(X, Y, n_threads):
     order = np.argsort(cluster, kind="stable")
     bounds = np.searchsorted(cluster[order], np.arange(n_centres + 1))
     sizes = np.diff(bounds)
-    Yn = Yf * np.float32(-2.0)
-
-    def search(rows, cand):
-        step = max(1, _BLOCK_ELEMENTS // max(len(cand), 1))
-        for s in range(0, len(rows), step):
-            r = rows[s : s + step]
-            d = Xf[r] @ Yn[cand].T
-            d += y2[cand]
-            out[r] = cand[np.argmin(d, axis=1)]
 
     def run_block(s):
         rows = np.arange(s, min(s + _QUERY_BLOCK, len(X)))
@@ -155,10 +160,10 @@ def _clustered(X, Y, n_threads):
         groups = np.split(q_order, np.flatnonzero(np.diff(nearest[q_order])) + 1)
         held = [np.flatnonzero(may_hold[g].any(axis=0)) for g in groups]
         if sum(len(g) * sizes[h].sum() for g, h in zip(groups, held, strict=True)) > 0.5 * len(rows) * len(Y):
-            search(rows, np.arange(len(Y)))  # the bounds prune little here (points in no surface-like order)
+            _nearest_among(Xf, Yn, y2, rows, out)  # the bounds prune little here (points in no surface-like order)
             return
         for g, h in zip(groups, held, strict=True):
-            search(rows[g], np.concatenate([order[bounds[c] : bounds[c + 1]] for c in h]))
+            _nearest_among(Xf, Yn, y2, rows[g], out, np.concatenate([order[bounds[c] : bounds[c + 1]] for c in h]))
 
     _each(run_block, range(0, len(X), _QUERY_BLOCK), n_threads)
     return out
