@@ -50,6 +50,22 @@ def _can_fork() -> bool:
     return sys.platform.startswith("linux") and hasattr(os, "fork") and threading.active_count() == 1
 
 
+def _end_with(parent: int) -> None:
+    """Make this forked child end when ``parent`` ends, however it ends (a SIGKILL, a killed pool worker).
+
+    Otherwise an orphan computes on for nothing and keeps the parent's pipes (a pool's, a caller's stdout)
+    open, so whoever waits for those waits for it too. Linux's PR_SET_PDEATHSIG; elsewhere we do not fork.
+    """
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the parent ended before the call: no signal will come
+        os._exit(1)
+
+
 def _read_all(fd) -> bytes:
     chunks = []
     while True:
@@ -85,6 +101,7 @@ def fork_map(fn, items, n_jobs: int = 1) -> list:
     results = [None] * len(items)
     with blas_threads(1):
         try:
+            parent = os.getpid()
             for indices in groups[1:]:
                 r, w = os.pipe()
                 held = hold_signals()
@@ -94,6 +111,7 @@ def fork_map(fn, items, n_jobs: int = 1) -> list:
                     release_signals(held)
                     raise
                 if pid == 0:  # the child: compute, send, and leave without running the parent's exit code
+                    _end_with(parent)
                     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler: just end
                     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the parent, which stops us
                     release_signals(held)

@@ -128,12 +128,20 @@ class LocalRunner:
         """Shut the pool down; with ``abort`` (a signal, an error) stop the workers now, jobs left or not."""
         if self._pool is not None:
             if abort:
-                workers = list(getattr(self._pool, "_processes", {}).values())  # (no public way before 3.14)
-                self._pool.shutdown(wait=False, cancel_futures=True)
+                # (No public way to stop the workers before Python 3.14.)
+                workers = list((getattr(self._pool, "_processes", None) or {}).values())
+                results = getattr(self._pool, "_result_queue", None)
                 for w in workers:
                     w.kill()
                     w.join()
-            self._pool.shutdown()
+                if results is not None:
+                    # A worker killed while sending its result leaves the pool's thread reading the rest of that
+                    # message, which no one will write: it would block for ever, and the interpreter's exit with it.
+                    # With this process's write end closed too, the read ends (EOF) and the pool shuts down.
+                    results._writer.close()
+                self._pool.shutdown(wait=True, cancel_futures=True)
+            else:
+                self._pool.shutdown()
             self._pool = None
 
 

@@ -4,6 +4,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -115,3 +116,48 @@ print(before, got, signal.SIGTERM in signal.sigpending())
                          env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["([],", "True)", "[15]", "False"]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork: Linux")
+def test_a_forked_child_ends_with_its_parent(tmp_path):
+    """A child left by a parent that was killed outright (SIGKILL, or a killed pool worker) does not compute
+    on for nothing with the parent's pipes open."""
+    code = f"""
+import os, time
+from fmaps_core.parallel import fork_map
+
+def job(x):
+    if x == 1:
+        with open({str(tmp_path / "child")!r}, "w") as fh:
+            fh.write(str(os.getpid()))
+    time.sleep(600)
+
+fork_map(job, [0, 1], n_jobs=2)
+"""
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+    try:
+        for _ in range(3000):
+            if (tmp_path / "child").exists() and (tmp_path / "child").read_text():
+                break
+            time.sleep(0.01)
+        child = int((tmp_path / "child").read_text())
+        proc.kill()
+        proc.wait(timeout=30)
+        for _ in range(500):
+            if not _running(child):
+                break
+            time.sleep(0.01)
+        assert not _running(child), "the child outlived its parent"
+    finally:
+        proc.kill()
+        if "child" in locals() and _running(child):
+            os.kill(child, signal.SIGKILL)
+
+
+def _running(pid):
+    """Running (not ended, not a zombie waiting to be reaped)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False

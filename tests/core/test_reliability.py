@@ -414,6 +414,47 @@ def test_sigterm_stops_a_collection_and_its_pool_workers(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["m0.off", "m1.off", "m2.off"]  # no output, no staging folder
 
 
+_HALF_SENT = """
+import os, signal, struct, sys, time
+from fmaps_core.collection import runners
+
+
+class Stop(BaseException):
+    pass
+
+
+def stop(*_):
+    raise Stop
+
+
+def half_sent(task):  # the parent is stopped while this worker is in the middle of sending its result
+    frame = sys._getframe()
+    while "result_queue" not in frame.f_locals:
+        frame = frame.f_back
+    os.write(frame.f_locals["result_queue"]._writer.fileno(), struct.pack("!i", 1 << 20) + bytes(100))
+    os.kill(os.getppid(), signal.SIGTERM)
+    time.sleep(600)
+
+
+signal.signal(signal.SIGTERM, stop)
+runners._local_task = half_sent
+runner = runners.LocalRunner([None], 2)
+try:
+    list(runner.run([("basis", 0, None, {}, os.getpid())]))
+except Stop:
+    runner.close(abort=True)
+    print("stopped")
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork: Linux")
+def test_a_worker_killed_while_sending_its_result_does_not_hang_the_exit():
+    # The pool's thread is left reading a message that the killed worker will never finish.
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, "-c", _HALF_SENT], capture_output=True, env=env, timeout=30)
+    assert (proc.returncode, proc.stdout) == (0, b"stopped\n"), proc.stderr.decode()
+
+
 def test_sigterm_during_the_write_removes_the_temporary_files(meshes, tmp_path, monkeypatch):
     outdir = tmp_path / "out"
     outdir.mkdir()
