@@ -60,6 +60,7 @@ def radius_pairs(queries, points, radius: float):
     offset_in_cube = (q - origin) - (cq - 1) * cube
     slack = float(radius) + 1e-9 * cube
     reach = {-1: offset_in_cube <= slack, 0: np.ones(q.shape, bool), 1: cube - offset_in_cube <= slack}
+    slack_sq = float(radius) ** 2 * (1 + 1e-9) + np.finfo(float).tiny
     out_i, out_j, out_d = [], [], []
     for dx, dy, dz in np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T:
         qi = np.flatnonzero(reach[dx][:, 0] & reach[dy][:, 1] & reach[dz][:, 2])
@@ -76,7 +77,12 @@ def radius_pairs(queries, points, radius: float):
             rows = np.repeat(qi[start:stop], c)
             within = np.arange(len(rows)) - np.repeat(np.cumsum(c) - c, c)
             cols = order[np.repeat(lo[start:stop], c) + within]
-            d = np.sqrt(np.sum((q[rows] - p[cols]) ** 2, axis=1))
+            diff = q[rows] - p[cols]
+            # Squared distances rule out most candidates without a square root; the few near the sphere are
+            # then tested as the brute-force path tests them, so both keep the same pairs and distances.
+            near = np.einsum("ij,ij->i", diff, diff) <= slack_sq
+            rows, cols = rows[near], cols[near]
+            d = np.sqrt(np.sum(diff[near] ** 2, axis=1))
             near = d <= radius
             out_i.append(rows[near])
             out_j.append(cols[near])
@@ -85,7 +91,7 @@ def radius_pairs(queries, points, radius: float):
     if not out_i:
         return empty
     i, j, d = np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_d)
-    s = np.lexsort((j, i))
+    s = np.argsort(i * len(p) + j)  # i, then j: one key (the pairs are distinct), faster than a lexsort
     return i[s], j[s], d[s]
 
 
