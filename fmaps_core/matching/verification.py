@@ -44,19 +44,21 @@ PART_SHARE = 0.02
 SEAM_RADIUS = 0.1
 SEAM_RATIO = 2.0
 SEAM_MARGIN = 0.2
-# Only close contenders are refined: a coarse score at most VERIFY_WINDOW above the lowest. Scores are in units
-# of relative descriptor misfit (0.3: 30% more misfit, or the like in penalties), so the window is absolute; on
-# 50 FAUST and FAUST-LPS pairs the map the verification took scored at most 0.14 above the lowest: twice that.
+# The best distinct alternative to the pick is always refined beside it (in the second process), whatever its
+# coarse score: a coarse score ranks a turned body below the truth by 0.36 on a noisy target, and only the refined
+# maps tell. Further contenders only when close: a coarse score at most VERIFY_WINDOW above the lowest (scores
+# are in units of relative descriptor misfit, so the window is absolute).
 VERIFY_WINDOW = 0.3
 
 
 def contenders(chosen, candidates, n: int, radius: float, wanted: float, window: float = VERIFY_WINDOW) -> list:
     """The chosen candidate and the next best-scoring ones that reach other maps, at most n in all.
 
-    Those taken differ from all taken before (mean sample image distance at least ``radius``) and score at
-    most ``window`` above the lowest; with an orientation wanted, only candidates on its side of the orientation residual's
-    midpoint 1 (0: commutes, 2: anticommutes with the orientation operators), since heights cannot tell a
-    map from its mirror. The chosen one alone if it is not.
+    Those taken differ from all taken before (mean sample image distance at least ``radius``); the first of
+    them whatever its score, the others only at most ``window`` above the lowest. With an orientation wanted,
+    only candidates on its side of the orientation residual's midpoint 1 (0: commutes, 2: anticommutes with
+    the orientation operators), since heights cannot tell a map from its mirror. The chosen one alone if it
+    is not.
     """
     def right_way(c):
         return wanted == 0 or (c["orientation_residual"] - 1.0) * wanted < 0
@@ -66,7 +68,7 @@ def contenders(chosen, candidates, n: int, radius: float, wanted: float, window:
     limit = min(c["score"] for c in candidates) + window
     taken = [chosen]
     for c in sorted(candidates, key=lambda c: c["score"]):
-        if len(taken) >= n or c["score"] > limit:
+        if len(taken) >= n or (len(taken) > 1 and c["score"] > limit):
             break
         if right_way(c) and all(np.linalg.norm(c["images"] - t["images"], axis=1).mean() >= radius for t in taken):
             taken.append(c)

@@ -207,7 +207,8 @@ def test_two_processes_give_the_serial_result(bilateral_pair, default, monkeypat
     np.testing.assert_allclose(two.C, one.C, atol=1e-10)
     np.testing.assert_array_equal(two.target_to_source, one.target_to_source)
     assert [c["start"] for c in two.info["candidates"]] == [c["start"] for c in one.info["candidates"]]
-    assert len(forks) == 3  # bases, candidates, then the judge's mesh functions
+    assert two.info["verified"][0]["height_misfit"] is not None  # the verification refined a turned alternative
+    assert len(forks) == 5  # bases, candidates, the verified maps and their fine heights, the judge's mesh functions
 
 
 def test_an_overriding_near_tie_is_reported_and_saved(bilateral_pair, bilateral_bases, monkeypatch, tmp_path):
@@ -253,6 +254,22 @@ def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, m
     picked = next(v for v in verified if v["start"] == fixed.info["chosen"])
     assert picked["differs_from_pick"] and picked["start"] != wrong.info["chosen"]
     assert "preserves the fine extrinsic heights clearly worse" in fixed.info["reason"]
+
+
+def test_the_best_distinct_map_is_refined_whatever_its_coarse_score(bilateral_pair, bilateral_bases, monkeypatch):
+    """The best distinct alternative to a wrong pick is refined and judged even when no coarse score is close:
+    the coarse score can rank a turned body well below the truth (a noisy FAUST target), and only the refined
+    maps tell them apart."""
+    module = importlib.import_module("fmaps_core.matching.pipeline")
+
+    def worst_right_way(candidates, margin, radius):
+        return max((c for c in candidates if c["orientation_residual"] < 1.0), key=lambda c: c["score"]), []
+
+    monkeypatch.setattr(module, "select", worst_right_way)
+    monkeypatch.setattr(module, "contenders", functools.partial(verification.contenders, window=-np.inf))
+    m = run(bilateral_pair, bilateral_bases)
+    assert len(m.info["verified"]) == 2  # the pick and its best distinct alternative: the window admits no score
+    assert bilateral_pair.error(m.target_to_source) < GOOD
 
 
 def test_verification_keeps_the_pick_without_clear_evidence(bilateral_pair, bilateral_bases, monkeypatch):
