@@ -112,6 +112,15 @@ def damage(mesh, kind, rng):
     raise ValueError(kind)
 
 
+def _verdict(figures, row) -> dict:
+    """The verdict of stored figures under today's thresholds, at best doubtful when the match left a rival (as
+    ``quality.attach`` rules: the rival is the match's, not a figure)."""
+    out = verdict(figures)
+    if row.get("rival") and out["verdict"] == "good":
+        out["verdict"] = "doubtful"
+    return out
+
+
 KINDS = ("loose", "noise", "holes", "parts", "inflate", "deflate", "rigid", "fins", "holes+loose", "combo")
 
 
@@ -137,7 +146,7 @@ def main():
         with open(args.report) as fh:
             rows = json.load(fh)
         for r in rows:
-            r.update(verdict(r["quality"]))
+            r.update(_verdict(r["quality"], r))
         report(rows)
         return
     if args.rescore:
@@ -153,8 +162,7 @@ def main():
                 src, tgt = fc.Mesh(d["sv"], d["sf"]), fc.Mesh(d["tv"], d["tf"])
                 bs, bt = match_bases(src, tgt, max(d["C"].shape))  # as the match had them
                 q, _ = assess(src, tgt, d["C"], d["T"], bs, bt)
-            r.update(verdict=q["verdict"], reasons=q["reasons"],
-                     quality={k: v for k, v in q.items() if k not in ("verdict", "reasons")})
+            r.update(_verdict(q, r), quality={k: v for k, v in q.items() if k not in ("verdict", "reasons")})
         with open(os.path.join(args.out, "damage_rescored.json"), "w") as fh:
             json.dump(rows, fh, indent=1)
         report(rows)
@@ -172,7 +180,7 @@ def main():
         row = {"pair": name, "damage": kind, "seconds": sec, "quality_seconds": m.timings.get("quality"),
                "verdict": m.info["quality"]["verdict"], "reasons": m.info["quality"]["reasons"],
                "quality": {k: v for k, v in m.info["quality"].items() if k not in ("verdict", "reasons")},
-               "mean_confidence_all": float(m.confidence.mean())}
+               "mean_confidence_all": float(m.confidence.mean()), "rival": m.info.get("rival")}
         if truth_ok:
             d_true, d_mirror, scale = geo
             cols = np.arange(len(sample))
