@@ -74,6 +74,10 @@ def _run_with(task, meshes, bases):
 
 
 def _local_init(meshes, bases):
+    # Not the parent's handlers (the CLI's SIGTERM raises, and a worker would catch that and go on): SIGTERM ends a
+    # worker (the pool's terminate()), Ctrl-C reaches the parent, which stops the workers.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if hasattr(signal, "pthread_sigmask"):  # forked while the parent held them (see run): a worker takes them again
         signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGTERM, signal.SIGINT))
     _WORKER["meshes"], _WORKER["bases"] = meshes, bases
@@ -128,21 +132,29 @@ class LocalRunner:
         """Shut the pool down; with ``abort`` (a signal, an error) stop the workers now, jobs left or not."""
         if self._pool is not None:
             if abort:
-                # (No public way to stop the workers before Python 3.14.)
-                workers = list((getattr(self._pool, "_processes", None) or {}).values())
-                results = getattr(self._pool, "_result_queue", None)
-                for w in workers:
-                    w.kill()
-                    w.join()
-                if results is not None:
-                    # A worker killed while sending its result leaves the pool's thread reading the rest of that
-                    # message, which no one will write: it would block for ever, and the interpreter's exit with it.
-                    # With this process's write end closed too, the read ends (EOF) and the pool shuts down.
-                    results._writer.close()
-                self._pool.shutdown(wait=True, cancel_futures=True)
+                held = hold_signals()  # a second signal must not cut the abort short: a half-stopped pool hangs
+                try:
+                    self._stop_workers()
+                finally:
+                    release_signals(held)
             else:
                 self._pool.shutdown()
             self._pool = None
+
+    def _stop_workers(self):
+        """Kill the pool's workers, whatever they are doing, and shut the pool down."""
+        # (No public way to stop the workers before Python 3.14.)
+        workers = list((getattr(self._pool, "_processes", None) or {}).values())
+        results = getattr(self._pool, "_result_queue", None)
+        for w in workers:
+            w.kill()
+            w.join()
+        if results is not None:
+            # A worker killed while sending its result leaves the pool's thread reading the rest of that message,
+            # which no one will write: it would block for ever, and the interpreter's exit with it. With this
+            # process's write end closed too, the read ends (EOF) and the pool shuts down.
+            results._writer.close()
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 class DaskRunner:

@@ -60,7 +60,8 @@ def radius_pairs(queries, points, radius: float):
     offset_in_cube = (q - origin) - (cq - 1) * cube
     slack = float(radius) + 1e-9 * cube
     reach = {-1: offset_in_cube <= slack, 0: np.ones(q.shape, bool), 1: cube - offset_in_cube <= slack}
-    slack_sq = float(radius) ** 2 * (1 + 1e-9) + np.finfo(float).tiny
+    with np.errstate(over="ignore"):  # inf for radii past 1e154: every candidate passes, as the exact test does
+        slack_sq = np.float64(radius) ** 2 * (1 + 1e-9) + np.finfo(float).tiny
     out_i, out_j, out_d = [], [], []
     for dx, dy, dz in np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T:
         qi = np.flatnonzero(reach[dx][:, 0] & reach[dy][:, 1] & reach[dz][:, 2])

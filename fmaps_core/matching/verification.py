@@ -70,6 +70,8 @@ def contenders(chosen, candidates, n: int, radius: float, wanted: float, window:
     for c in sorted(candidates, key=lambda c: c["score"]):
         if len(taken) >= n or (len(taken) > 1 and c["score"] > limit):
             break
+        if any(c is t for t in taken):  # (with radius 0 every map is "distinct" from itself)
+            continue
         if right_way(c) and all(np.linalg.norm(c["images"] - t["images"], axis=1).mean() >= radius for t in taken):
             taken.append(c)
     return taken

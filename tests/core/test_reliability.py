@@ -455,6 +455,68 @@ def test_a_worker_killed_while_sending_its_result_does_not_hang_the_exit():
     assert (proc.returncode, proc.stdout) == (0, b"stopped\n"), proc.stderr.decode()
 
 
+_SECOND_SIGNAL = """
+import os, signal, sys, time
+import concurrent.futures.process as cfp
+from fmaps_core import cli
+from fmaps_core.collection import runners
+
+signal.signal(signal.SIGTERM, cli._on_sigterm)
+pid_file, t0 = sys.argv[1], time.time()
+
+
+def job(task):
+    if task[1] == 0:  # worker A: busy; the parent is stopped meanwhile
+        with open(pid_file, "w") as fh:
+            fh.write(str(os.getpid()))
+        time.sleep(0.5)
+        os.kill(os.getppid(), signal.SIGTERM)
+        time.sleep(600)
+    time.sleep(max(0.0, t0 + 1.2 - time.time()))
+    return bytes(20 << 20)  # worker B: a large result, being sent when the pool is stopped
+
+
+def slow_broken(self, *a):  # widens the pool thread's window between its last read and its terminate()
+    time.sleep(1.0)
+    broken(self, *a)
+
+
+def kill(self, n=[0]):  # the first kill is followed by a second signal, in the middle of the abort
+    n[0] += 1
+    if n[0] == 1:
+        with open(pid_file) as fh:
+            os.kill(int(fh.read()), signal.SIGKILL)
+        os.kill(os.getpid(), signal.SIGTERM)
+    os.kill(self.pid, signal.SIGKILL)
+
+
+runners._local_task = job
+broken = cfp.BrokenProcessPool.__init__
+cfp.BrokenProcessPool.__init__ = slow_broken
+cfp.mp.process.BaseProcess.kill = kill
+runner = runners.LocalRunner([None], 2)
+try:
+    try:  # as map_collection does
+        list(runner.run([("basis", i, None, {}, os.getpid()) for i in range(2)]))
+    except BaseException:
+        runner.close(abort=True)
+        raise
+    finally:
+        runner.close()
+except cli._Terminated:
+    print("stopped")
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork: Linux")
+def test_a_second_signal_during_the_abort_does_not_hang_the_exit(tmp_path):
+    # Cut short, the abort left a worker that had the parent's SIGTERM handler, and the pool's thread waited for it.
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, "-c", _SECOND_SIGNAL, str(tmp_path / "pid")], capture_output=True, env=env,
+                          timeout=30)
+    assert (proc.returncode, proc.stdout) == (0, b"stopped\n"), proc.stderr.decode()
+
+
 def test_sigterm_during_the_write_removes_the_temporary_files(meshes, tmp_path, monkeypatch):
     outdir = tmp_path / "out"
     outdir.mkdir()

@@ -46,3 +46,12 @@ def test_empty_and_degenerate_inputs():
         assert all(len(a) == 0 for a in out)
     same = np.ones((5, 3))  # zero extent
     assert len(close_pairs(same, 0.0)) == 10
+
+
+def test_a_radius_past_every_distance_gives_all_pairs(monkeypatch):
+    monkeypatch.setattr(grid, "_BRUTE_PAIRS", 0)  # the grid path; its radius squared is past float range
+    rng = np.random.default_rng(5)
+    q, p = rng.random((30, 3)), rng.random((40, 3))
+    i, j, d = radius_pairs(q, p, 1e200)
+    assert len(i) == 30 * 40 and np.array_equal(i * 40 + j, np.arange(30 * 40))
+    np.testing.assert_allclose(d, np.linalg.norm(q[i] - p[j], axis=1))

@@ -316,6 +316,8 @@ def test_contenders_are_distinct_and_keep_the_orientation():
     assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, 0.3)) == ["c0", "c3"]
     # The first distinct alternative whatever its score (0.4 against a limit of 0.1 + 0.1), then no other.
     assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, 0.1)) == ["c0", "c3"]
+    # With radius 0 every other map is distinct, and the pick is not taken twice.
+    assert names(module.contenders(cands[0], cands, 3, 0.0, 1.0, np.inf)) == ["c0", "c1", "c3"]
 
 
 def test_height_misfit_is_zero_for_the_truth_and_about_one_for_an_unrelated_map(bilateral_pair, bilateral_bases):
