@@ -107,11 +107,11 @@ def _each(run, jobs, n_threads):
             run(job)
 
 
-def _centre_distances(P, centres, c2):
-    """Distances of the rows of P to every centre (float32, as the search's products); c2: the centres' |c|^2."""
+def _centre_distances(P, p2, centres, c2):
+    """Distances of the rows of P to every centre (float32, as the search's products); p2, c2: their |.|^2."""
     d = P @ (-2.0 * centres.T)
     d += c2
-    d += np.einsum("ij,ij->i", P, P)[:, None]
+    d += p2[:, None]
     return np.sqrt(np.maximum(d, 0.0))
 
 
@@ -139,7 +139,8 @@ def _clustered(X, Y, n_threads):
     slack = np.float32(np.sqrt(8 * Yf.shape[1] * np.finfo(np.float32).eps))
     cluster = np.empty(len(Y), dtype=np.int64)
     for s in range(0, len(Y), _BLOCK_ROWS):
-        cluster[s : s + _BLOCK_ROWS] = np.argmin(_centre_distances(Yf[s : s + _BLOCK_ROWS], centres, c2), axis=1)
+        block = slice(s, s + _BLOCK_ROWS)
+        cluster[block] = np.argmin(_centre_distances(Yf[block], y2[block], centres, c2), axis=1)
     cluster[at] = np.arange(n_centres)  # a duplicate row may round nearer to another copy: no cluster stays empty
     radius = np.zeros(n_centres, dtype=np.float32)
     np.maximum.at(radius, cluster, np.linalg.norm(Yf - centres[cluster], axis=1))
@@ -150,9 +151,10 @@ def _clustered(X, Y, n_threads):
 
     def run_block(s):
         rows = np.arange(s, min(s + _QUERY_BLOCK, len(X)))
-        d = _centre_distances(Xf[rows], centres, c2)
+        x2 = np.einsum("ij,ij->i", Xf[rows], Xf[rows])
+        d = _centre_distances(Xf[rows], x2, centres, c2)
         nearest = np.argmin(d, axis=1)
-        margin = slack * np.sqrt(np.einsum("ij,ij->i", Xf[rows], Xf[rows]) + c2.max())
+        margin = slack * np.sqrt(x2 + c2.max())
         reach = d[np.arange(len(rows)), nearest] + 2 * margin  # u, and the rounding of u and of |x - c|
         d -= radius  # lower bounds of the distance to any point of each cluster (radius with its rounding)
         may_hold = d <= reach[:, None]

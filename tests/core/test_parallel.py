@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import pytest
+from processes import alive
 
 from fmaps_core.errors import OptionError
 from fmaps_core.parallel import fork_map
@@ -144,20 +145,11 @@ fork_map(job, [0, 1], n_jobs=2)
         proc.kill()
         proc.wait(timeout=30)
         for _ in range(500):
-            if not _running(child):
+            if not alive(child):
                 break
             time.sleep(0.01)
-        assert not _running(child), "the child outlived its parent"
+        assert not alive(child), "the child outlived its parent"
     finally:
         proc.kill()
-        if "child" in locals() and _running(child):
+        if "child" in locals() and alive(child):
             os.kill(child, signal.SIGKILL)
-
-
-def _running(pid):
-    """Running (not ended, not a zombie waiting to be reaped)."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False

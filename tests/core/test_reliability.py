@@ -26,6 +26,7 @@ from fmaps_core.geometry.neighbors import nearest_neighbors
 from fmaps_core.spectral.basis import Basis, compute_basis
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from processes import alive  # noqa: E402
 from shapes import icosphere  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -348,14 +349,6 @@ def _forked_children(pid):
     return [k for k in kids if cmdline(k) == cmdline(pid)]
 
 
-def _alive(pid):
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().split(")")[-1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forked workers and /proc: Linux")
 def test_sigterm_stops_the_forked_worker_and_leaves_nothing(tmp_path):
     big = icosphere(5)  # 10,242 vertices: the bases take a few seconds, in two processes
@@ -382,7 +375,7 @@ def test_sigterm_stops_the_forked_worker_and_leaves_nothing(tmp_path):
     assert proc.returncode == 143, stderr
     assert stderr.decode().splitlines() == ["fmaps: terminated (SIGTERM); nothing written"]
     time.sleep(0.2)
-    assert not any(_alive(w) for w in workers), "the forked worker outlived the command"
+    assert not any(alive(w) for w in workers), "the forked worker outlived the command"
     assert _listing(out) == []
 
 
@@ -410,7 +403,7 @@ def test_sigterm_stops_a_collection_and_its_pool_workers(tmp_path):
     assert proc.returncode == 143, stderr
     assert time.monotonic() - t < 10  # the pool's queued jobs are not run first
     time.sleep(0.2)
-    assert not any(_alive(w) for w in workers)
+    assert not any(alive(w) for w in workers)
     assert sorted(os.listdir(tmp_path)) == ["m0.off", "m1.off", "m2.off"]  # no output, no staging folder
 
 
