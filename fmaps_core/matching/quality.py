@@ -170,11 +170,7 @@ def _heights(normals, basis: Basis, x, main, radii, seed: int = 0):
 
 def _smooth(values, basis: Basis, radius_sq_area: float):
     """Heat diffusion of vertex values for time t = r^2 A / 4 (spreads about r), in the basis."""
-    t = radius_sq_area / 4.0
-    values = np.asarray(values, float)
-    mv = basis.mass * values if values.ndim == 1 else basis.mass[:, None] * values
-    decay = np.exp(-basis.evals * t)
-    return basis.evecs @ ((decay if values.ndim == 1 else decay[:, None]) * (basis.evecs.T @ mv))
+    return basis.diffused(values, radius_sq_area / 4.0)
 
 
 def _orientation_balance(ys, xt, ns, nt, faces, keep):

@@ -73,6 +73,12 @@ class Basis:
         a = np.asarray(coefficients, float)
         return self.evecs[:, : a.shape[0]] @ a
 
+    def diffused(self, functions, t: float) -> np.ndarray:
+        """Vertex functions (n,) or (n, d) after heat diffusion for time t, in the basis (spreads about 2 sqrt(t))."""
+        decay = np.exp(-self.evals * t)
+        coefficients = self.project(functions)
+        return self.reconstruct(decay * coefficients if coefficients.ndim == 1 else decay[:, None] * coefficients)
+
     def scaled_to_unit_area(self) -> Basis:
         """The same basis for the mesh scaled to unit area: scale-free eigenvalues and descriptors."""
         a = self.area

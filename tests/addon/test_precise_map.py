@@ -154,7 +154,8 @@ def test_weights_go_through_the_precise_c_and_bases_and_stay_valid(scene):
         corners, bary = weights.barycentric_points(C, b_s, b_t, m.target_to_source, source.faces)
         return weights.limit_and_normalize(weights.pull_back_barycentric(w_src, corners, bary), 4, True)
 
-    np.testing.assert_allclose(w_precise, pulled(m.C, bs, bt), atol=1e-6)
+    # Bases computed again here agree with the transfer's to the eigensolver's tolerance, not bit for bit.
+    np.testing.assert_allclose(w_precise, pulled(m.C, bs, bt), atol=1e-5)
     bs_k, bt_k = fc.match_bases(source, target, K)
     assert np.abs(w_precise - pulled(m.C[:K, :K], bs_k, bt_k)).max() > 1e-2  # not the leading k x k block
     # A new session reads the stored precise map back and writes the same weights through it.
