@@ -49,7 +49,8 @@ def compute_map(source, target, *, k: int = fc.BasisOptions.k, orientation: str 
     coarser).
     ``k_precise`` [default None: off] adds fmaps_core's precision stage: the map refined again on every vertex in
     bases of that many functions (above ``k``; C is then k_precise x k_precise). Part borders land more exactly
-    between different bodies, for about 2.3x the time at 150 on a 5k-vertex pair.
+    between different bodies of one kind (not between species), for about 2.3x the time at 150 on a 5k-vertex
+    pair.
     With ``evaluated`` the meshes are taken with shape keys and deform modifiers applied. Everything is
     computed before anything is written, so a failure leaves the target as it was. ``meshes``: the two
     fmaps_core meshes if already read. Refuses meshes of fewer than 20 vertices or fewer than ``k`` (or

@@ -76,7 +76,7 @@ def _parser():
     p.add_argument("--k", type=int, default=declared("k").default)
     p.add_argument("--k-precise", type=int, default=declared("k_precise").default, metavar="N",
                    help=f"precise map: refine it again on every vertex in bases of N functions, above --k "
-                        f"(e.g. {properties.PRECISE_SIZE}): part borders more exact between different bodies, about "
+                        f"(e.g. {properties.PRECISE_SIZE}): part borders more exact between bodies of one kind, about "
                         f"2.3x the time at {properties.PRECISE_SIZE} [off]; a stored map made otherwise is computed again")
     proxy, above = declared("proxy_vertices").default, declared("proxy_above").default
     p.add_argument("--proxy-vertices", type=int, default=proxy,

@@ -34,7 +34,7 @@ PRECISE_SIZE = 150  # the size measured in docs/benchmarks.md (precision stage):
 PRECISE = BoolProperty(
     name="Precise Map", default=False,
     description="After the match, refine the map again on every vertex in larger bases (Precision Functions): "
-                "part borders land more exactly between different bodies (two people, not two poses of one). "
+                "part borders land more exactly between different bodies of one kind (two people; not two species). "
                 f"Costs about 2.3x the time at {PRECISE_SIZE} on a 5,000-vertex pair. For a new map; a stored map "
                 "made without it (or with another size) is computed again")
 K_PRECISE = IntProperty(

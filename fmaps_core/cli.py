@@ -63,8 +63,9 @@ def _parser():
     m.add_argument("--k-init", type=int, default=_default("k_init"),
                    help=f"size of the initial map (default {_default('k_init')})")
     m.add_argument("--k-precise", type=int, default=_default("k_precise"),
-                   help="precision stage: ZoomOut on every vertex in bases of this size, above --k, then a smooth "
-                        "deformation of the source onto the target (default: off; 150: about 2.3-3x the time)")
+                   help="precision stage: ZoomOut on every vertex in bases of this size, above --k, then a "
+                        "deformation of the source onto the target, for shapes of one kind (default: off; 150: about "
+                        "2.3-3x the time)")
     m.add_argument("--descriptors", choices=_choices("descriptors"), default=_default("descriptors"))
     m.add_argument("--refine", choices=_choices("refine"), default=_default("refine"))
     m.add_argument("--orientation", choices=_choices("orientation"), default=_default("orientation"))

@@ -5,7 +5,7 @@ squares see are quantised to the sample spacing, and it stops at the basis size 
 are not isometric (two people, not two poses of one) most of what remains is a smooth sliding of whole
 parts that finer bands of C can still correct. :func:`precise_map` continues ZoomOut on every vertex into
 a larger basis (Melzi et al. 2019, "ZoomOut", §4: each step fits C to the point map of the step before),
-then aligns the source with the target by a smooth deformation and matches in 3-D as well
+then aligns the source with the target by a deformation and matches in 3-D as well
 (:func:`fmaps_core.maps.deform.deformed_maps`): the ZoomOut fixed point is as far as intrinsic energies go.
 """
 
@@ -33,7 +33,8 @@ def precise_map(target_to_source: ArrayLike, source_basis: Basis, target_basis: 
     given bases (C = Phi_t^T M_t Phi_s[T], §6.1), so the bases need not be those the point map came from;
     then each of ``n_steps`` bidirectional ZoomOut steps adds an equal share of the functions, and
     ``n_rounds`` rounds of :func:`~fmaps_core.maps.deform.deformed_maps` align the source with the target
-    in 3-D (a smooth displacement in the source's first ``k_final`` functions) and match there.
+    in 3-D (a smooth displacement in the source's first ``k_final`` functions, then one on every vertex) and
+    match there.
 
     Parameters
     ----------
@@ -50,7 +51,7 @@ def precise_map(target_to_source: ArrayLike, source_basis: Basis, target_basis: 
     n_steps : int, optional
         ZoomOut steps from ``k_start`` to ``k_final``, each one search over all vertices in both directions.
     n_rounds : int, optional
-        Deformation rounds after ZoomOut, each two searches over all vertices.
+        Smooth deformation rounds after ZoomOut (three on every vertex follow), each two searches over all vertices.
     n_threads : int, optional
         Threads for the nearest-neighbour searches; the result does not depend on it.
 

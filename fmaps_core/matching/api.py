@@ -170,10 +170,10 @@ def match(
     k_precise : int or None, default None
         With a size above k, the precision stage: both meshes get a basis of k_precise functions and the
         refined map is refined again by ZoomOut on every vertex from k to k_precise, then by rounds of a
-        smooth deformation of the source onto the target with matching in 3-D (C, the projection of the point
-        map, and the bases are then k_precise). k_precise=150 takes about 2.3x the time of the match (9.3 s
-        for 4.0 s on a 5k pair, whole process; about 3x in-process on 8k / 6.9k FAUST pairs);
-        None: no precision stage.
+        deformation of the source onto the target with matching in 3-D (C, the projection of the point
+        map, and the bases are then k_precise). For shapes of one kind: between species it makes maps worse.
+        k_precise=150 takes about 2.3x the time of the match (6.5 s for 2.7 s on a 5k pair, whole process;
+        about 3x in-process on 8k / 6.9k FAUST pairs); None: no precision stage.
 
     Proxies (:class:`~fmaps_core.matching.options.ProxyOptions`)
 

@@ -217,8 +217,8 @@ class RefineOptions(_Checked):
     icp_iterations: int = option("int", 20, "ICP iterations", low=1)
     n_samples: int | None = option("int", 2000, "vertices per shape in ZoomOut's inner loop", low=1, none="all")
     k_precise: int | None = option(
-        "int", None, "size of a final ZoomOut on every vertex in larger bases, above k, followed by a smooth "
-        "deformation of the source onto the target and matching in 3-D (finer maps between different bodies; "
+        "int", None, "size of a final ZoomOut on every vertex in larger bases, above k, followed by a "
+        "deformation of the source onto the target and matching in 3-D (finer maps between bodies of one kind; "
         "costs one more basis per mesh; 150: about 2.3-3x the match time)", low=3,
         none="no precision stage")
 

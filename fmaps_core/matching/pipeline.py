@@ -5,7 +5,7 @@
 3. selection: each start refined cheaply, scored, one chosen (selection.py);
 4. verification: the best distinct maps refined to k and judged by heights and seams (verification.py);
 5. refinement and point map of the chosen map (refinement.py);
-6. precision, with k_precise only: ZoomOut on every vertex into larger bases, then rounds of a smooth
+6. precision, with k_precise only: ZoomOut on every vertex into larger bases, then rounds of a
    deformation of the source onto the target (precision.py); then the info record.
 """
 

@@ -3,7 +3,7 @@
 Off by default (``k_precise=None``). With ``k_precise`` set, both meshes get a basis of that many
 functions (one more eigenproblem per mesh, the stage's main cost; reused from ``cache_dir`` when cached),
 and the refined point map is refined again by ZoomOut on every vertex from k to k_precise, then by
-rounds of a smooth deformation of the source onto the target with matching in 3-D
+rounds of a deformation of the source onto the target with matching in 3-D
 (:func:`fmaps_core.maps.precise.precise_map`). The match's C (the projection of its point map) and bases
 are then of size k_precise.
 """
