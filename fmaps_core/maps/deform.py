@@ -53,6 +53,8 @@ RELIEF_WEIGHT = 0.035
 SMOOTHNESS = 1e-5
 # Heat-diffusion radii of the reliefs, fractions of sqrt(area): a fold, a muscle, a limb's girth.
 RELIEF_RADII = (0.03, 0.06, 0.12)
+# Below this spread (unit-area coordinates) a scale's relief is rounding, far below any bump a mesh can show.
+RELIEF_FLOOR = 1e-9
 # Rounds on every vertex after the smooth ones, and their stiffness against the mass-weighted fit (1e-3
 # and 1e-5 gained less): 3 rounds gained 4 % more, 5 no more than 3.
 FINE_ROUNDS = 3
@@ -120,7 +122,9 @@ def deformed_maps(C: ArrayLike, target_to_source: ArrayLike, source_basis: Basis
     Nt = vertex_normals(Xt, target_faces)
     Hs, Ht = _reliefs(Xs, vertex_normals(Xs, source_faces), bs), _reliefs(Xt, Nt, bt)
     spread = np.sqrt(0.5 * (Hs.var(axis=0) + Ht.var(axis=0)))
-    spread[spread <= 0] = 1.0  # a flat mesh has no relief to match
+    # A flat mesh, in any pose, has only rounding for relief (~1e-16 at unit area): nothing to match there.
+    flat = spread <= RELIEF_FLOOR
+    Hs[:, flat], Ht[:, flat], spread[flat] = 0.0, 0.0, 1.0
     Hs, Ht = RELIEF_WEIGHT * Hs / spread, RELIEF_WEIGHT * Ht / spread
     target_side = np.hstack([Xt, NORMAL_WEIGHT * Nt, Ht])
     S = nearest_neighbors(Ps, Pt @ C, "auto", n_threads)  # source -> target, C as the inverse map

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
-from shapes import K, bend_z, creature, icosphere, known_map, rotation
+from shapes import K, bend_z, creature, grid, icosphere, known_map, rotation
 
 import fmaps_core as fc
 import fmaps_core.maps.deform as deform
@@ -86,10 +86,29 @@ def test_reliefs_stop_a_slide_that_position_and_normals_cannot_see(monkeypatch):
     T0 = turn[pair.truth]
     C0 = fmap_from_pointwise(T0, *bases, 60, 60)
     _, T = _run(pair, bases, C0, T0)
+    with monkeypatch.context() as m:
+        m.setattr(deform, "FINE_ROUNDS", 0)
+        _, T_smooth = _run(pair, bases, C0, T0)
     monkeypatch.setattr(deform, "RELIEF_WEIGHT", 0.0)
     _, T_flat = _run(pair, bases, C0, T0)
     assert pair.error(T_flat) > 0.9 * pair.error(T0)
     assert pair.error(T) < 0.6 * pair.error(T0)
+    assert pair.error(T) < 0.97 * pair.error(T_smooth)  # the rounds on every vertex fit what the basis cannot
+
+
+def test_a_flat_sheet_in_any_pose_keeps_its_true_map():
+    # A flat mesh has only rounding for relief; scaled up to unit spread it would be noise matched like bumps.
+    v, f = grid(30, 30, 1.0, 1.0)
+    jitter = np.random.default_rng(0).normal(scale=0.004, size=(len(v), 2))
+    for turn in ([0.0, 0.0, 0.0], [0.3, 0.7, -0.4]):
+        R = rotation(turn)
+        source = fc.Mesh((v + np.c_[jitter, np.zeros(len(v))]) @ R.T, f)
+        target = fc.Mesh((v * [1.1, 0.9, 1.0]) @ R.T, f)
+        bs, bt = [compute_basis(m, 40).scaled_to_unit_area() for m in (source, target)]
+        truth = np.arange(len(v))
+        _, T = deformed_maps(fmap_from_pointwise(truth, bs, bt, 40, 40), truth, bs, bt, source.vertices, f,
+                             target.vertices, f, n_rounds=3)
+        assert (T != truth).mean() < 0.01
 
 
 def test_reliefs_are_rigid_invariant_and_rise_on_bumps():
