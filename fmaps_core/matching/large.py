@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..geometry.mesh import Mesh
+from .holes import closed_match
 from .options import MatchOptions
 from .pipeline import match_direct
 from .progress import StageProgress
@@ -25,8 +26,14 @@ def match_single(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, re
                  target_basis=None, progress: StageProgress | None = None) -> Match:
     """Match two single-part meshes: through proxies when either is large, else directly.
 
-    Large means more than ``options.proxy.proxy_above`` vertices. ``progress``: see :mod:`.progress`.
+    Large means more than ``options.proxy.proxy_above`` vertices; holes are closed for the match (holes.py).
+    ``progress``: see :mod:`.progress`.
     """
+    return closed_match(lambda s, t, lm, rg, bs, bt: _match_single(s, t, options, lm, rg, bs, bt, progress),
+                        src, tgt, landmarks, regions, source_basis, target_basis)
+
+
+def _match_single(src, tgt, options, landmarks, regions, source_basis, target_basis, progress) -> Match:
     above = options.proxy.proxy_above
     if above is not None and max(src.n_vertices, tgt.n_vertices) > above:
         return match_proxy(src, tgt, options, landmarks, regions, progress)
