@@ -73,7 +73,7 @@ def remember(src, tgt, result):
     they would change its descriptors.
     """
     _keep(_MATCH_BASES, _pair_key(src, tgt, result), (result.source_basis, result.target_basis))
-    if "parts" not in result.info and "proxy" not in result.info:
+    if not {"parts", "proxy", "holes"} & result.info.keys():  # bases of other meshes than these: parts, proxies, closed holes
         _keep(_BASES, (geometry_key(src), result.source_basis.k), result.source_basis)
         _keep(_BASES, (geometry_key(tgt), result.target_basis.k), result.target_basis)
 

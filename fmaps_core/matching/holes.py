@@ -20,7 +20,8 @@ from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
 from ..spectral.basis import Basis
 
-__all__ = ["CAP_SHARE", "SIZE_RATIO", "closed", "closed_match", "holes_of", "opened", "unshared", "with_fan_rows"]
+__all__ = ["CAP_SHARE", "SIZE_RATIO", "closed", "closed_match", "closed_pair", "cut_rows", "holes_of", "opened", "unshared",
+           "with_fan_rows"]
 
 CAP_SHARE = 0.2  # a loop is a hole when its fan's area is at most this share of its part's area
 SIZE_RATIO = 2.0  # two holes, one in each mesh, are alike when their fan shares differ by at most this factor
@@ -121,16 +122,26 @@ def with_fan_rows(basis: Basis | None, mesh: Mesh, closed_mesh: Mesh) -> Basis |
     return Basis(basis.evals, np.vstack([basis.evecs, rows]), np.concatenate([basis.mass, mass]))
 
 
+def closed_pair(src: Mesh, tgt: Mesh) -> tuple:
+    """Both meshes with the holes the other has not closed (:func:`unshared`); each itself when none is."""
+    holes_s, holes_t = holes_of(src), holes_of(tgt)
+    close_s, close_t = unshared(holes_s, holes_t)
+    return (closed(src, [h for h, c in zip(holes_s, close_s, strict=True) if c]),
+            closed(tgt, [h for h, c in zip(holes_t, close_t, strict=True) if c]))
+
+
+def cut_rows(basis: Basis, n: int) -> Basis:
+    """The basis on the first n vertices (the input's, without fan centres)."""
+    return Basis(basis.evals, basis.evecs[:n], basis.mass[:n])
+
+
 def closed_match(run, src: Mesh, tgt: Mesh, landmarks, regions, source_basis, target_basis):
     """``run(src, tgt, landmarks, regions, source_basis, target_basis)`` on the meshes with their holes closed.
 
     Landmarks keep their indices (the fan centres come after the input vertices); boolean region masks and
     given bases are extended to the centres (:func:`with_fan_rows`); the Match is :func:`opened` again.
     """
-    holes_s, holes_t = holes_of(src), holes_of(tgt)
-    close_s, close_t = unshared(holes_s, holes_t)
-    cs = closed(src, [h for h, c in zip(holes_s, close_s, strict=True) if c])
-    ct = closed(tgt, [h for h, c in zip(holes_t, close_t, strict=True) if c])
+    cs, ct = closed_pair(src, tgt)
     if cs is src and ct is tgt:
         return run(src, tgt, landmarks, regions, source_basis, target_basis)
     if regions is not None:  # masks cover the input vertices: the fan centres are in no region
@@ -159,9 +170,5 @@ def opened(match, src: Mesh, tgt: Mesh, closed_src: Mesh, closed_tgt: Mesh):
     holes = {"source": closed_src.n_vertices - ns, "target": closed_tgt.n_vertices - nt,
              "note": "holes one mesh has and the other has not: closed by a fan from the rim for the match"}
     info = dict(match.info, source_vertices=ns, target_vertices=nt, holes=holes)
-
-    def cut(b, n):
-        return Basis(b.evals, b.evecs[:n], b.mass[:n])
-
-    return type(match)(match.C, T, cut(match.source_basis, ns), cut(match.target_basis, nt), timings=match.timings,
-                       info=info)
+    return type(match)(match.C, T, cut_rows(match.source_basis, ns), cut_rows(match.target_basis, nt),
+                       timings=match.timings, info=info)

@@ -213,3 +213,19 @@ def test_cache_folder_and_size_cap(tmp_path, monkeypatch):
     (tmp_path / "keep.txt").write_bytes(b"x" * 5000)  # not a basis: never deleted
     assert sorted(api.prune_basis_cache(tmp_path, limit_bytes=2500)) == ["b0.npz", "b1.npz", "b2.npz"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["b3.npz", "b4.npz", "keep.txt"]
+
+
+def test_bases_of_a_match_with_closed_holes_are_not_kept_as_the_meshes_own():
+    """Closed for the match, a hole changes the bases: they are not the mesh's own for another match."""
+    source, target, _ = make_pair(700, 800, bend=0.2)
+    c = target.vertices[target.faces].mean(axis=1)
+    holed = Mesh(target.vertices, target.faces[np.linalg.norm(c - target.vertices[0], axis=1) > 0.15])
+    api.forget_bases()
+    m = fmaps_addon._core.fc.match(source, holed, k=K)
+    assert m.info["holes"]["target"] == 1
+    maps.remember(source, holed, m)
+    assert maps.cached_bases(source, holed, K) == {"source_basis": None, "target_basis": None}
+    plain = fmaps_addon._core.fc.match(source, target, k=K)
+    maps.remember(source, target, plain)
+    assert maps.cached_bases(source, target, K)["target_basis"] is plain.target_basis
+    api.forget_bases()

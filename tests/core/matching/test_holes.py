@@ -99,3 +99,14 @@ def test_given_bases_and_region_masks_work_on_holed_meshes(bilateral_pair):
     fans = closed.faces[source.n_faces:]
     np.testing.assert_allclose(extended.evecs[-1], bs.evecs[fans[:, 1]].mean(axis=0))
     assert extended.mass[-1] == pytest.approx(fc.Mesh(closed.vertices, fans).area / 3)
+
+
+def test_match_bases_rebuild_the_bases_of_a_match_with_closed_holes(bilateral_pair):
+    """A stored map's C is read in the bases it was made in: match_bases closes the same holes."""
+    target = _cut(bilateral_pair.target, [10, 400], 0.25)
+    m = fc.match(bilateral_pair.source, target, **OPTS)
+    assert m.info["holes"]["target"] >= 1
+    bs, bt = fc.match_bases(bilateral_pair.source, target, K)
+    np.testing.assert_allclose(np.abs(bt.evecs), np.abs(m.target_basis.evecs), atol=1e-8)
+    np.testing.assert_allclose(bt.mass, m.target_basis.mass)
+    np.testing.assert_allclose(np.abs(bs.evecs), np.abs(m.source_basis.evecs), atol=1e-8)
