@@ -84,13 +84,6 @@ class Match:
                          + (", one proxy for both: the meshes have the same faces" if proxy.get("shared") else ""))
         if "parts" in self.info:
             lines.append(_parts_summary(self.info))
-        steps, holes = self.info.get("denoised") or [0, 0], self.info.get("holes") or {}
-        for role, n in zip(("source", "target"), steps, strict=True):
-            if n and not self.info.get("denoise"):
-                lines.append(f"the {role} is noisy: its operators were built on a copy smoothed {n} steps")
-        for role in ("source", "target"):
-            if holes.get(role):
-                lines.append(f"{holes[role]} hole(s) of the {role} that the other mesh has not were closed for the match")
         return "\n".join(lines)
 
     def basis_options(self) -> dict:

@@ -82,7 +82,6 @@ def test_a_noisy_target_gets_the_bases_of_its_smoothed_copy_and_match_bases_rebu
     src, tgt = bilateral_pair.source, _noisy(bilateral_pair.target, 0.2)
     m = fc.match(src, tgt, k=K, k_init=20)
     assert m.info["denoised"] == [0, 10] and m.basis_options()["denoise"] == 0
-    assert "the target is noisy" in m.summary() and "the source is noisy" not in m.summary()
     bs, bt = fc.match_bases(src, tgt, **m.basis_options())
     np.testing.assert_allclose(bt.evals, m.target_basis.evals)
     np.testing.assert_allclose(bt.mass, m.target_basis.mass)
