@@ -100,8 +100,8 @@ def match(
         "robust" is Sharp & Crane 2020; "auto" uses it on non-manifold or zero-area faces.
     denoise : int, default 0
         Taubin smoothing steps on a copy of each mesh before its Laplacian, descriptors and operators, so that
-        vertex noise does not bend them (geometry/smooth.py); the input is not changed. 0: 10 steps on a mesh
-        that is noisy (smoothing lowers its roughness by more than a quarter), none on a clean one.
+        vertex noise does not bend them (geometry/smooth.py; 10 for noisy scans or exports); the input is not
+        changed. 0: the meshes as given.
     cache_dir : str or None, default None
         Folder to keep bases in.
     source_basis, target_basis : Basis or None, default None

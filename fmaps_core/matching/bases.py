@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from ..geometry.components import several_parts
 from ..geometry.mesh import as_mesh
-from ..geometry.smooth import operator_copy
+from ..geometry.smooth import denoised
 from ..spectral.basis import Basis, extend_basis, spread_to_loose, unit_bases
 from .holes import closed_pair, cut_rows, with_fan_rows
 from .loose import in_faces, on_surface, restricted_basis
@@ -57,6 +57,6 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
         bs, bt = match_bases(ps.mesh if ps else src, pt.mesh if pt else tgt, k, proxy_above=None, **common)
         return lift_basis(bs, ps, src), lift_basis(bt, pt, tgt)
     # As the pipeline's sides: the bases of the denoised copies (given bases are used as they are).
-    return unit_bases(operator_copy(src, denoise) if source_basis is None else src,
-                      operator_copy(tgt, denoise) if target_basis is None else tgt,
+    return unit_bases(denoised(src, denoise) if source_basis is None else src,
+                      denoised(tgt, denoise) if target_basis is None else tgt,
                       k, source_basis, target_basis, n_jobs, laplacian_weights, cache_dir)

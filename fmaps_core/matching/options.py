@@ -137,7 +137,7 @@ class BasisOptions(_Checked):
         "uniform": "the paper's unweighted graph Laplacian (§5.1)",
         "robust": "the intrinsic Delaunay Laplacian of the tufted cover (Sharp & Crane 2020)"})
     denoise: int = option("int", 0, "smoothing steps on a copy of each mesh before its Laplacian and descriptors "
-                          "(0: 10 on a noisy mesh, none on others)", low=0)
+                          "(0: the mesh as given)", low=0)
     cache_dir: str | None = option("path", None, "folder to keep bases in", none="no cache")
 
 

@@ -97,8 +97,7 @@ def _info(src, tgt, sd, options, candidates, chosen, agreeing, verification) -> 
     return {
         "source": src.name, "target": tgt.name,
         "source_vertices": src.n_vertices, "target_vertices": tgt.n_vertices,
-        "k": sd.k, "denoise": options.basis.denoise, "denoised": list(sd.denoised),
-        "proxy_above": options.proxy.proxy_above, "k_init": sd.k_inits,
+        "k": sd.k, "denoise": options.basis.denoise, "proxy_above": options.proxy.proxy_above, "k_init": sd.k_inits,
         "k_select": sd.k_select,
         "descriptors": options.descriptors.descriptors, "refine": options.refine.refine,
         "k_precise": options.refine.k_precise,

@@ -14,7 +14,7 @@ import dataclasses
 import time
 
 from ..geometry.mesh import Mesh
-from ..geometry.smooth import operator_copy
+from ..geometry.smooth import denoised
 from ..maps.precise import precise_map
 from ..parallel import fork_map
 from ..spectral.basis import unit_basis
@@ -38,7 +38,7 @@ def precision_stage(src: Mesh, tgt: Mesh, sides: Sides, options: MatchOptions, C
     b = options.basis
     # The same denoised copies as the sides' bases (and match_bases, which rebuilds these); the
     # deformation rounds align these copies too.
-    src_op, tgt_op = operator_copy(src, b.denoise), operator_copy(tgt, b.denoise)
+    src_op, tgt_op = denoised(src, b.denoise), denoised(tgt, b.denoise)
     if min(bs.k, bt.k) < k_precise:
         jobs = [(src_op, None, k_precise, b.laplacian_weights, b.cache_dir, "source"),
                 (tgt_op, None, k_precise, b.laplacian_weights, b.cache_dir, "target")]

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import OptionError
 from ..geometry.mesh import Mesh
-from ..geometry.smooth import denoise_steps, denoised
+from ..geometry.smooth import denoised
 from ..parallel import fork_map, n_processes
 from ..spectral.basis import Basis, unit_basis
 from ..spectral.descriptors import height_functions, hks, landmark_functions, normalize_functions, region_functions, wks
@@ -97,14 +97,12 @@ class Sides:
     k_select: int
     k_orient: int
     seconds_basis: float  # wall time of the bases
-    denoised: tuple = (0, 0)  # smoothing steps the source's and the target's operators were built with
 
 
 def _side_job(args):
     """One mesh's share: its unit-area basis, descriptors and their operators."""
     mesh, basis, spec, role = args
-    steps = denoise_steps(mesh, spec["denoise"])
-    mesh = denoised(mesh, steps)  # what the operators see; the map is of the input's vertices
+    mesh = denoised(mesh, spec["denoise"])  # what the operators see; the map is of the input's vertices
     t = time.perf_counter()
     basis = unit_basis(mesh, basis, spec["k"], spec["laplacian_weights"], spec["cache_dir"], role)
     seconds_basis = time.perf_counter() - t
@@ -128,7 +126,7 @@ def _side_job(args):
         # The descriptors' operators serve the solve, at most k_top; the smooth ones the score, at k_orient.
         "ops": orientation_operators(mesh.vertices, mesh.faces, basis, np.hstack([D, H]),
                                      [k_top] * D.shape[1] + [k_orient] * H.shape[1], normalize=False),
-        "seconds_basis": seconds_basis, "denoised": steps,
+        "seconds_basis": seconds_basis,
     }
 
 
@@ -167,5 +165,4 @@ def sides(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=N
         k=k, k_inits=k_inits, k_top=k_top, k_select=k_select, k_orient=k_orient,
         # Wall time: the two bases side by side when they ran in two processes.
         seconds_basis=max(seconds) if n_processes(options.n_jobs, 2) > 1 else sum(seconds),
-        denoised=(side_s["denoised"], side_t["denoised"]),
     )

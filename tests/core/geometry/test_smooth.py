@@ -1,7 +1,6 @@
 """The denoised copy the operators are built on (fmaps_core/geometry/smooth.py)."""
 
 import numpy as np
-import pytest
 from shapes import K, icosphere, rotation
 
 import fmaps_core as fc
@@ -56,33 +55,3 @@ def test_denoised_descriptors_of_a_noisy_copy_match_the_clean_ones():
         return np.linalg.norm(da - db) / np.linalg.norm(da - da.mean(axis=0))
 
     assert misfit(denoised(sphere, 10), denoised(noisy, 10)) < 0.7 * misfit(sphere, noisy)  # measured 0.55x
-
-
-def test_only_noisy_meshes_are_smoothed_by_default():
-    """denoise=0 smooths a mesh when smoothing lowers its roughness clearly: noise does, a clean surface not."""
-    from shapes import creature, tube
-
-    from fmaps_core.geometry.smooth import denoise_steps, operator_copy, roughness
-
-    clean = [icosphere(3), icosphere(4), creature(True), creature(False, subdivisions=4), fc.Mesh(*tube())]
-    for mesh in clean:
-        assert denoise_steps(mesh, 0) == 0 and operator_copy(mesh, 0) is mesh
-        assert denoise_steps(mesh, 3) == 3  # a given number of steps is taken as it is
-    for mesh in clean[:4]:  # (the open tube's rim vertices have one-sided umbrellas)
-        assert denoise_steps(_noisy(mesh, 0.2), 0) == 10
-    # Noise counts against the surface's own curvature at the edges' scale: a tenth of an edge on a coarse
-    # 642-vertex sphere (ratio 1.19) is not noisy, on the 2562-vertex one (2.0) it is.
-    assert denoise_steps(_noisy(icosphere(3), 0.1), 0) == 0 and denoise_steps(_noisy(icosphere(4), 0.1), 0) == 10
-    # Roughness is about curvature, whatever the resolution or the size.
-    assert abs(roughness(icosphere(3)) / roughness(icosphere(4)) - 1.0) < 0.1
-    assert roughness(fc.Mesh(5.0 * icosphere(3).vertices, icosphere(3).faces)) == pytest.approx(roughness(icosphere(3)))
-
-
-def test_a_noisy_target_gets_the_bases_of_its_smoothed_copy_and_match_bases_rebuilds_them(bilateral_pair):
-    src, tgt = bilateral_pair.source, _noisy(bilateral_pair.target, 0.2)
-    m = fc.match(src, tgt, k=K, k_init=20)
-    assert m.info["denoised"] == [0, 10] and m.basis_options()["denoise"] == 0
-    bs, bt = fc.match_bases(src, tgt, **m.basis_options())
-    np.testing.assert_allclose(bt.evals, m.target_basis.evals)
-    np.testing.assert_allclose(bt.mass, m.target_basis.mass)
-    np.testing.assert_allclose(bt.mass, fc.match_bases(src, denoised(tgt, 10), K)[1].mass)
