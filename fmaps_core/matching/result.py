@@ -84,6 +84,10 @@ class Match:
                          + (", one proxy for both: the meshes have the same faces" if proxy.get("shared") else ""))
         if "parts" in self.info:
             lines.append(_parts_summary(self.info))
+        holes = self.info.get("holes") or {}
+        for role in ("source", "target"):
+            if holes.get(role):
+                lines.append(f"{holes[role]} hole(s) of the {role} that the other mesh has not were closed for the match")
         return "\n".join(lines)
 
     def basis_options(self) -> dict:

@@ -79,6 +79,7 @@ def test_a_source_fan_centre_is_never_an_image_and_results_cover_the_input(bilat
     source = _cut(bilateral_pair.source, [5, 300], 0.25)
     m = fc.match(source, bilateral_pair.target, **OPTS)
     assert m.info["holes"] == {"source": 2, "target": 0, "note": m.info["holes"]["note"]}
+    assert "2 hole(s) of the source that the other mesh has not were closed" in m.summary()
     assert m.target_to_source.shape == (bilateral_pair.target.n_vertices,)
     assert m.target_to_source.max() < source.n_vertices
     assert m.source_basis.n_vertices == source.n_vertices and m.target_basis.n_vertices == bilateral_pair.target.n_vertices
