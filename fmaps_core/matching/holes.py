@@ -3,7 +3,8 @@
 A hole's rim changes the Laplacian (a free boundary where the surface it was cut from has none), the
 descriptors and the heights around it; on bodies with holes in one of the two meshes only, that was enough
 to turn a map front to back. Holes both meshes have (eyes, a mouth, a neck cut) are part of both shapes and
-stay open: closing them moves each fan with its pose, and made such maps worse. A hole is a boundary loop
+stay open: closing them too helped where the holes were identical, but where both meshes were damaged
+differently it made some maps much worse (each fan moves with its own rim). A hole is a piece of the boundary
 whose fan (triangles from the rim to the rim's centroid) covers at most CAP_SHARE of the area of the part it
 bounds; wider openings (a sheet's rim, a bowl's) are the surface's own edges. Holes are paired across the
 meshes by size (:func:`unshared`); the unpaired ones are closed. The fan centres are appended after the
@@ -23,7 +24,7 @@ from ..spectral.basis import Basis
 __all__ = ["CAP_SHARE", "SIZE_RATIO", "closed", "closed_match", "closed_pair", "cut_rows", "holes_of", "opened", "unshared",
            "with_fan_rows"]
 
-CAP_SHARE = 0.2  # a loop is a hole when its fan's area is at most this share of its part's area
+CAP_SHARE = 0.2  # a rim is a hole's when its fan's area is at most this share of its part's area
 SIZE_RATIO = 2.0  # two holes, one in each mesh, are alike when their fan shares differ by at most this factor
 
 
@@ -165,8 +166,9 @@ def opened(match, src: Mesh, tgt: Mesh, closed_src: Mesh, closed_tgt: Mesh):
     T = np.array(match.target_to_source[:nt])
     centre = T >= ns
     if centre.any():
-        nearest = nearest_neighbors(closed_src.vertices[ns:], src.vertices[src.referenced()], "kdtree")
-        T[centre] = np.flatnonzero(src.referenced())[nearest[T[centre] - ns]]
+        on_surface = np.flatnonzero(src.referenced())
+        nearest = nearest_neighbors(closed_src.vertices[ns:], src.vertices[on_surface], "kdtree")
+        T[centre] = on_surface[nearest[T[centre] - ns]]
     holes = {"source": closed_src.n_vertices - ns, "target": closed_tgt.n_vertices - nt,
              "note": "holes one mesh has and the other has not: closed by a fan from the rim for the match"}
     info = dict(match.info, source_vertices=ns, target_vertices=nt, holes=holes)
