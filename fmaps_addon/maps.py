@@ -73,9 +73,12 @@ def remember(src, tgt, result):
     they would change its descriptors.
     """
     _keep(_MATCH_BASES, _pair_key(src, tgt, result), (result.source_basis, result.target_basis))
-    if not {"parts", "proxy", "holes"} & result.info.keys():  # bases of other meshes than these: parts, proxies, closed holes
-        _keep(_BASES, (geometry_key(src), result.source_basis.k), result.source_basis)
-        _keep(_BASES, (geometry_key(tgt), result.target_basis.k), result.target_basis)
+    if {"parts", "proxy", "holes"} & result.info.keys():  # bases of other meshes than these: parts, proxies, closed holes
+        return
+    for mesh, basis in ((src, result.source_basis), (tgt, result.target_basis)):
+        # A mesh with holes is matched closed or not depending on its partner: its basis is the pair's, not its own.
+        if not fc.matching.holes.holes_of(mesh):
+            _keep(_BASES, (geometry_key(mesh), basis.k), basis)
 
 
 def bases(m, src, tgt, cache_dir=None):

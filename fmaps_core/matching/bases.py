@@ -6,7 +6,7 @@ from ..geometry.components import several_parts
 from ..geometry.mesh import as_mesh
 from ..geometry.smooth import denoised
 from ..spectral.basis import Basis, extend_basis, spread_to_loose, unit_bases
-from .holes import closed_pair, cut_rows, with_fan_rows
+from .holes import closed_pair, cut_rows
 from .loose import in_faces, on_surface, restricted_basis
 from .options import BasisOptions, ProxyOptions
 from .proxy import DEFAULT_ABOVE, DEFAULT_VERTICES, check_proxy, lift_basis, proxies
@@ -47,10 +47,10 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
         ms, mt = several[0][0], several[1][0]
         bs, bt = match_bases(ms.submesh(src, "part0"), mt.submesh(tgt, "part0"), k, proxy_above=proxy_above, **common)
         return extend_basis(bs, ms.vertices, src.n_vertices), extend_basis(bt, mt.vertices, tgt.n_vertices)
-    cs, ct = closed_pair(src, tgt)
+    cs, ct = closed_pair(src, tgt, source_basis is None, target_basis is None)
     if cs is not src or ct is not tgt:  # as match_single: holes one mesh has and the other has not closed
-        bs, bt = match_bases(cs, ct, k, proxy_above=proxy_above, source_basis=with_fan_rows(source_basis, src, cs),
-                             target_basis=with_fan_rows(target_basis, tgt, ct), **common)
+        bs, bt = match_bases(cs, ct, k, proxy_above=proxy_above, source_basis=source_basis, target_basis=target_basis,
+                             **common)
         return cut_rows(bs, src.n_vertices), cut_rows(bt, tgt.n_vertices)
     if proxy_above is not None and max(src.n_vertices, tgt.n_vertices) > proxy_above:  # as match_proxy
         ps, pt, _ = proxies(src, tgt, proxy_vertices, proxy_above, proxy_shared, n_jobs)

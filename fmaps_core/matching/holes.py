@@ -20,9 +20,9 @@ from scipy.sparse.csgraph import connected_components
 from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
 from ..spectral.basis import Basis
+from ..spectral.descriptors import region_functions
 
-__all__ = ["CAP_SHARE", "SIZE_RATIO", "closed", "closed_match", "closed_pair", "cut_rows", "holes_of", "opened", "unshared",
-           "with_fan_rows"]
+__all__ = ["CAP_SHARE", "SIZE_RATIO", "closed", "closed_match", "closed_pair", "cut_rows", "holes_of", "opened", "unshared"]
 
 CAP_SHARE = 0.2  # a rim is a hole's when its fan's area is at most this share of its part's area
 SIZE_RATIO = 2.0  # two holes, one in each mesh, are alike when their fan shares differ by at most this factor
@@ -31,18 +31,19 @@ SIZE_RATIO = 2.0  # two holes, one in each mesh, are alike when their fan shares
 def _rims(faces: np.ndarray, n: int) -> list:
     """The boundary's connected pieces as (e, 2) arrays of directed rim edges, in the faces' winding.
 
-    A rim edge is a directed face edge whose reverse no face has. A piece whose vertices do not each have as
-    many rim edges in as out (a rim through non-manifold or inconsistently wound faces) is left out: a fan
-    over it would not close it.
+    A rim edge is an edge of one face only (a face wound against its neighbours makes no rim). A piece whose
+    vertices do not each have as many rim edges in as out (a rim through non-manifold or inconsistently wound
+    faces) is left out: a fan over it would not close it.
     """
     directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)
     directed = directed[directed[:, 0] != directed[:, 1]]
-    has = coo_matrix((np.ones(len(directed), bool), (directed[:, 0], directed[:, 1])), shape=(n, n)).tocsr()
-    if (has != has.T).nnz == 0:  # every edge has its reverse: no rim (a sparse test, 4x faster than the one below)
+    lo, hi = np.minimum(directed[:, 0], directed[:, 1]), np.maximum(directed[:, 0], directed[:, 1])
+    uses = coo_matrix((np.ones(len(directed), np.int32), (lo, hi)), shape=(n, n)).tocsr()  # duplicates summed
+    if not (uses.data == 1).any():  # every edge in two faces or more: no rim (a sparse test, 4x faster than a sort)
         return []
-    rim = directed[~np.isin(directed[:, 0] * n + directed[:, 1], directed[:, 1] * n + directed[:, 0])]
-    if not len(rim):
-        return []
+    key = lo * n + hi
+    _, inverse, count = np.unique(key, return_inverse=True, return_counts=True)
+    rim = directed[count[inverse] == 1]
     _, piece = connected_components(coo_matrix((np.ones(len(rim)), (rim[:, 0], rim[:, 1])), shape=(n, n)),
                                     directed=True, connection="weak")
     balanced = np.bincount(rim[:, 0], minlength=n) == np.bincount(rim[:, 1], minlength=n)
@@ -61,6 +62,10 @@ def holes_of(mesh: Mesh) -> list:
     Boundary pieces whose fan covers more than CAP_SHARE of their part are openings, not holes, and left out.
     """
     faces = np.asarray(mesh.faces, np.int64)
+    if not _rims(faces, mesh.n_vertices):
+        return []
+    # On welded vertices, as the Laplacian sees the mesh: a seam of split vertices is no hole.
+    faces = mesh.weld_map()[faces]
     rims = _rims(faces, mesh.n_vertices)
     if not rims:
         return []
@@ -108,30 +113,15 @@ def closed(mesh: Mesh, holes: list) -> Mesh:
     return Mesh(np.vstack([mesh.vertices, centres]), np.vstack([mesh.faces, *fans]), name=mesh.name)
 
 
-def with_fan_rows(basis: Basis | None, mesh: Mesh, closed_mesh: Mesh) -> Basis | None:
-    """A given basis of ``mesh`` extended to the fan centres of ``closed_mesh``: each centre the mean of its rim.
+def closed_pair(src: Mesh, tgt: Mesh, close_source: bool = True, close_target: bool = True) -> tuple:
+    """Both meshes with the holes the other has not closed (:func:`unshared`); each itself when none is.
 
-    A centre's mass is a third of its fan's area (barycentric), so the basis stays close to orthonormal.
+    A mesh whose basis is given (``close_*=False``) stays as it is: the basis is of that mesh.
     """
-    if basis is None or closed_mesh is mesh:
-        return basis
-    n, m = mesh.n_vertices, closed_mesh.n_vertices
-    fans = np.asarray(closed_mesh.faces[mesh.n_faces:], np.int64)
-    centre = fans[:, 2] - n
-    rows = np.zeros((m - n, basis.k))
-    np.add.at(rows, centre, basis.evecs[fans[:, 1]])
-    rows /= np.bincount(centre, minlength=m - n)[:, None]
-    areas = Mesh(closed_mesh.vertices, fans).face_areas()
-    mass = np.bincount(centre, areas / 3.0, m - n)
-    return Basis(basis.evals, np.vstack([basis.evecs, rows]), np.concatenate([basis.mass, mass]))
-
-
-def closed_pair(src: Mesh, tgt: Mesh) -> tuple:
-    """Both meshes with the holes the other has not closed (:func:`unshared`); each itself when none is."""
     holes_s, holes_t = holes_of(src), holes_of(tgt)
     close_s, close_t = unshared(holes_s, holes_t)
-    return (closed(src, [h for h, c in zip(holes_s, close_s, strict=True) if c]),
-            closed(tgt, [h for h, c in zip(holes_t, close_t, strict=True) if c]))
+    return (closed(src, [h for h, c in zip(holes_s, close_s, strict=True) if c and close_source]),
+            closed(tgt, [h for h, c in zip(holes_t, close_t, strict=True) if c and close_target]))
 
 
 def cut_rows(basis: Basis, n: int) -> Basis:
@@ -142,22 +132,24 @@ def cut_rows(basis: Basis, n: int) -> Basis:
 def closed_match(run, src: Mesh, tgt: Mesh, landmarks, regions, source_basis, target_basis):
     """``run(src, tgt, landmarks, regions, source_basis, target_basis)`` on the meshes with their holes closed.
 
-    Landmarks keep their indices (the fan centres come after the input vertices); boolean region masks and
-    given bases are extended to the centres (:func:`with_fan_rows`); the Match is :func:`opened` again.
+    Landmarks keep their indices (the fan centres come after the input vertices); regions are checked on the
+    input meshes and become masks with the centres in no region; a mesh whose basis is given is not closed.
+    The Match is :func:`opened` again.
     """
-    cs, ct = closed_pair(src, tgt)
+    cs, ct = closed_pair(src, tgt, source_basis is None, target_basis is None)
     if cs is src and ct is tgt:
         return run(src, tgt, landmarks, regions, source_basis, target_basis)
-    if regions is not None:  # masks cover the input vertices: the fan centres are in no region
-        regions = [(_padded(rs, cs.n_vertices), _padded(rt, ct.n_vertices)) for rs, rt in regions]
-    result = run(cs, ct, landmarks, regions, with_fan_rows(source_basis, src, cs), with_fan_rows(target_basis, tgt, ct))
-    return opened(result, src, tgt, cs, ct)
+    if regions is not None:
+        regions = [(_padded(rs, src.n_vertices, cs.n_vertices), _padded(rt, tgt.n_vertices, ct.n_vertices))
+                   for rs, rt in regions]
+    return opened(run(cs, ct, landmarks, regions, source_basis, target_basis), src, tgt, cs, ct)
 
 
-def _padded(region, n: int):
-    """A region (index list or boolean mask) on a mesh with vertices appended after its own."""
-    arr = np.asarray(region)
-    return np.concatenate([arr, np.zeros(n - len(arr), bool)]) if arr.dtype == bool else region
+def _padded(region, n: int, n_closed: int) -> np.ndarray:
+    """A region (index list or boolean mask, checked on the n input vertices) as a mask over n_closed vertices."""
+    mask = np.zeros(n_closed, bool)
+    mask[:n] = region_functions(n, [region])[:, 0] > 0
+    return mask
 
 
 def opened(match, src: Mesh, tgt: Mesh, closed_src: Mesh, closed_tgt: Mesh):

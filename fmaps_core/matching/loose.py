@@ -13,6 +13,7 @@ from ..errors import OptionError
 from ..geometry.mesh import Mesh
 from ..geometry.neighbors import nearest_neighbors
 from ..spectral.basis import Basis, spread_to_loose
+from ..spectral.descriptors import region_functions
 
 __all__ = ["in_faces", "on_surface", "renumbered_inputs", "restricted_basis", "restricted_inputs", "with_loose"]
 
@@ -61,10 +62,8 @@ def renumbered_inputs(landmarks, regions, source_vertices, target_vertices, n_so
         landmarks = np.column_stack([a[kept], b[kept]])
     if regions is not None and len(regions):
         out = []
-        for rs, rt in regions:
-            ms, mt = np.zeros(n_source, bool), np.zeros(n_target, bool)
-            ms[np.asarray(rs)] = True  # index lists and boolean masks alike
-            mt[np.asarray(rt)] = True
+        for rs, rt in regions:  # index lists and boolean masks alike, checked on the input meshes
+            ms, mt = region_functions(n_source, [rs])[:, 0] > 0, region_functions(n_target, [rt])[:, 0] > 0
             out.append((ms[source_vertices], mt[target_vertices]))
         regions = out
     return landmarks, kept, regions

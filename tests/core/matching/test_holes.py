@@ -6,6 +6,7 @@ from shapes import K, grid, icosphere, tube
 
 import fmaps_core as fc
 import fmaps_core.matching.holes as holes
+from fmaps_core import OptionError
 
 OPTS = dict(k=K, k_init=20)
 
@@ -88,18 +89,40 @@ def test_a_source_fan_centre_is_never_an_image_and_results_cover_the_input(bilat
 
 def test_given_bases_and_region_masks_work_on_holed_meshes(bilateral_pair):
     source = _cut(bilateral_pair.source, [5], 0.25)
-    bs = fc.compute_basis(source, K)
-    region_s = np.zeros(source.n_vertices, bool)
+    n = source.n_vertices
+    region_s = np.zeros(n, bool)
     region_s[:40] = True
     region_t = np.isin(np.arange(bilateral_pair.target.n_vertices), np.flatnonzero(np.isin(bilateral_pair.truth, np.arange(40))))
-    m = fc.match(source, bilateral_pair.target, **OPTS, source_basis=bs, regions=[(region_s, region_t)])
-    assert m.info["holes"]["source"] == 1 and m.target_to_source.max() < source.n_vertices
-    # The given basis is extended to the fan centre by its rim's mean, with a third of the fan's area as mass.
-    closed = holes.closed(source, holes.holes_of(source))
-    extended = holes.with_fan_rows(bs, source, closed)
-    fans = closed.faces[source.n_faces:]
-    np.testing.assert_allclose(extended.evecs[-1], bs.evecs[fans[:, 1]].mean(axis=0))
-    assert extended.mass[-1] == pytest.approx(fc.Mesh(closed.vertices, fans).area / 3)
+    m = fc.match(source, bilateral_pair.target, **OPTS, regions=[(region_s, region_t)])
+    assert m.info["holes"]["source"] == 1 and m.target_to_source.max() < n
+    # Regions are checked on the input mesh, not on the closed one (its fan centre is no vertex of the user's).
+    for bad in (np.array([0, 1, n]), np.zeros(n + 1, bool)):
+        with pytest.raises(OptionError, match="region"):
+            fc.match(source, bilateral_pair.target, **OPTS, regions=[(bad, region_t)])
+    # A given basis is of the mesh as it is: that mesh is not closed, and the basis is used as given.
+    bs = fc.compute_basis(source, K)
+    given = fc.match(source, bilateral_pair.target, **OPTS, source_basis=bs)
+    scale = bs.evecs[0, 0] / given.source_basis.evecs[0, 0]  # the match scales bases to unit area
+    assert "holes" not in given.info and np.allclose(scale * given.source_basis.evecs, bs.evecs)
+    small = fc.compute_basis(icosphere(2), K)  # another mesh's basis: the input's own count in the message
+    with pytest.raises(OptionError, match=f"source mesh {n}"):
+        fc.match(source, bilateral_pair.target, **OPTS, source_basis=small)
+
+
+def test_a_flipped_face_or_a_seam_of_split_vertices_is_no_hole(bilateral_pair):
+    mesh = bilateral_pair.source
+    flipped = mesh.faces.copy()
+    flipped[10] = flipped[10][::-1]
+    assert holes.holes_of(fc.Mesh(mesh.vertices, flipped)) == []
+    # The faces of one cap re-indexed to copies of their vertices: a closed seam, welded by the Laplacian.
+    cap = (mesh.vertices[mesh.faces].mean(axis=1)[:, 2] > 0.6 * mesh.vertices[:, 2].max())
+    copied = np.unique(mesh.faces[cap])
+    index = np.arange(mesh.n_vertices)
+    index[copied] = mesh.n_vertices + np.arange(len(copied))
+    faces = mesh.faces.copy()
+    faces[cap] = index[faces[cap]]
+    seamed = fc.Mesh(np.vstack([mesh.vertices, mesh.vertices[copied]]), faces)
+    assert seamed.report()["boundary_edges"] > 0 and holes.holes_of(seamed) == []
 
 
 def test_match_bases_rebuild_the_bases_of_a_match_with_closed_holes(bilateral_pair):
