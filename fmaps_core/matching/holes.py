@@ -28,6 +28,18 @@ CAP_SHARE = 0.2  # a rim is a hole's when its fan's area is at most this share o
 SIZE_RATIO = 2.0  # two holes, one in each mesh, are alike when their fan shares differ by at most this factor
 
 
+def _directed_edges(faces: np.ndarray) -> np.ndarray:
+    """(3m', 2) directed face edges in the faces' winding, without those of a repeated vertex."""
+    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)
+    return directed[directed[:, 0] != directed[:, 1]]
+
+
+def _has_rim(directed: np.ndarray, n: int) -> bool:
+    """Whether some edge is in one face only (a sparse count, 4x faster than the sort :func:`_rims` needs)."""
+    lo, hi = np.minimum(directed[:, 0], directed[:, 1]), np.maximum(directed[:, 0], directed[:, 1])
+    return bool((coo_matrix((np.ones(len(directed), np.int32), (lo, hi)), shape=(n, n)).tocsr().data == 1).any())
+
+
 def _rims(faces: np.ndarray, n: int) -> list:
     """The boundary's connected pieces as (e, 2) arrays of directed rim edges, in the faces' winding.
 
@@ -35,12 +47,10 @@ def _rims(faces: np.ndarray, n: int) -> list:
     vertices do not each have as many rim edges in as out (a rim through non-manifold or inconsistently wound
     faces) is left out: a fan over it would not close it.
     """
-    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)
-    directed = directed[directed[:, 0] != directed[:, 1]]
-    lo, hi = np.minimum(directed[:, 0], directed[:, 1]), np.maximum(directed[:, 0], directed[:, 1])
-    uses = coo_matrix((np.ones(len(directed), np.int32), (lo, hi)), shape=(n, n)).tocsr()  # duplicates summed
-    if not (uses.data == 1).any():  # every edge in two faces or more: no rim (a sparse test, 4x faster than a sort)
+    directed = _directed_edges(faces)
+    if not _has_rim(directed, n):
         return []
+    lo, hi = np.minimum(directed[:, 0], directed[:, 1]), np.maximum(directed[:, 0], directed[:, 1])
     key = lo * n + hi
     _, inverse, count = np.unique(key, return_inverse=True, return_counts=True)
     rim = directed[count[inverse] == 1]
@@ -62,7 +72,7 @@ def holes_of(mesh: Mesh) -> list:
     Boundary pieces whose fan covers more than CAP_SHARE of their part are openings, not holes, and left out.
     """
     faces = np.asarray(mesh.faces, np.int64)
-    if not _rims(faces, mesh.n_vertices):
+    if not _has_rim(_directed_edges(faces), mesh.n_vertices):  # welding adds no rim: a closed mesh stops here
         return []
     # On welded vertices, as the Laplacian sees the mesh: a seam of split vertices is no hole.
     faces = mesh.weld_map()[faces]
