@@ -5,6 +5,10 @@ cotangent weights, and with them every eigenfunction and descriptor: a fifth of 
 the wave kernel signature of a body ten times less alike than a change of pose does. Two smoothing steps per
 iteration, a shrinking one (lambda) and an inflating one (mu), damp those frequencies and keep the shape's
 (no shrinkage of the low frequencies the map is built from).
+
+By default (:func:`pair_steps`) both meshes of a pair are smoothed when either is noisy, and neither otherwise:
+the two operators must describe the same kind of surface, and a smoothing of one side alone changes fine
+features (a nose, fingers) on that side only.
 """
 
 from __future__ import annotations
@@ -12,14 +16,45 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from .differential import face_normals
 from .mesh import Mesh
 
-__all__ = ["TAUBIN_LAMBDA", "TAUBIN_MU", "denoised"]
+__all__ = ["AUTO_STEPS", "NOISE_AMPLITUDE", "TAUBIN_LAMBDA", "TAUBIN_MU", "denoised", "noise_amplitude", "pair_steps"]
 
 # Taubin's pass band: k_pb = 1/lambda + 1/mu ~ 0.1 of the umbrella operator's spectrum, i.e. features wider than
 # about three edges pass.
 TAUBIN_LAMBDA = 0.5
 TAUBIN_MU = -0.53
+# A mesh is noisy when AUTO_STEPS steps move its vertices along the normal by a median of more than
+# NOISE_AMPLITUDE mean edge lengths. Clean meshes measure 0.010-0.038 (FAUST, FAUST-LPS, TOSCA, the camels, the
+# lion and cat, and the same inflated, deflated, holed or with extra parts), which is their curvature at the
+# edges' scale; Gaussian noise of 0.1 edge length gives 0.067, 0.2 gives 0.115, also on an inflated body.
+NOISE_AMPLITUDE = 0.05
+AUTO_STEPS = 10
+
+
+def _adjacency(mesh: Mesh) -> sp.csr_matrix:
+    """The vertex adjacency over the faces' edges, each edge once (ones; no self-loops from degenerate faces)."""
+    f = np.asarray(mesh.faces)
+    a, b = f.ravel(), f[:, [1, 2, 0]].ravel()
+    keep = a != b
+    a, b = a[keep], b[keep]
+    n = mesh.n_vertices
+    A = sp.csr_matrix((np.ones(2 * len(a)), (np.r_[a, b], np.r_[b, a])), shape=(n, n))  # duplicates summed
+    A.data[:] = 1.0
+    return A
+
+
+def _smoothed(v, A, iterations: int) -> np.ndarray:
+    """Positions after ``iterations`` lambda|mu steps of the uniform umbrella operator of adjacency ``A``."""
+    v = np.array(v, float)
+    degree = np.diff(A.indptr)
+    W = sp.diags(1.0 / np.maximum(degree, 1.0)) @ A
+    free = degree > 0
+    for _ in range(int(iterations)):
+        for step in (TAUBIN_LAMBDA, TAUBIN_MU):
+            v[free] += step * (W @ v - v)[free]
+    return v
 
 
 def denoised(mesh: Mesh, iterations: int) -> Mesh:
@@ -29,14 +64,38 @@ def denoised(mesh: Mesh, iterations: int) -> Mesh:
     """
     if iterations <= 0:
         return mesh
-    v = np.array(mesh.vertices, float)
-    n = len(v)
-    e, _ = mesh.edges()  # each edge once, however many faces share it
-    A = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n)).tocsr()
-    degree = np.asarray(A.sum(axis=1)).ravel()
-    W = sp.diags(1.0 / np.maximum(degree, 1.0)) @ A
-    free = degree > 0
-    for _ in range(int(iterations)):
-        for step in (TAUBIN_LAMBDA, TAUBIN_MU):
-            v[free] += step * (W @ v - v)[free]
-    return Mesh(v, mesh.faces, name=mesh.name)
+    return Mesh(_smoothed(mesh.vertices, _adjacency(mesh), iterations), mesh.faces, name=mesh.name)
+
+
+def noise_amplitude(mesh: Mesh) -> float:
+    """Median distance along the normal from each vertex to its AUTO_STEPS-smoothed position, in mean edge lengths.
+
+    Vertices in no face are left out. Free of scale, pose and resolution: noise of amplitude s on edges of
+    length h adds about 0.67 s / h to the surface's own curvature at that scale.
+    """
+    A = _adjacency(mesh)
+    if not A.nnz:
+        return 0.0
+    v = np.asarray(mesh.vertices, float)
+    rows = np.repeat(np.arange(mesh.n_vertices), np.diff(A.indptr))
+    h = float(np.linalg.norm(v[rows] - v[A.indices], axis=1).mean())  # each edge twice: the mean over edges
+    if h == 0.0:
+        return 0.0
+    smooth = _smoothed(v, A, AUTO_STEPS)
+    normals, areas = face_normals(smooth, mesh.faces)
+    weighted = normals * areas[:, None]
+    corners = np.asarray(mesh.faces).T.ravel()
+    n = np.stack([np.bincount(corners, np.tile(weighted[:, a], 3), mesh.n_vertices) for a in range(3)], axis=1)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    used = np.diff(A.indptr) > 0
+    return float(np.median(np.abs(np.einsum("ij,ij->i", v - smooth, n))[used]) / h)
+
+
+def pair_steps(source: Mesh, target: Mesh, denoise: int | None) -> int:
+    """The smoothing steps both meshes' operators get: ``denoise`` when given, else AUTO_STEPS when either is noisy.
+
+    Noisy: :func:`noise_amplitude` above NOISE_AMPLITUDE.
+    """
+    if denoise is not None:
+        return int(denoise)
+    return AUTO_STEPS if max(noise_amplitude(source), noise_amplitude(target)) > NOISE_AMPLITUDE else 0

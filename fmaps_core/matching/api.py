@@ -6,9 +6,12 @@ direct pipeline.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from ..errors import OptionError
 from ..geometry.components import several_parts
 from ..geometry.mesh import as_mesh
+from ..geometry.smooth import pair_steps
 from ..spectral.basis import Basis
 from .large import match_single
 from .loose import in_faces, on_surface, restricted_basis, restricted_inputs, with_loose
@@ -67,7 +70,7 @@ def match(
     n_samples: int | None = _R.n_samples,
     k_precise: int | None = _R.k_precise,
     laplacian_weights: str = _B.laplacian_weights,
-    denoise: int = _B.denoise,
+    denoise: int | None = _B.denoise,
     cache_dir=_B.cache_dir,
     n_jobs: int = MatchOptions.n_jobs,
     source_basis: Basis | None = None,
@@ -98,10 +101,11 @@ def match(
         Laplace-Beltrami eigenfunctions per shape, at most each mesh's vertex count; C is (k, k).
     laplacian_weights : {"auto", "cotangent", "uniform", "robust"}, default "auto"
         "robust" is Sharp & Crane 2020; "auto" uses it on non-manifold or zero-area faces.
-    denoise : int, default 0
+    denoise : int or None, default None
         Taubin smoothing steps on a copy of each mesh before its Laplacian, descriptors and operators, so that
-        vertex noise does not bend them (geometry/smooth.py; 10 for noisy scans or exports); the input is not
-        changed. 0: the meshes as given.
+        vertex noise does not bend them (geometry/smooth.py); the input is not changed. None: 10 on both
+        meshes when either is noisy (smoothing moves its vertices off the surface by a median of over 5% of
+        an edge length), none otherwise; 0: the meshes as given.
     cache_dir : str or None, default None
         Folder to keep bases in.
     source_basis, target_basis : Basis or None, default None
@@ -249,6 +253,9 @@ def match(
                                cache_dir=b.cache_dir, n_jobs=options.n_jobs, source_basis=source_basis,
                                target_basis=target_basis)
     landmark_pairs(landmarks, src.n_vertices, tgt.n_vertices)  # checked here, before any route
+    # Whether the operators see smoothed copies is decided once, for both meshes, on the input (smooth.py);
+    # info["denoise"] records the steps, so that match_bases rebuilds the same bases.
+    options = replace(options, basis=replace(options.basis, denoise=pair_steps(src, tgt, options.basis.denoise)))
     route = report.within(0.0, QUALITY_AT)
     used_s, used_t = in_faces(src), in_faces(tgt)
     if used_s.all() and used_t.all():
@@ -259,6 +266,7 @@ def match(
                         restricted_basis(source_basis, used_s, "source"), restricted_basis(target_basis, used_t, "target"),
                         route)
         result = with_loose(inner, src, tgt, used_s, used_t)
+    result.info["denoise"] = options.basis.denoise  # on every route (parts and proxies keep their own records)
     report("quality", QUALITY_AT)
     return attach_quality(result, src, tgt, options.orientation, options.n_jobs)  # info["quality"] and confidence: see quality.py
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from ..geometry.components import several_parts
 from ..geometry.mesh import as_mesh
-from ..geometry.smooth import denoised
+from ..geometry.smooth import denoised, pair_steps
 from ..spectral.basis import Basis, extend_basis, spread_to_loose, unit_bases
 from .holes import closed_pair, cut_rows
 from .loose import in_faces, on_surface, restricted_basis
@@ -16,7 +16,7 @@ __all__ = ["match_bases"]
 
 def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: str = BasisOptions.laplacian_weights,
                 proxy_vertices: int = DEFAULT_VERTICES, proxy_above: int | None = DEFAULT_ABOVE,
-                proxy_shared: bool = ProxyOptions.proxy_shared, denoise: int = BasisOptions.denoise,
+                proxy_shared: bool = ProxyOptions.proxy_shared, denoise: int | None = BasisOptions.denoise,
                 source_basis: Basis | None = None,
                 target_basis: Basis | None = None, cache_dir=None, n_jobs: int = 1):
     """The two bases that :func:`match` with these options expresses C in, on every input vertex.
@@ -32,6 +32,7 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
     check_proxy(proxy_vertices, proxy_above, proxy_shared)
 
     src, tgt = as_mesh(source, "source"), as_mesh(target, "target")
+    denoise = pair_steps(src, tgt, denoise)  # as match decides it: on the input meshes
     used_s, used_t = in_faces(src), in_faces(tgt)
     if not (used_s.all() and used_t.all()):  # as match: without the vertices in no face, then on every vertex
         bs, bt = match_bases(on_surface(src, used_s), on_surface(tgt, used_t), k, laplacian_weights=laplacian_weights,

@@ -136,8 +136,9 @@ class BasisOptions(_Checked):
         "cotangent": "the standard finite-element weights",
         "uniform": "the paper's unweighted graph Laplacian (§5.1)",
         "robust": "the intrinsic Delaunay Laplacian of the tufted cover (Sharp & Crane 2020)"})
-    denoise: int = option("int", 0, "smoothing steps on a copy of each mesh before its Laplacian and descriptors "
-                          "(0: the mesh as given)", low=0)
+    denoise: int | None = option("int", None, "smoothing steps on a copy of each mesh before its Laplacian and "
+                                 "descriptors (0: the meshes as given)", low=0,
+                                 none="10 on both meshes when either is noisy, else none")
     cache_dir: str | None = option("path", None, "folder to keep bases in", none="no cache")
 
 

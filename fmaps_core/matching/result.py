@@ -88,6 +88,9 @@ class Match:
         for role in ("source", "target"):
             if holes.get(role):
                 lines.append(f"{holes[role]} hole(s) of the {role} that the other mesh has not were closed for the match")
+        if self.info.get("denoise"):
+            lines.append(f"operators of both meshes built on copies smoothed by {self.info['denoise']} Taubin steps"
+                         " (vertex noise; denoise=0 keeps the meshes as given)")
         return "\n".join(lines)
 
     def basis_options(self) -> dict:

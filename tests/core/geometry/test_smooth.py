@@ -4,7 +4,7 @@ import numpy as np
 from shapes import K, icosphere, rotation
 
 import fmaps_core as fc
-from fmaps_core.geometry.smooth import denoised
+from fmaps_core.geometry.smooth import NOISE_AMPLITUDE, denoised, noise_amplitude, pair_steps
 from fmaps_core.spectral.descriptors import wks
 
 
@@ -55,3 +55,28 @@ def test_denoised_descriptors_of_a_noisy_copy_match_the_clean_ones():
         return np.linalg.norm(da - db) / np.linalg.norm(da - da.mean(axis=0))
 
     assert misfit(denoised(sphere, 10), denoised(noisy, 10)) < 0.7 * misfit(sphere, noisy)  # measured 0.55x
+
+
+def test_noise_amplitude_tells_noise_from_curvature_at_any_scale():
+    """Clean surfaces, fine or coarse, round or not, stay below the threshold; noise of 0.1 edge length is above."""
+    ellipsoid = fc.Mesh(icosphere(4).vertices * [1.0, 0.7, 0.5], icosphere(4).faces)
+    clean = [icosphere(2), icosphere(4), ellipsoid]
+    assert all(noise_amplitude(m) < 0.5 * NOISE_AMPLITUDE for m in clean)  # measured 0.010-0.022
+    for m in clean:
+        assert noise_amplitude(_noisy(m, 0.1)) > 1.1 * NOISE_AMPLITUDE  # measured 0.058-0.062
+        assert noise_amplitude(_noisy(m, 0.2)) > 2 * NOISE_AMPLITUDE  # measured 0.108-0.109
+    R = rotation([0.4, -1.1, 0.7])
+    noisy = _noisy(ellipsoid, 0.1)
+    moved = fc.Mesh(7.0 * noisy.vertices @ R.T + [1, 2, 3], noisy.faces)
+    assert np.isclose(noise_amplitude(moved), noise_amplitude(noisy))
+    loose = fc.Mesh(np.vstack([noisy.vertices, [[5.0, 5.0, 5.0]]]), noisy.faces)
+    assert noise_amplitude(loose) == noise_amplitude(noisy)
+
+
+def test_a_noisy_mesh_smooths_both_of_the_pair():
+    """Default (None): both meshes get the steps when either is noisy, neither when both are clean; a number wins."""
+    clean, other = icosphere(3), fc.Mesh(icosphere(3).vertices * [1.0, 0.8, 0.6], icosphere(3).faces)
+    noisy = _noisy(other, 0.2)
+    assert pair_steps(clean, other, None) == 0
+    assert pair_steps(clean, noisy, None) == pair_steps(noisy, clean, None) == 10
+    assert pair_steps(clean, noisy, 0) == 0 and pair_steps(clean, other, 3) == 3

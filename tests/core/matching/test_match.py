@@ -120,6 +120,23 @@ def test_denoised_bases_are_recorded_and_rebuilt(bilateral_pair):
     assert bilateral_pair.error(m.target_to_source) < GOOD
 
 
+def test_a_noisy_target_smooths_both_meshes_by_default_and_match_bases_agrees(bilateral_pair):
+    """A noisy target: both operators are of smoothed copies (recorded), the map stays right, and match_bases with
+    the default options rebuilds the match's bases (it decides on the same meshes)."""
+    src, tgt = bilateral_pair.source, bilateral_pair.target
+    v = tgt.vertices
+    h = np.linalg.norm(v[tgt.faces[:, 0]] - v[tgt.faces[:, 1]], axis=1).mean()
+    noisy = fc.Mesh(v + np.random.default_rng(4).normal(scale=0.2 * h, size=v.shape), tgt.faces)
+    m = match(src, noisy, **OPTS)
+    assert m.info["denoise"] == 10 and m.basis_options()["denoise"] == 10 and "smoothed by 10" in m.summary()
+    bs, bt = fc.match_bases(src, noisy, K)
+    np.testing.assert_allclose(bs.evals, m.source_basis.evals)
+    np.testing.assert_allclose(bt.mass, m.target_basis.mass)
+    assert not np.allclose(bs.mass, fc.match_bases(src, noisy, K, denoise=0)[0].mass)  # the clean source smoothed too
+    assert bilateral_pair.error(m.target_to_source) < GOOD
+    assert match(src, tgt, **OPTS).info["denoise"] == 0
+
+
 def test_transfer_of_smooth_functions(bilateral_pair, default):
     v = bilateral_pair.source.vertices
     truth = v[bilateral_pair.truth]

@@ -8,7 +8,7 @@ from shapes import K, grid
 from fmaps_core import MatchOptions, fmap_from_pointwise, pointwise_from_fmap
 from fmaps_core.matching import candidates, refinement, selection, sides, verification
 
-OPTIONS = MatchOptions.from_keywords(k=K, k_init=20)
+OPTIONS = MatchOptions.from_keywords(k=K, k_init=20, denoise=0)
 
 
 @pytest.fixture(scope="module")
