@@ -75,6 +75,8 @@ def remember(src, tgt, result):
     _keep(_MATCH_BASES, _pair_key(src, tgt, result), (result.source_basis, result.target_basis))
     if {"parts", "proxy", "holes"} & result.info.keys():  # bases of other meshes than these: parts, proxies, closed holes
         return
+    if result.info.get("denoise", 0):  # of smoothed copies, smoothed because of the pair: not the meshes' own
+        return
     for mesh, basis in ((src, result.source_basis), (tgt, result.target_basis)):
         # A mesh with holes is matched closed or not depending on its partner: its basis is the pair's, not its own.
         if not fc.matching.holes.holes_of(mesh):
@@ -110,9 +112,13 @@ def new_match(src, tgt, source_name, hints, *, k, orientation, evaluated, proxy_
     t = time.perf_counter()
     names, regions, landmarks = hints
     k_precise = None if k_precise is None else int(k_precise)
+    # Decided here as match decides it, so that a noisy pair, whose operators are of smoothed copies, is not
+    # handed the cached bases of the meshes as given.
+    denoise = fc.geometry.smooth.pair_steps(src, tgt, None)
     result = fc.match(src, tgt, k=k, k_precise=k_precise, orientation=orientation, regions=regions or None,
                       proxy_vertices=int(proxy_vertices), landmarks=landmarks if len(landmarks) else None,
-                      cache_dir=cache_dir, progress=progress, **cached_bases(src, tgt, k))
+                      cache_dir=cache_dir, progress=progress, denoise=denoise,
+                      **(cached_bases(src, tgt, k) if denoise == 0 else {}))
     remember(src, tgt, result)
     result.info["blender"] = {
         "source": source_name,

@@ -229,3 +229,27 @@ def test_bases_of_a_match_with_closed_holes_are_not_kept_as_the_meshes_own():
     maps.remember(source, target, plain)
     assert maps.cached_bases(source, target, K)["target_basis"] is plain.target_basis
     api.forget_bases()
+
+
+def test_a_noisy_pair_neither_keeps_nor_uses_the_meshes_own_bases():
+    """Smoothed because of its partner, a mesh's bases are the pair's: not kept as its own, and a noisy pair is not
+    handed bases of the meshes as given (its map is the one fmaps_core.match makes headless)."""
+    source, target, _ = make_pair(700, 800, bend=0.2)
+    v = target.vertices
+    h = np.linalg.norm(v[target.faces[:, 0]] - v[target.faces[:, 1]], axis=1).mean()
+    noisy = Mesh(v + np.random.default_rng(2).normal(scale=0.2 * h, size=v.shape), target.faces)
+    api.forget_bases()
+    plain = fmaps_addon._core.fc.match(source, target, k=K)
+    maps.remember(source, target, plain)
+    assert maps.cached_bases(source, noisy, K)["source_basis"] is plain.source_basis  # the clean source's own
+    m = maps.new_match(source, noisy, "source", ([], [], np.zeros((0, 2), int)), k=K, orientation="preserving",
+                       evaluated=False, proxy_vertices=24000)
+    headless = fmaps_addon._core.fc.match(source, noisy, k=K)
+    assert m.info["denoise"] == 10
+    np.testing.assert_array_equal(m.target_to_source, headless.target_to_source)
+    np.testing.assert_allclose(m.source_basis.evals, headless.source_basis.evals)
+    api.forget_bases()
+    maps.new_match(source, noisy, "source", ([], [], np.zeros((0, 2), int)), k=K, orientation="preserving",
+                   evaluated=False, proxy_vertices=24000)
+    assert maps.cached_bases(source, target, K) == {"source_basis": None, "target_basis": None}
+    api.forget_bases()
