@@ -137,6 +137,8 @@ def main():
     ap.add_argument("--samples", type=int, default=500)
     ap.add_argument("--kinds", default=",".join(KINDS))
     ap.add_argument("--no-unrelated", action="store_true", help="skip the pairs without correspondence")
+    ap.add_argument("--denoise", type=int, default=None,
+                    help="match's denoise (default: match's, both meshes smoothed when either is noisy; 0: as given)")
     ap.add_argument("--rescore", default=None,
                     help="damage_seed*.json files of earlier runs (comma list): their maps assessed again, the tables printed")
     ap.add_argument("--report", default=None, help="a damage_rescored.json or damage_seed*.json: the tables of its figures")
@@ -175,7 +177,7 @@ def main():
 
     def run(name, kind, src, tgt, truth_ok, geo, sample):
         t = time.perf_counter()
-        m = fc.match(src, tgt)
+        m = fc.match(src, tgt, denoise=args.denoise)
         sec = time.perf_counter() - t
         row = {"pair": name, "damage": kind, "seconds": sec, "quality_seconds": m.timings.get("quality"),
                "verdict": m.info["quality"]["verdict"], "reasons": m.info["quality"]["reasons"],
