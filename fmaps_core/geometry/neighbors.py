@@ -62,36 +62,40 @@ def nearest_neighbors(queries: ArrayLike, points: ArrayLike, method: str = "auto
         return _clustered(X, Y, n_threads)
     if method != "brute":
         raise MapError(f"nearest-neighbour method must be 'auto', 'brute', 'clusters' or 'kdtree', got {method!r}.")
-    Xf, Yn, y2 = _float32_terms(X, Y)
+    Xa, Ya, _ = _float32_terms(X, Y)
     out = np.empty(len(X), dtype=np.int64)
     # The blocks never depend on n_threads: float32 products round differently with the row count of
     # the product (BLAS picks kernels by shape), and a near-tie could then pick another point.
     block = max(1, min(_BLOCK_ELEMENTS // max(len(Y), 1), _BLOCK_ROWS))
-    _each(lambda s: _nearest_among(Xf, Yn, y2, np.arange(s, min(s + block, len(X))), out), range(0, len(X), block),
+    _each(lambda s: _nearest_among(Xa, Ya, np.arange(s, min(s + block, len(X))), out), range(0, len(X), block),
           n_threads)
     return out
 
 
 def _float32_terms(X, Y):
-    """(X, -2 Y, |Y|^2) in float32, the terms of |x - y|^2 = |x|^2 - 2 x.y + |y|^2 that the argmin needs.
+    """([X, 1], [-2 Y, |Y|^2], |Y|^2) in float32: one product of the first two is |x - y|^2 - |x|^2.
 
-    |x|^2 is constant per query and drops out; -2 is exact (a power of two) and saves a pass over the distances.
+    |x|^2 is constant per query and drops out of the argmin; -2 is exact (a power of two); the column of
+    ones carries |y|^2 into the product, so no pass over the distances adds it (10-20% of a search).
     """
-    Yf = np.asarray(Y).astype(np.float32)
+    Yf = np.asarray(Y, dtype=np.float32)
     y2 = np.einsum("ij,ij->i", Yf, Yf)
-    Yf *= -2.0
-    return np.asarray(X).astype(np.float32), Yf, y2
+    Ya = np.empty((len(Yf), Yf.shape[1] + 1), dtype=np.float32)
+    np.multiply(Yf, -2.0, out=Ya[:, :-1])
+    Ya[:, -1] = y2
+    Xa = np.empty((len(X), Yf.shape[1] + 1), dtype=np.float32)
+    Xa[:, :-1] = X
+    Xa[:, -1] = 1.0
+    return Xa, Ya, y2
 
 
-def _nearest_among(Xf, Yn, y2, rows, out, cand=None):
+def _nearest_among(Xa, Ya, rows, out, cand=None):
     """out[rows] = the nearest of the points ``cand`` (None: all) to those queries, one product per block of rows."""
-    P, p2 = (Yn, y2) if cand is None else (Yn[cand], y2[cand])
+    P = Ya if cand is None else Ya[cand]
     step = max(1, _BLOCK_ELEMENTS // max(len(P), 1))
     for s in range(0, len(rows), step):
         r = rows[s : s + step]
-        d = Xf[r] @ P.T
-        d += p2
-        best = np.argmin(d, axis=1)
+        best = np.argmin(Xa[r] @ P.T, axis=1)
         out[r] = best if cand is None else cand[best]
 
 
@@ -126,8 +130,9 @@ def _clustered(X, Y, n_threads):
     would leave over half of the products is searched by the plain products. On a map's spectral embeddings
     (smooth on the surface) about 3% of the products remain at 28k points.
     """
-    Xf, Yn, y2 = _float32_terms(X, Y)
-    Yf = np.asarray(Y, dtype=np.float32)  # the points themselves, for the centres and radii
+    Xa, Ya, y2 = _float32_terms(X, Y)
+    Xf = Xa[:, :-1]  # the queries and the points themselves, for the centres and radii
+    Yf = np.asarray(Y, dtype=np.float32)
     out = np.empty(len(X), dtype=np.int64)
     if not len(X):
         return out
@@ -162,10 +167,10 @@ def _clustered(X, Y, n_threads):
         groups = np.split(q_order, np.flatnonzero(np.diff(nearest[q_order])) + 1)
         held = [np.flatnonzero(may_hold[g].any(axis=0)) for g in groups]
         if sum(len(g) * sizes[h].sum() for g, h in zip(groups, held, strict=True)) > 0.5 * len(rows) * len(Y):
-            _nearest_among(Xf, Yn, y2, rows, out)  # the bounds prune little here (points in no surface-like order)
+            _nearest_among(Xa, Ya, rows, out)  # the bounds prune little here (points in no surface-like order)
             return
         for g, h in zip(groups, held, strict=True):
-            _nearest_among(Xf, Yn, y2, rows[g], out, np.concatenate([order[bounds[c] : bounds[c + 1]] for c in h]))
+            _nearest_among(Xa, Ya, rows[g], out, np.concatenate([order[bounds[c] : bounds[c + 1]] for c in h]))
 
     _each(run_block, range(0, len(X), _QUERY_BLOCK), n_threads)
     return out
