@@ -94,8 +94,9 @@ def bases(m, src, tgt, cache_dir=None):
         key = _pair_key(src, tgt, m)
         if key not in _MATCH_BASES:
             options = m.basis_options()
-            _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, **options, cache_dir=cache_dir,
-                                                    **cached_bases(src, tgt, options["k"])))
+            # The meshes' own bases only for a map of the meshes as given (a denoised map's are of smoothed copies).
+            own = cached_bases(src, tgt, options["k"]) if not options.get("denoise") else {}
+            _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, **options, cache_dir=cache_dir, **own))
         m.source_basis, m.target_basis = _MATCH_BASES[key]
     return m.source_basis, m.target_basis
 

@@ -13,9 +13,12 @@ features (a nose, fingers) on that side only.
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 import scipy.sparse as sp
 
+from ..errors import OptionError
 from .differential import face_normals
 from .mesh import Mesh
 
@@ -91,11 +94,18 @@ def noise_amplitude(mesh: Mesh) -> float:
     return float(np.median(np.abs(np.einsum("ij,ij->i", v - smooth, n))[used]) / h)
 
 
-def pair_steps(source: Mesh, target: Mesh, denoise: int | None) -> int:
+def pair_steps(source: Mesh, target: Mesh, denoise: int | None, bases_given: bool = False) -> int:
     """The smoothing steps both meshes' operators get: ``denoise`` when given, else AUTO_STEPS when either is noisy.
 
-    Noisy: :func:`noise_amplitude` above NOISE_AMPLITUDE.
+    Noisy: :func:`noise_amplitude` above NOISE_AMPLITUDE. With a basis given for either mesh (``bases_given``),
+    None keeps both meshes as given: that basis is of its mesh as given, and both operators must be of one kind
+    of surface. Raises OptionError unless ``denoise`` is None or a whole number of at least 0.
     """
     if denoise is not None:
+        if isinstance(denoise, bool) or not isinstance(denoise, numbers.Integral) or denoise < 0:
+            raise OptionError(f"denoise={denoise!r} is not allowed: denoise must be a whole number of at least 0 "
+                              f"(or None: {AUTO_STEPS} on both meshes when either is noisy, else none).")
         return int(denoise)
+    if bases_given:
+        return 0
     return AUTO_STEPS if max(noise_amplitude(source), noise_amplitude(target)) > NOISE_AMPLITUDE else 0

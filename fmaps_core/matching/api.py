@@ -255,7 +255,8 @@ def match(
     landmark_pairs(landmarks, src.n_vertices, tgt.n_vertices)  # checked here, before any route
     # Whether the operators see smoothed copies is decided once, for both meshes, on the input (smooth.py);
     # info["denoise"] records the steps, so that match_bases rebuilds the same bases.
-    options = replace(options, basis=replace(options.basis, denoise=pair_steps(src, tgt, options.basis.denoise)))
+    steps = pair_steps(src, tgt, options.basis.denoise, source_basis is not None or target_basis is not None)
+    options = replace(options, basis=replace(options.basis, denoise=steps))
     route = report.within(0.0, QUALITY_AT)
     used_s, used_t = in_faces(src), in_faces(tgt)
     if used_s.all() and used_t.all():

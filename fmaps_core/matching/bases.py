@@ -32,7 +32,7 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
     check_proxy(proxy_vertices, proxy_above, proxy_shared)
 
     src, tgt = as_mesh(source, "source"), as_mesh(target, "target")
-    denoise = pair_steps(src, tgt, denoise)  # as match decides it: on the input meshes
+    denoise = pair_steps(src, tgt, denoise, source_basis is not None or target_basis is not None)  # as match decides it
     used_s, used_t = in_faces(src), in_faces(tgt)
     if not (used_s.all() and used_t.all()):  # as match: without the vertices in no face, then on every vertex
         bs, bt = match_bases(on_surface(src, used_s), on_surface(tgt, used_t), k, laplacian_weights=laplacian_weights,

@@ -12,8 +12,10 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 from ..geometry.mesh import Mesh
+from ..geometry.smooth import pair_steps
 from .candidates import WANTED, candidate_starts, sample_vertices
 from .options import MatchOptions
 from .precision import precision_stage
@@ -32,6 +34,9 @@ def match_direct(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, re
                  target_basis=None, progress: StageProgress | None = None) -> Match:
     """The pipeline on two single-part meshes matched directly (see :func:`fmaps_core.match`)."""
     report = progress or StageProgress()  # called here only, between the stages: never in a forked worker
+    if options.basis.denoise is None:  # a caller of the pipeline itself: decided once, as match decides it
+        steps = pair_steps(src, tgt, None, source_basis is not None or target_basis is not None)
+        options = replace(options, basis=replace(options.basis, denoise=steps))
     t_start = time.perf_counter()
     timings = {}
     lm = landmark_pairs(landmarks, src.n_vertices, tgt.n_vertices)

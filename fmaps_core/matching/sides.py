@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import OptionError
 from ..geometry.mesh import Mesh
-from ..geometry.smooth import denoised
+from ..geometry.smooth import denoised, pair_steps
 from ..parallel import fork_map, n_processes
 from ..spectral.basis import Basis, unit_basis
 from ..spectral.descriptors import height_functions, hks, landmark_functions, normalize_functions, region_functions, wks
@@ -138,12 +138,14 @@ def sides(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=N
     target_vertices) pairs or None. The two meshes are independent: one job each (two processes with n_jobs=2).
     """
     b, d = options.basis, options.descriptors
+    # None (a caller of this stage itself) is decided as match decides it
+    denoise = pair_steps(src, tgt, b.denoise, source_basis is not None or target_basis is not None)
     rs, rt = region_pairs(regions)
     k_inits = list(options.candidates.k_init)
     _, k_top, _, k_orient = sizes(b.k, k_inits, options.selection.k_select)
     spec = dict(k=b.k, k_top=k_top, k_orient=k_orient, descriptors=d.descriptors, n_descriptors=d.n_descriptors,
                 descriptor_step=d.descriptor_step, extrinsic=d.extrinsic, landmark_radius=d.landmark_radius,
-                laplacian_weights=b.laplacian_weights, denoise=b.denoise, cache_dir=b.cache_dir)
+                laplacian_weights=b.laplacian_weights, denoise=denoise, cache_dir=b.cache_dir)
     (bs, side_s), (bt, side_t) = fork_map(_side_job, [
         (src, source_basis, dict(spec, landmarks=None if landmarks is None else landmarks[:, 0], regions=rs), "source"),
         (tgt, target_basis, dict(spec, landmarks=None if landmarks is None else landmarks[:, 1], regions=rt), "target"),

@@ -253,3 +253,21 @@ def test_a_noisy_pair_neither_keeps_nor_uses_the_meshes_own_bases():
                    evaluated=False, proxy_vertices=24000)
     assert maps.cached_bases(source, target, K) == {"source_basis": None, "target_basis": None}
     api.forget_bases()
+
+
+def test_a_stored_noisy_map_is_read_in_its_own_bases_whatever_is_cached():
+    """A denoised map stored in an earlier session: its bases are rebuilt from smoothed copies, not from the
+    clean source's own basis that this session has cached from another pair."""
+    source, target, _ = make_pair(700, 800, bend=0.2)
+    v = target.vertices
+    h = np.linalg.norm(v[target.faces[:, 0]] - v[target.faces[:, 1]], axis=1).mean()
+    noisy = Mesh(v + np.random.default_rng(2).normal(scale=0.2 * h, size=v.shape), target.faces)
+    api.forget_bases()
+    maps.remember(source, target, fmaps_addon._core.fc.match(source, target, k=K))
+    assert maps.cached_bases(source, noisy, K)["source_basis"] is not None
+    fresh = fmaps_addon._core.fc.match(source, noisy, k=K)
+    stored = fmaps_addon._core.fc.Match.from_dict(fresh.to_dict())
+    bs, bt = maps.bases(stored, source, noisy)
+    np.testing.assert_allclose(bs.evals, fresh.source_basis.evals)
+    np.testing.assert_allclose(bt.evals, fresh.target_basis.evals)
+    api.forget_bases()

@@ -1,6 +1,7 @@
 """The denoised copy the operators are built on (fmaps_core/geometry/smooth.py)."""
 
 import numpy as np
+import pytest
 from shapes import K, icosphere, rotation
 
 import fmaps_core as fc
@@ -80,3 +81,9 @@ def test_a_noisy_mesh_smooths_both_of_the_pair():
     assert pair_steps(clean, other, None) == 0
     assert pair_steps(clean, noisy, None) == pair_steps(noisy, clean, None) == 10
     assert pair_steps(clean, noisy, 0) == 0 and pair_steps(clean, other, 3) == 3
+    assert pair_steps(clean, noisy, None, bases_given=True) == 0  # a given basis is of its mesh as given
+    for bad in (-1, 2.5, "3", True, float("nan")):
+        with pytest.raises(fc.OptionError, match="denoise must be a whole number"):
+            pair_steps(clean, noisy, bad)
+        with pytest.raises(fc.OptionError, match="denoise must be a whole number"):
+            fc.match_bases(clean, noisy, 10, denoise=bad)

@@ -137,6 +137,30 @@ def test_a_noisy_target_smooths_both_meshes_by_default_and_match_bases_agrees(bi
     assert match(src, tgt, **OPTS).info["denoise"] == 0
 
 
+def test_given_bases_keep_a_noisy_pair_as_given(bilateral_pair):
+    """A basis given for one mesh is of that mesh as given: the pair is not smoothed (recorded so), and the
+    stored map's bases are rebuilt as they were; the pipeline's own entry decides None as match does."""
+    from fmaps_core.matching.options import MatchOptions
+    from fmaps_core.matching.pipeline import match_direct
+    from fmaps_core.matching.sides import sides as side_stage
+
+    src, tgt = bilateral_pair.source, bilateral_pair.target
+    v = tgt.vertices
+    h = np.linalg.norm(v[tgt.faces[:, 0]] - v[tgt.faces[:, 1]], axis=1).mean()
+    noisy = fc.Mesh(v + np.random.default_rng(4).normal(scale=0.2 * h, size=v.shape), tgt.faces)
+    given = fc.compute_basis(src, K).scaled_to_unit_area()
+    m = match(src, noisy, source_basis=given, **OPTS)
+    assert m.info["denoise"] == 0 and "smoothed" not in m.summary()
+    bs, bt = Match.from_dict(m.to_dict()).rebuild_bases(src, noisy)
+    np.testing.assert_allclose(bt.evals, m.target_basis.evals)
+    np.testing.assert_allclose(bs.evals, m.source_basis.evals)
+    smoothed = match(src, noisy, **OPTS)
+    assert smoothed.info["denoise"] == 10
+    options = MatchOptions.from_keywords(**OPTS)  # denoise None, as a caller of the stages has it
+    np.testing.assert_array_equal(match_direct(src, noisy, options).target_to_source, smoothed.target_to_source)
+    np.testing.assert_allclose(side_stage(src, noisy, options).bt.evals, smoothed.target_basis.evals)
+
+
 def test_transfer_of_smooth_functions(bilateral_pair, default):
     v = bilateral_pair.source.vertices
     truth = v[bilateral_pair.truth]
