@@ -1,4 +1,4 @@
-"""The surface the Laplacian sees: coincident vertices welded, unusable faces dropped, operator chosen.
+"""The surface the Laplacian sees: vertices welded, unusable and doubled faces and flaps dropped, operator chosen.
 
 Nothing here changes the user's mesh: the operator is built on representatives and the basis code copies
 values back to every input vertex (duplicates and loose vertices get their representative's values and
@@ -8,11 +8,18 @@ zero mass).
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
 from ..errors import OptionError
 from .mesh import Mesh
 
-__all__ = ["operator_surface", "choose_weights"]
+__all__ = ["FLAP_SHARE", "operator_surface", "choose_weights", "surface_faces"]
+
+# A piece of surface that meets the rest only at edges of three or more faces or at vertices, with less than this share of the
+# largest piece's area, is a flap (a fin, a stray or internal triangle; on the damaged FAUST bodies and the messy
+# camels 0.01-0.03 %), not a sheet of the model: its own vertices become loose for the operator.
+FLAP_SHARE = 0.01
 
 
 def choose_weights(mesh: Mesh, weights: str) -> str:
@@ -43,6 +50,57 @@ def choose_weights(mesh: Mesh, weights: str) -> str:
     return "robust" if (counts > 2).any() else "cotangent"
 
 
+def surface_faces(vertices, faces) -> np.ndarray:
+    """Mask of the faces that make the surface: one copy of each face (either winding), and no flaps.
+
+    Faces with a repeated vertex are not judged here (kept). Pieces are the faces joined through edges of
+    exactly two faces; a piece that shares a vertex with another (at an edge of three or more faces, or at a
+    single vertex) and holds less than FLAP_SHARE of the largest piece's area is a flap. Separate parts (eyes,
+    buttons) share nothing and stay.
+    """
+    f = np.asarray(faces, np.int64)
+    keep = np.ones(len(f), dtype=bool)
+    s = np.sort(f, axis=1)
+    distinct = np.flatnonzero((s[:, 0] != s[:, 1]) & (s[:, 1] != s[:, 2]))
+    if len(distinct) == 0:
+        return keep
+    # One int64 key per face as in Mesh.edges; the first copy of a doubled face is kept.
+    n = int(s.max()) + 1
+    rows = s[distinct]
+    _, first, copies = np.unique(rows, axis=0, return_index=True, return_counts=True) if n >= 2_000_000 else \
+        np.unique((rows[:, 0] * n + rows[:, 1]) * n + rows[:, 2], return_index=True, return_counts=True)
+    if (copies > 1).any():
+        keep[distinct] = False
+        keep[distinct[first]] = True
+        distinct = np.sort(distinct[first])
+    faces_in = distinct
+    fi = f[faces_in]
+    e = np.sort(fi[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, edge_of, uses = np.unique(e[:, 0] * n + e[:, 1], return_inverse=True, return_counts=True)
+    # Pieces: faces linked through their edges of two faces (consecutive after sorting by edge).
+    face_of = np.repeat(np.arange(len(faces_in)), 3)
+    two = np.flatnonzero(uses[edge_of] == 2)
+    pair = two[np.argsort(edge_of[two], kind="stable")]
+    link = sp.coo_matrix((np.ones(len(pair) // 2), (face_of[pair[0::2]], face_of[pair[1::2]])),
+                         shape=(len(faces_in), len(faces_in)))
+    n_pieces, piece = connected_components(link, directed=False)
+    if n_pieces == 1:
+        return keep
+    # A piece meets another where they share a vertex (at an edge of three faces, or at a single vertex: a
+    # triangle across the inside, two fans on one vertex).
+    pairs = np.unique(fi.ravel() * n_pieces + np.repeat(piece, 3))
+    at, of = pairs // n_pieces, pairs % n_pieces
+    meets = np.zeros(n_pieces, dtype=bool)
+    meets[of[(np.bincount(at, minlength=n) > 1)[at]]] = True
+    v = np.asarray(vertices, float)
+    tri = v[fi]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    piece_area = np.bincount(piece, area, n_pieces)
+    flap = meets & (piece_area < FLAP_SHARE * piece_area.max())
+    keep[faces_in[flap[piece]]] = False
+    return keep
+
+
 def operator_surface(mesh: Mesh, weights: str) -> tuple[Mesh, np.ndarray, str]:
     """Prepare the surface the Laplacian is built on, for :func:`~fmaps_core.compute_basis`.
 
@@ -59,7 +117,8 @@ def operator_surface(mesh: Mesh, weights: str) -> tuple[Mesh, np.ndarray, str]:
     Returns
     -------
     welded : Mesh
-        The mesh with faces indexing weld representatives only (``mesh`` itself when nothing welds).
+        The mesh with faces indexing weld representatives only, without doubled faces and flaps
+        (:func:`surface_faces`; ``mesh`` itself when nothing welds or is dropped).
     faces : ndarray of int, shape (m', 3)
         Faces to build the operator from.
     weights : str
@@ -74,6 +133,10 @@ def operator_surface(mesh: Mesh, weights: str) -> tuple[Mesh, np.ndarray, str]:
         raise OptionError(f"weights must be 'auto', 'cotangent', 'uniform' or 'robust', got {weights!r}.")
     rep = mesh.weld_map()
     welded = mesh if np.array_equal(rep, np.arange(mesh.n_vertices)) else Mesh(mesh.vertices, rep[mesh.faces], name=mesh.name)
+    # Doubled faces and flaps are not surface: the operator, and the choice of it, see the mesh without them.
+    kept = surface_faces(welded.vertices, welded.faces)
+    if not kept.all():
+        welded = Mesh(welded.vertices, welded.faces[kept], name=mesh.name)
     weights = choose_weights(welded, weights)
     f = welded.faces
     if weights == "robust":
