@@ -28,10 +28,11 @@ __all__ = ["AUTO_STEPS", "NOISE_AMPLITUDE", "TAUBIN_LAMBDA", "TAUBIN_MU", "denoi
 # about three edges pass.
 TAUBIN_LAMBDA = 0.5
 TAUBIN_MU = -0.53
-# A mesh is noisy when AUTO_STEPS steps move its vertices along the normal by a median of more than
-# NOISE_AMPLITUDE mean edge lengths. Clean meshes measure 0.010-0.038 (FAUST, FAUST-LPS, TOSCA, the camels, the
-# lion and cat, and the same inflated, deflated, holed or with extra parts), which is their curvature at the
-# edges' scale; Gaussian noise of 0.1 edge length gives 0.067, 0.2 gives 0.115, also on an inflated body.
+# A mesh is noisy when AUTO_STEPS steps move its vertices along the normal, less the mean move of their
+# neighbours, by a median of more than NOISE_AMPLITUDE mean edge lengths. Curvature moves neighbours alike, noise
+# does not: the 74 clean benchmark meshes (FAUST, FAUST-LPS, TOSCA, the camels, the lion and cat) measure
+# 0.004-0.032, inflated, deflated, holed or with extra parts at most 0.033; Gaussian noise of 0.1 edge length gives
+# 0.073-0.076, 0.2 gives 0.125-0.131, and on an inflated body with extra parts 0.064.
 NOISE_AMPLITUDE = 0.05
 AUTO_STEPS = 10
 
@@ -71,10 +72,11 @@ def denoised(mesh: Mesh, iterations: int) -> Mesh:
 
 
 def noise_amplitude(mesh: Mesh) -> float:
-    """Median distance along the normal from each vertex to its AUTO_STEPS-smoothed position, in mean edge lengths.
+    """How far smoothing moves vertices along the normal unlike their neighbours: a median, in mean edge lengths.
 
-    Vertices in no face are left out. Free of scale, pose and resolution: noise of amplitude s on edges of
-    length h adds about 0.67 s / h to the surface's own curvature at that scale.
+    Each vertex's move to its AUTO_STEPS-smoothed position, along the normal, less the mean move of its
+    neighbours: the surface's curvature moves neighbours alike (a coarse sphere is not noisy), noise does not.
+    Vertices in no face are left out. Free of scale and pose.
     """
     A = _adjacency(mesh)
     if not A.nnz:
@@ -90,8 +92,11 @@ def noise_amplitude(mesh: Mesh) -> float:
     corners = np.asarray(mesh.faces).T.ravel()
     n = np.stack([np.bincount(corners, np.tile(weighted[:, a], 3), mesh.n_vertices) for a in range(3)], axis=1)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    used = np.diff(A.indptr) > 0
-    return float(np.median(np.abs(np.einsum("ij,ij->i", v - smooth, n))[used]) / h)
+    degree = np.diff(A.indptr)
+    used = degree > 0
+    move = np.einsum("ij,ij->i", v - smooth, n)
+    unlike = move - (A @ move) / np.maximum(degree, 1)
+    return float(np.median(np.abs(unlike[used])) / h)
 
 
 def pair_steps(source: Mesh, target: Mesh, denoise: int | None, bases_given: bool = False) -> int:

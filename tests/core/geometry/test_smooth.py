@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from shapes import K, icosphere, rotation
+from shapes import K, creature, icosphere, rotation
 
 import fmaps_core as fc
 from fmaps_core.geometry.smooth import NOISE_AMPLITUDE, denoised, noise_amplitude, pair_steps
@@ -59,13 +59,14 @@ def test_denoised_descriptors_of_a_noisy_copy_match_the_clean_ones():
 
 
 def test_noise_amplitude_tells_noise_from_curvature_at_any_scale():
-    """Clean surfaces, fine or coarse, round or not, stay below the threshold; noise of 0.1 edge length is above."""
+    """Clean surfaces, fine or coarse (42 and 162 vertices: curvature at the edges' scale), round or not, stay well
+    below the threshold; noise of 0.1 edge length is above."""
     ellipsoid = fc.Mesh(icosphere(4).vertices * [1.0, 0.7, 0.5], icosphere(4).faces)
-    clean = [icosphere(2), icosphere(4), ellipsoid]
-    assert all(noise_amplitude(m) < 0.5 * NOISE_AMPLITUDE for m in clean)  # measured 0.010-0.022
+    clean = [icosphere(1), icosphere(2), icosphere(4), ellipsoid, creature(symmetric=False, subdivisions=2)]
+    assert all(noise_amplitude(m) < 0.5 * NOISE_AMPLITUDE for m in clean)  # measured 0.001-0.015
     for m in clean:
-        assert noise_amplitude(_noisy(m, 0.1)) > 1.1 * NOISE_AMPLITUDE  # measured 0.058-0.062
-        assert noise_amplitude(_noisy(m, 0.2)) > 2 * NOISE_AMPLITUDE  # measured 0.108-0.109
+        assert noise_amplitude(_noisy(m, 0.1)) > 1.2 * NOISE_AMPLITUDE  # measured 0.068-0.082
+        assert noise_amplitude(_noisy(m, 0.2)) > 2 * NOISE_AMPLITUDE  # measured 0.123-0.146
     R = rotation([0.4, -1.1, 0.7])
     noisy = _noisy(ellipsoid, 0.1)
     moved = fc.Mesh(7.0 * noisy.vertices @ R.T + [1, 2, 3], noisy.faces)
