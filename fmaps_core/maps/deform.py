@@ -119,6 +119,9 @@ def deformed_maps(C: ArrayLike, target_to_source: ArrayLike, source_basis: Basis
     bs, bt = source_basis, target_basis
     Ps, Pt = bs.evecs[:, :k], bt.evecs[:, :k]
     Xs, Xt = _unit_area(source_vertices, source_faces), _unit_area(target_vertices, target_faces)
+    # One shift for both (their placement is kept): float32 searches lose the digits of coordinates far from 0.
+    centre = Xs.mean(axis=0)
+    Xs, Xt = Xs - centre, Xt - centre
     Nt = vertex_normals(Xt, target_faces)
     Hs, Ht = _reliefs(Xs, vertex_normals(Xs, source_faces), bs), _reliefs(Xt, Nt, bt)
     spread = np.sqrt(0.5 * (Hs.var(axis=0) + Ht.var(axis=0)))

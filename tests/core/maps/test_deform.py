@@ -58,6 +58,17 @@ def test_a_rigid_copy_keeps_its_exact_map_at_any_scale(rigid_pair):
     assert rigid_pair.error(T) < 1e-3
 
 
+def test_a_pair_far_from_the_origin_keeps_its_map(rigid_pair):
+    """Both meshes moved 1000 sizes away: the float32 searches see coordinates about one shared centre."""
+    bs, bt = [compute_basis(m, K).scaled_to_unit_area() for m in (rigid_pair.source, rigid_pair.target)]
+    C0 = fmap_from_pointwise(rigid_pair.truth, bs, bt, K, K)
+    shift = 1000.0 * np.ptp(rigid_pair.source.vertices, axis=0).max()
+    far = [m.vertices + shift for m in (rigid_pair.source, rigid_pair.target)]
+    _, T = deformed_maps(C0, rigid_pair.truth, bs, bt, far[0], rigid_pair.source.faces, far[1],
+                         rigid_pair.target.faces, n_rounds=2)
+    assert rigid_pair.error(T) < 1e-3
+
+
 def test_no_rounds_is_refused(rigid_pair):
     bs, bt = [compute_basis(m, 20).scaled_to_unit_area() for m in (rigid_pair.source, rigid_pair.target)]
     args = (np.eye(20), rigid_pair.truth, bs, bt, rigid_pair.source.vertices, rigid_pair.source.faces,
