@@ -162,7 +162,9 @@ def main():
         for r in rows:  # the saved maps assessed again by today's code
             with np.load(r["maps"]) as d:
                 src, tgt = fc.Mesh(d["sv"], d["sf"]), fc.Mesh(d["tv"], d["tf"])
-                bs, bt = match_bases(src, tgt, max(d["C"].shape))  # as the match had them
+                # as the match had them (maps saved before the steps were stored: decided again, as by default)
+                steps = int(d["denoise"]) if "denoise" in d.files else None
+                bs, bt = match_bases(src, tgt, max(d["C"].shape), denoise=steps)
                 q, _ = assess(src, tgt, d["C"], d["T"], bs, bt)
             r.update(_verdict(q, r), quality={k: v for k, v in q.items() if k not in ("verdict", "reasons")})
         with open(os.path.join(args.out, "damage_rescored.json"), "w") as fh:
@@ -191,7 +193,8 @@ def main():
             row.update(error=float(e.mean()), mirror=bool(em.mean() < e.mean()))
         row["maps"] = os.path.join(args.out, "damage_maps", f"seed{args.seed}_{len(rows):03d}.npz")
         os.makedirs(os.path.dirname(row["maps"]), exist_ok=True)  # for --rescore: the map and the meshes it joins
-        np.savez(row["maps"], C=m.C, T=m.target_to_source, sv=src.vertices, sf=src.faces, tv=tgt.vertices, tf=tgt.faces)
+        np.savez(row["maps"], C=m.C, T=m.target_to_source, sv=src.vertices, sf=src.faces, tv=tgt.vertices, tf=tgt.faces,
+                 denoise=m.info["denoise"])
         rows.append(row)
         q = row["quality"]
         print(f"{name:28s} {kind:12s} "
