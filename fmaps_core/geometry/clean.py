@@ -16,9 +16,10 @@ from .mesh import Mesh
 
 __all__ = ["FLAP_SHARE", "operator_surface", "choose_weights", "surface_faces"]
 
-# A piece of surface that meets the rest only at edges of three or more faces or at vertices, with less than this share of the
-# largest piece's area, is a flap (a fin, a stray or internal triangle; on the damaged FAUST bodies and the messy
-# camels 0.01-0.03 %), not a sheet of the model: its own vertices become loose for the operator.
+# A dangling piece of surface (with a free edge) that meets the rest only at edges of three or more faces or at
+# vertices, with less than this share of the area of the largest piece it is joined to, is a flap (a fin, a stray
+# triangle; on the damaged FAUST bodies and the messy camels 0.01-0.03 %), not a sheet of the model: its own
+# vertices become loose for the operator.
 FLAP_SHARE = 0.01
 
 
@@ -55,8 +56,8 @@ def surface_faces(vertices, faces) -> np.ndarray:
 
     Faces with a repeated vertex are not judged here (kept). Pieces are the faces joined through edges of
     exactly two faces; a piece that shares a vertex with another (at an edge of three or more faces, or at a
-    single vertex) and holds less than FLAP_SHARE of the largest piece's area is a flap. Separate parts (eyes,
-    buttons) share nothing and stay.
+    single vertex), has a free edge (of one face) and holds less than FLAP_SHARE of the area of the largest piece
+    it is joined to is a flap. Separate parts (eyes, buttons) are judged on their own.
     """
     f = np.asarray(faces, np.int64)
     keep = np.ones(len(f), dtype=bool)
@@ -87,16 +88,25 @@ def surface_faces(vertices, faces) -> np.ndarray:
     if n_pieces == 1:
         return keep
     # A piece meets another where they share a vertex (at an edge of three faces, or at a single vertex: a
-    # triangle across the inside, two fans on one vertex).
-    pairs = np.unique(fi.ravel() * n_pieces + np.repeat(piece, 3))
+    # triangle across the inside, two fans on one vertex); pieces that meet, directly or not, make one part.
+    pairs = np.unique(fi.ravel() * n_pieces + np.repeat(piece, 3))  # sorted by vertex, then piece
     at, of = pairs // n_pieces, pairs % n_pieces
+    same = np.flatnonzero(at[1:] == at[:-1])
     meets = np.zeros(n_pieces, dtype=bool)
-    meets[of[(np.bincount(at, minlength=n) > 1)[at]]] = True
+    meets[of[same]] = meets[of[same + 1]] = True
+    _, part = connected_components(sp.coo_matrix((np.ones(len(same)), (of[same], of[same + 1])),
+                                                 shape=(n_pieces, n_pieces)), directed=False)
+    # Only a piece with a free edge (of one face) dangles: a closed piece, like a cap that a fin's loop cuts off
+    # the body, is surface.
+    free = np.zeros(n_pieces, dtype=bool)
+    free[piece[face_of[uses[edge_of] == 1]]] = True
     v = np.asarray(vertices, float)
     tri = v[fi]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     piece_area = np.bincount(piece, area, n_pieces)
-    flap = meets & (piece_area < FLAP_SHARE * piece_area.max())
+    largest = np.zeros(part.max() + 1)
+    np.maximum.at(largest, part, piece_area)
+    flap = meets & free & (piece_area < FLAP_SHARE * largest[part])  # small against the largest of its own part
     keep[faces_in[flap[piece]]] = False
     return keep
 

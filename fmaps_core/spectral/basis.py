@@ -19,7 +19,7 @@ from .laplacian import laplacian
 
 __all__ = ["Basis", "compute_basis", "compute_bases", "spread_to_loose"]
 
-_CACHE_VERSION = 3  # 3: what the entry was built from, and a checksum, stored with it
+_CACHE_VERSION = 4  # 3: what the entry was built from, and a checksum, stored with it; 4: no doubled faces or flaps
 
 
 class Basis:

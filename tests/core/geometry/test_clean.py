@@ -84,3 +84,30 @@ def test_sheets_and_separate_parts_stay():
         tip = 0.5 * (s.vertices[a] + s.vertices[b]) + out * 2.0 * share * area / base
         keep = surface_faces(np.vstack([s.vertices, tip]), np.vstack([s.faces, [[a, b, s.n_vertices]]]))
         assert keep[: s.n_faces].all() and keep[-1] == kept
+
+
+def test_a_part_s_own_fin_goes_and_the_part_stays():
+    """An eye with a fin of its own: the fin is small against the eye it is joined to, the eye is its own part
+    (judged against the body, all of it would go)."""
+    body, eye = icosphere(3), icosphere(2, radius=0.08)
+    v = np.vstack([body.vertices, eye.vertices + [0.0, 0.0, 1.2]])
+    a, b = eye.faces[0, :2] + body.n_vertices
+    tip = v[[a, b]].mean(axis=0) + [0.0, 0.0, 0.01]
+    f = np.vstack([body.faces, eye.faces + body.n_vertices, [[a, b, len(v)]]])
+    keep = surface_faces(np.vstack([v, tip]), f)
+    assert keep[:-1].all() and not keep[-1]
+
+
+def test_a_closed_piece_cut_off_by_a_ring_of_fins_stays():
+    """A skirt of fins around a small cap makes the cap a piece of its own that meets the body; the skirt
+    dangles (free edges) and goes, the cap is closed surface and stays."""
+    s = icosphere(3)
+    v, f = s.vertices, s.faces
+    cap = np.flatnonzero(v[f].mean(axis=1)[:, 2] > 0.98)  # 10 faces around the north pole: 0.8 % of the area
+    e = np.sort(f[cap][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    keys, counts = np.unique(e[:, 0] * len(v) + e[:, 1], return_counts=True)
+    rim = np.stack([keys[counts == 1] // len(v), keys[counts == 1] % len(v)], axis=1)  # the cap's rim loop
+    tips = v[rim].mean(axis=1) * 1.1
+    skirt = np.column_stack([rim, len(v) + np.arange(len(rim))])
+    keep = surface_faces(np.vstack([v, tips]), np.vstack([f, skirt]))
+    assert keep[: len(f)].all() and not keep[len(f) :].any()
