@@ -143,11 +143,13 @@ def operator_surface(mesh: Mesh, weights: str) -> tuple[Mesh, np.ndarray, str]:
         raise OptionError(f"weights must be 'auto', 'cotangent', 'uniform' or 'robust', got {weights!r}.")
     rep = mesh.weld_map()
     welded = mesh if np.array_equal(rep, np.arange(mesh.n_vertices)) else Mesh(mesh.vertices, rep[mesh.faces], name=mesh.name)
-    # Doubled faces and flaps are not surface: the operator, and the choice of it, see the mesh without them.
+    # The Laplacian is chosen on the mesh as given: where flaps made it non-manifold, the robust one also copes
+    # with the poor triangles that come with them (the messy camels: 2 gross round trips of 90 instead of 6).
+    weights = choose_weights(welded, weights)
+    # Doubled faces and flaps are not surface: the operator is built without them.
     kept = surface_faces(welded.vertices, welded.faces)
     if not kept.all():
         welded = Mesh(welded.vertices, welded.faces[kept], name=mesh.name)
-    weights = choose_weights(welded, weights)
     f = welded.faces
     if weights == "robust":
         faces = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]

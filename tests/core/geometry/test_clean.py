@@ -36,15 +36,16 @@ def test_doubled_faces_fins_and_stray_faces_are_dropped(body):
     keep = surface_faces(mesh.vertices, mesh.faces)
     assert keep[: body.n_faces].all() and not keep[body.n_faces :].any()
     welded, faces, weights = operator_surface(mesh, "auto")
-    assert weights == "cotangent"  # nothing non-manifold is left for the robust Laplacian
+    assert weights == "robust"  # chosen on the mesh as given (non-manifold), built on its surface
     np.testing.assert_array_equal(faces, body.faces)
     assert surface_faces(body.vertices, body.faces).all()
 
 
 def test_the_basis_of_a_damaged_mesh_is_the_clean_mesh_s(body):
-    """The same eigenpairs on the original vertices; each fin tip takes its nearest vertex's values, no mass."""
+    """The same eigenpairs (of the robust Laplacian, which the damage asks for) on the original vertices; each fin
+    tip takes its nearest vertex's values, no mass."""
     mesh = damaged(body)
-    a, b = fc.compute_basis(body, 12), fc.compute_basis(mesh, 12)
+    a, b = fc.compute_basis(body, 12, weights="robust"), fc.compute_basis(mesh, 12)
     np.testing.assert_allclose(b.evals, a.evals, rtol=1e-8, atol=1e-10)
     n = body.n_vertices
     np.testing.assert_allclose(b.evecs[:n], a.evecs, atol=1e-7)

@@ -144,7 +144,8 @@ def test_single_triangle_and_bad_option():
 
 
 def test_match_on_a_non_manifold_mesh():
-    """A fin glued onto a shape: the default pipeline runs (the fin left out of the operator) and covers every vertex."""
+    """A fin glued onto a shape: the default pipeline runs (robust automatically, the fin left out of the operator) and
+    covers every vertex."""
     s = trimesh.creation.icosphere(2)
     v = np.vstack([s.vertices, [[0.0, 0.0, 1.6]]])
     top = int(np.argmax(s.vertices[:, 2]))
