@@ -12,7 +12,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import OptionError
-from .mesh import Mesh
+from .differential import face_normals
+from .mesh import Mesh, edge_uses
 
 __all__ = ["FLAP_SHARE", "operator_surface", "choose_weights", "surface_faces"]
 
@@ -76,8 +77,7 @@ def surface_faces(vertices, faces) -> np.ndarray:
         distinct = np.sort(distinct[first])
     faces_in = distinct
     fi = f[faces_in]
-    e = np.sort(fi[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    _, edge_of, uses = np.unique(e[:, 0] * n + e[:, 1], return_inverse=True, return_counts=True)
+    _, edge_of, uses = edge_uses(fi[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), n)
     # Pieces: faces linked through their edges of two faces (consecutive after sorting by edge).
     face_of = np.repeat(np.arange(len(faces_in)), 3)
     two = np.flatnonzero(uses[edge_of] == 2)
@@ -100,10 +100,7 @@ def surface_faces(vertices, faces) -> np.ndarray:
     # the body, is surface.
     free = np.zeros(n_pieces, dtype=bool)
     free[piece[face_of[uses[edge_of] == 1]]] = True
-    v = np.asarray(vertices, float)
-    tri = v[fi]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    piece_area = np.bincount(piece, area, n_pieces)
+    piece_area = np.bincount(piece, face_normals(np.asarray(vertices, float), fi)[1], n_pieces)
     largest = np.zeros(part.max() + 1)
     np.maximum.at(largest, part, piece_area)
     flap = meets & free & (piece_area < FLAP_SHARE * largest[part])  # small against the largest of its own part
@@ -144,7 +141,7 @@ def operator_surface(mesh: Mesh, weights: str) -> tuple[Mesh, np.ndarray, str]:
     rep = mesh.weld_map()
     welded = mesh if np.array_equal(rep, np.arange(mesh.n_vertices)) else Mesh(mesh.vertices, rep[mesh.faces], name=mesh.name)
     # The Laplacian is chosen on the mesh as given: where flaps made it non-manifold, the robust one also copes
-    # with the poor triangles that come with them (the messy camels: 2 gross round trips of 90 instead of 6).
+    # with the poor triangles that come with them (the messy camels, docs/benchmarks.md).
     weights = choose_weights(welded, weights)
     # Doubled faces and flaps are not surface: the operator is built without them.
     kept = surface_faces(welded.vertices, welded.faces)

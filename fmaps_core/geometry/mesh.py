@@ -12,7 +12,7 @@ from scipy.sparse.csgraph import connected_components
 from ..errors import MeshError, OptionError
 from .grid import close_pairs
 
-__all__ = ["Mesh", "as_mesh", "triangulate", "weld_duplicates"]
+__all__ = ["Mesh", "as_mesh", "edge_uses", "triangulate", "weld_duplicates"]
 
 
 WELD_TOLERANCE = 1e-9  # relative to the largest extent of the mesh
@@ -36,6 +36,17 @@ def weld_duplicates(vertices, tolerance: float = WELD_TOLERANCE) -> np.ndarray:
     lowest = np.full(label.max() + 1, n, dtype=np.int64)
     np.minimum.at(lowest, label, np.arange(n))
     return lowest[label]
+
+
+def edge_uses(edges, n: int) -> tuple:
+    """Undirected keys of face edges (e, 2), either way round: (keys lo * n + hi ascending, index, uses).
+
+    The index maps each edge to its key; uses counts the face edges of each key. One int64 key per edge
+    (a * n + b sorts as (a, b)): np.unique with axis=0 sorts rows as structured records, several times slower.
+    """
+    e = np.asarray(edges, np.int64)
+    lo, hi = np.minimum(e[:, 0], e[:, 1]), np.maximum(e[:, 0], e[:, 1])
+    return np.unique(lo * max(int(n), 1) + hi, return_inverse=True, return_counts=True)
 
 
 def triangulate(polygons, name: str = "mesh") -> np.ndarray:
@@ -319,12 +330,10 @@ class Mesh:
     def edges(self, include_degenerate: bool = True):
         """Unique undirected edges (e, 2) and how many faces use each."""
         f = self.faces if include_degenerate else self.faces[~self.degenerate_faces()]
-        e = np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        e = f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
         e = e[e[:, 0] != e[:, 1]]
-        # Unique rows through one int64 key per edge (the same order: a * n + b sorts as (a, b)); np.unique
-        # with axis=0 sorts rows as structured records, several times slower.
+        keys, _, counts = edge_uses(e, self.n_vertices)
         n = max(self.n_vertices, 1)
-        keys, counts = np.unique(e[:, 0].astype(np.int64) * n + e[:, 1], return_counts=True)
         return np.stack([keys // n, keys % n], axis=1).astype(e.dtype, copy=False), counts
 
     def components(self) -> tuple[int, np.ndarray]:

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from ..geometry.mesh import Mesh
+from ..geometry.mesh import Mesh, edge_uses
 from ..geometry.neighbors import nearest_neighbors
 from ..spectral.basis import Basis
 from ..spectral.descriptors import region_functions
@@ -50,9 +50,7 @@ def _rims(faces: np.ndarray, n: int) -> list:
     directed = _directed_edges(faces)
     if not _has_rim(directed, n):
         return []
-    lo, hi = np.minimum(directed[:, 0], directed[:, 1]), np.maximum(directed[:, 0], directed[:, 1])
-    key = lo * n + hi
-    _, inverse, count = np.unique(key, return_inverse=True, return_counts=True)
+    _, inverse, count = edge_uses(directed, n)
     rim = directed[count[inverse] == 1]
     _, piece = connected_components(coo_matrix((np.ones(len(rim)), (rim[:, 0], rim[:, 1])), shape=(n, n)),
                                     directed=True, connection="weak")
