@@ -6,6 +6,7 @@ from ..geometry.components import several_parts
 from ..geometry.mesh import as_mesh
 from ..geometry.smooth import denoised, pair_steps
 from ..spectral.basis import Basis, extend_basis, spread_to_loose, unit_bases
+from ..spectral.layer import layer_bases
 from .holes import closed_pair, cut_rows
 from .loose import in_faces, on_surface, restricted_basis
 from .options import BasisOptions, ProxyOptions
@@ -57,7 +58,10 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
         ps, pt, _ = proxies(src, tgt, proxy_vertices, proxy_above, proxy_shared, n_jobs)
         bs, bt = match_bases(ps.mesh if ps else src, pt.mesh if pt else tgt, k, proxy_above=None, **common)
         return lift_basis(bs, ps, src), lift_basis(bt, pt, tgt)
-    # As the pipeline's sides: the bases of the denoised copies (given bases are used as they are).
-    return unit_bases(denoised(src, denoise) if source_basis is None else src,
-                      denoised(tgt, denoise) if target_basis is None else tgt,
-                      k, source_basis, target_basis, n_jobs, laplacian_weights, cache_dir)
+    # As the pipeline's sides: the bases of the denoised copies, the thinner on its offset copy when they differ by a
+    # layer (given bases are used as they are).
+    cs, ct = (denoised(src, denoise) if source_basis is None else src), (denoised(tgt, denoise) if target_basis is None else tgt)
+    bs, bt = unit_bases(cs, ct, k, source_basis, target_basis, n_jobs, laplacian_weights, cache_dir)
+    if source_basis is None and target_basis is None:
+        bs, bt, _ = layer_bases(bs, bt, cs, ct, k, laplacian_weights, cache_dir)
+    return bs, bt

@@ -102,7 +102,9 @@ def _info(src, tgt, sd, options, candidates, chosen, agreeing, verification) -> 
     return {
         "source": src.name, "target": tgt.name,
         "source_vertices": src.n_vertices, "target_vertices": tgt.n_vertices,
-        "k": sd.k, "denoise": options.basis.denoise, "proxy_above": options.proxy.proxy_above, "k_init": sd.k_inits,
+        "k": sd.k, "denoise": options.basis.denoise,
+        "layer": None if sd.layer is None else {"mesh": sd.layer[0], "thickness": sd.layer[1]},
+        "proxy_above": options.proxy.proxy_above, "k_init": sd.k_inits,
         "k_select": sd.k_select,
         "descriptors": options.descriptors.descriptors, "refine": options.refine.refine,
         "k_precise": options.refine.k_precise,

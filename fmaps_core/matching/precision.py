@@ -14,7 +14,6 @@ import dataclasses
 import time
 
 from ..geometry.mesh import Mesh
-from ..geometry.smooth import denoised
 from ..maps.precise import precise_map
 from ..parallel import fork_map
 from ..spectral.basis import unit_basis
@@ -36,9 +35,9 @@ def precision_stage(src: Mesh, tgt: Mesh, sides: Sides, options: MatchOptions, C
     t = time.perf_counter()
     bs, bt = sides.bs, sides.bt
     b = options.basis
-    # The same denoised copies as the sides' bases (and match_bases, which rebuilds these); the
+    # The same copies (denoised, a layer put on) as the sides' bases (and match_bases, which rebuilds these); the
     # deformation rounds align these copies too.
-    src_op, tgt_op = denoised(src, b.denoise), denoised(tgt, b.denoise)
+    src_op, tgt_op = sides.source_op, sides.target_op
     if min(bs.k, bt.k) < k_precise:
         jobs = [(src_op, None, k_precise, b.laplacian_weights, b.cache_dir, "source"),
                 (tgt_op, None, k_precise, b.laplacian_weights, b.cache_dir, "target")]

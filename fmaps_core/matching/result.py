@@ -91,6 +91,11 @@ class Match:
         if self.info.get("denoise"):
             lines.append(f"operators of both meshes built on copies smoothed by {self.info['denoise']} Taubin steps"
                          " (vertex noise; denoise=0 keeps the meshes as given)")
+        layer = self.info.get("layer")
+        if layer:
+            other = "target" if layer["mesh"] == "source" else "source"
+            lines.append(f"the {other} looks like the {layer['mesh']} under a layer {layer['thickness']:.4f} x sqrt(area) "
+                         f"thick: the {layer['mesh']}'s operators were built on a copy offset outward by it")
         return "\n".join(lines)
 
     def basis_options(self) -> dict:

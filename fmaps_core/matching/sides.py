@@ -13,6 +13,7 @@ from ..geometry.smooth import denoised, pair_steps
 from ..parallel import fork_map, n_processes
 from ..spectral.basis import Basis, unit_basis
 from ..spectral.descriptors import height_functions, hks, landmark_functions, normalize_functions, region_functions, wks
+from ..spectral.layer import layer_of, offset_copy
 from ..spectral.operators import multiplication_operators, normalize_operators, orientation_operators
 from .options import MatchOptions
 
@@ -97,12 +98,14 @@ class Sides:
     k_select: int
     k_orient: int
     seconds_basis: float  # wall time of the bases
+    source_op: Mesh  # the copies the operators were built on (denoised, a layer put on): the maps are the inputs'
+    target_op: Mesh
+    layer: tuple | None  # ("source" | "target", thickness in sqrt(area)) of a layer put on that mesh, or None
 
 
 def _side_job(args):
-    """One mesh's share: its unit-area basis, descriptors and their operators."""
+    """One mesh's share (of its operator copy): its unit-area basis, descriptors and their operators."""
     mesh, basis, spec, role = args
-    mesh = denoised(mesh, spec["denoise"])  # what the operators see; the map is of the input's vertices
     t = time.perf_counter()
     basis = unit_basis(mesh, basis, spec["k"], spec["laplacian_weights"], spec["cache_dir"], role)
     seconds_basis = time.perf_counter() - t
@@ -145,14 +148,27 @@ def sides(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=N
     _, k_top, _, k_orient = sizes(b.k, k_inits, options.selection.k_select)
     spec = dict(k=b.k, k_top=k_top, k_orient=k_orient, descriptors=d.descriptors, n_descriptors=d.n_descriptors,
                 descriptor_step=d.descriptor_step, extrinsic=d.extrinsic, landmark_radius=d.landmark_radius,
-                laplacian_weights=b.laplacian_weights, denoise=denoise, cache_dir=b.cache_dir)
-    (bs, side_s), (bt, side_t) = fork_map(_side_job, [
-        (src, source_basis, dict(spec, landmarks=None if landmarks is None else landmarks[:, 0], regions=rs), "source"),
-        (tgt, target_basis, dict(spec, landmarks=None if landmarks is None else landmarks[:, 1], regions=rt), "target"),
-    ], options.n_jobs)
+                laplacian_weights=b.laplacian_weights, cache_dir=b.cache_dir)
+    # What the operators see; the maps are of the inputs' vertices.
+    copies = [denoised(src, denoise), denoised(tgt, denoise)]
+    jobs = [(copies[0], source_basis, dict(spec, landmarks=None if landmarks is None else landmarks[:, 0], regions=rs),
+             "source"),
+            (copies[1], target_basis, dict(spec, landmarks=None if landmarks is None else landmarks[:, 1], regions=rt),
+             "target")]
+    (bs, side_s), (bt, side_t) = fork_map(_side_job, jobs, options.n_jobs)
+    seconds = (side_s["seconds_basis"], side_t["seconds_basis"])
+    t = time.perf_counter()
+    layer = None
+    if source_basis is None and target_basis is None:  # a given basis is of its mesh as given
+        layer = layer_of(bs, bt, copies[0], copies[1], b.laplacian_weights, b.cache_dir)
+    if layer is not None:  # the thinner mesh's side again, on its offset copy
+        i = 0 if layer[0] == "source" else 1
+        copies[i] = offset_copy(copies[i], layer[1])
+        thin = _side_job((copies[i],) + jobs[i][1:])
+        (bs, side_s), (bt, side_t) = (thin, (bt, side_t)) if i == 0 else ((bs, side_s), thin)
+    searched = time.perf_counter() - t  # counted with the bases
     k = min(b.k, bs.k, bt.k)  # a given basis may have fewer functions
     k_inits, k_top, k_select, k_orient = sizes(k, k_inits, options.selection.k_select)
-    seconds = (side_s["seconds_basis"], side_t["seconds_basis"])
     Ds = side_s["D"]
     nd = Ds.shape[1]
     # Everything is computed once at the largest size: the leading block of a projection or operator in a
@@ -166,5 +182,6 @@ def sides(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=N
         score_s=normalize_operators(ops_s[nd:]), score_t=normalize_operators(ops_t[nd:]),
         k=k, k_inits=k_inits, k_top=k_top, k_select=k_select, k_orient=k_orient,
         # Wall time: the two bases side by side when they ran in two processes.
-        seconds_basis=max(seconds) if n_processes(options.n_jobs, 2) > 1 else sum(seconds),
+        seconds_basis=(max(seconds) if n_processes(options.n_jobs, 2) > 1 else sum(seconds)) + searched,
+        source_op=copies[0], target_op=copies[1], layer=layer,
     )
