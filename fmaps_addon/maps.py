@@ -75,7 +75,7 @@ def remember(src, tgt, result):
     _keep(_MATCH_BASES, _pair_key(src, tgt, result), (result.source_basis, result.target_basis))
     if {"parts", "proxy", "holes"} & result.info.keys():  # bases of other meshes than these: parts, proxies, closed holes
         return
-    if result.info.get("denoise", 0):  # of smoothed copies, smoothed because of the pair: not the meshes' own
+    if result.info.get("denoise", 0) or result.info.get("layer"):  # of copies made for the pair: not the meshes' own
         return
     for mesh, basis in ((src, result.source_basis), (tgt, result.target_basis)):
         # A mesh with holes is matched closed or not depending on its partner: its basis is the pair's, not its own.
@@ -94,11 +94,28 @@ def bases(m, src, tgt, cache_dir=None):
         key = _pair_key(src, tgt, m)
         if key not in _MATCH_BASES:
             options = m.basis_options()
-            # The meshes' own bases only for a map of the meshes as given (a denoised map's are of smoothed copies).
-            own = cached_bases(src, tgt, options["k"]) if not options.get("denoise") else {}
+            # The meshes' own bases only for a map of the meshes as given (a denoised map's are of smoothed copies, a
+            # layered one's of an offset copy).
+            own = cached_bases(src, tgt, options["k"]) if not (options.get("denoise") or m.info.get("layer")) else {}
             _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, **options, cache_dir=cache_dir, **own))
         m.source_basis, m.target_basis = _MATCH_BASES[key]
     return m.source_basis, m.target_basis
+
+
+def _given_bases(src, tgt, k, cache_dir):
+    """The cached bases to hand to match, the missing one built as match builds it; none when the two differ by a layer.
+
+    Match puts no layer on given bases (they are of the meshes as given), so the check is made here, as match makes it.
+    """
+    given = cached_bases(src, tgt, k)
+    if given["source_basis"] is None and given["target_basis"] is None:
+        return {}
+    for name, mesh in (("source_basis", src), ("target_basis", tgt)):
+        if given[name] is None:
+            given[name] = fc.compute_basis(mesh, k, cache_dir=cache_dir).scaled_to_unit_area()
+    layer = fc.spectral.layer.layer_of(given["source_basis"], given["target_basis"], src, tgt,
+                                       fc.matching.options.BasisOptions.laplacian_weights, cache_dir)
+    return {} if layer is not None else given
 
 
 def new_match(src, tgt, source_name, hints, *, k, orientation, evaluated, proxy_vertices, k_precise=None,
@@ -119,7 +136,7 @@ def new_match(src, tgt, source_name, hints, *, k, orientation, evaluated, proxy_
     result = fc.match(src, tgt, k=k, k_precise=k_precise, orientation=orientation, regions=regions or None,
                       proxy_vertices=int(proxy_vertices), landmarks=landmarks if len(landmarks) else None,
                       cache_dir=cache_dir, progress=progress, denoise=denoise,
-                      **(cached_bases(src, tgt, k) if denoise == 0 else {}))
+                      **(_given_bases(src, tgt, k, cache_dir) if denoise == 0 else {}))
     remember(src, tgt, result)
     result.info["blender"] = {
         "source": source_name,

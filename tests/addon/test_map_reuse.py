@@ -271,3 +271,30 @@ def test_a_stored_noisy_map_is_read_in_its_own_bases_whatever_is_cached():
     np.testing.assert_allclose(bs.evals, fresh.source_basis.evals)
     np.testing.assert_allclose(bt.evals, fresh.target_basis.evals)
     api.forget_bases()
+
+
+def test_a_layered_pair_neither_keeps_nor_uses_the_meshes_own_bases(monkeypatch):
+    """When one mesh looks like the other under a layer, match builds that mesh's operators on an offset copy:
+    the cached bases of the meshes as given are not handed to it, its bases are not kept as the meshes' own, and
+    its stored map is read in the offset copy's basis."""
+    source, target, _ = make_pair(700, 800, bend=0.2)
+    api.forget_bases()
+    plain = fmaps_addon._core.fc.match(source, target, k=K)
+    maps.remember(source, target, plain)
+    assert None not in maps.cached_bases(source, target, K).values()
+    monkeypatch.setattr(fmaps_addon._core.fc.spectral.layer, "find_layer", lambda *args: ("source", 0.01))
+    m = maps.new_match(source, target, "source", ([], [], np.zeros((0, 2), int)), k=K, orientation="preserving",
+                       evaluated=False, proxy_vertices=24000)
+    headless = fmaps_addon._core.fc.match(source, target, k=K)
+    assert m.info["layer"] == headless.info["layer"] == {"mesh": "source", "thickness": 0.01}
+    np.testing.assert_array_equal(m.target_to_source, headless.target_to_source)
+    assert not np.allclose(m.source_basis.evals, plain.source_basis.evals)
+    api.forget_bases()
+    maps.remember(source, target, m)
+    assert maps.cached_bases(source, target, K) == {"source_basis": None, "target_basis": None}
+    maps.remember(source, target, plain)  # the meshes' own bases cached, then the layered map read again
+    stored = fmaps_addon._core.fc.Match.from_dict(m.to_dict())
+    bs, bt = maps.bases(stored, source, target)
+    np.testing.assert_allclose(bs.evals, m.source_basis.evals)
+    np.testing.assert_allclose(bt.evals, m.target_basis.evals)
+    api.forget_bases()
