@@ -178,8 +178,9 @@ def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: Matc
     misfits = [None] * len(grown)
     if any(share > TURN_SHARE for row in shares for share in row):
         heights = dict(radii=VERIFY_RADII, k=sides.k, n_queries=VERIFY_QUERIES, n_probes=VERIFY_PROBES)
+        # On the surfaces the operators saw (denoised, a layer put on), as the descriptors' heights are.
         Hs, Ht = fork_map(lambda side: height_functions(side[0].vertices, side[0].faces, side[1], **heights),
-                          [(src, bs), (tgt, bt)], options.n_jobs)
+                          [(sides.source_op, bs), (sides.target_op, bt)], options.n_jobs)
         misfits = [height_misfit(Hs, Ht, T, bt.mass) for _, T in grown]
     maps = [(m, cand, C, T) for m, cand, (C, T) in zip(misfits, contenders_, grown, strict=True)]
     index, why = verdict(misfits, [v[1]["score"] for v in maps], shares, seams)

@@ -130,6 +130,27 @@ def test_verification_keeps_a_right_map_against_a_front_back_turn(bilateral_pair
     assert "clearly worse" in verification.verify_reason("heights", overturned["maps"], overturned["seams"])
 
 
+def test_verification_heights_are_of_the_surfaces_the_operators_saw(bilateral_pair, stage_sides, monkeypatch):
+    """The fine heights are measured on the sides' operator copies (denoised, a layer put on), as the descriptors'
+    heights are, not on the meshes as given."""
+    from dataclasses import replace
+
+    from fmaps_core.spectral.layer import offset_copy
+
+    src, tgt = bilateral_pair.source, bilateral_pair.target
+    sd = replace(stage_sides, source_op=offset_copy(src, 0.01), target_op=offset_copy(tgt, 0.02))
+    seen = []
+    real = verification.height_functions
+    monkeypatch.setattr(verification, "height_functions", lambda v, f, b, **kw: (seen.append(v), real(v, f, b, **kw))[1])
+    right = {"start": "right", "score": 0.0, "C0": true_fmap(sd, bilateral_pair.truth, 20)}
+    wrong = {"start": "turned", "score": 0.1, "C0": true_fmap(sd, turned(bilateral_pair), 20)}
+    verification.verified_maps(src, tgt, sd, [right, wrong], MatchOptions.from_keywords(k=K, k_init=20, denoise=0,
+                                                                                         n_jobs=1))
+    assert len(seen) == 2
+    np.testing.assert_array_equal(seen[0], sd.source_op.vertices)
+    np.testing.assert_array_equal(seen[1], sd.target_op.vertices)
+
+
 @pytest.mark.parametrize("refine", ["zoomout", "icp", "none"])
 def test_refinement_gives_a_k_by_k_map(bilateral_pair, stage_sides, scored, refine):
     """Every refinement returns C of the requested size, also when candidates are compared at a smaller one."""
