@@ -58,7 +58,10 @@ def forget_bases():
 
 
 def _pair_key(src, tgt, m):
-    return (geometry_key(src), geometry_key(tgt), tuple(sorted(m.basis_options().items())))
+    options = m.basis_options()
+    layer = options.pop("layer", None)  # a dict: kept as a sorted tuple
+    return (geometry_key(src), geometry_key(tgt), tuple(sorted(options.items())),
+            None if layer is None else tuple(sorted(layer.items())))
 
 
 def cached_bases(src, tgt, k):
@@ -96,23 +99,22 @@ def bases(m, src, tgt, cache_dir=None):
             options = m.basis_options()
             # The meshes' own bases only for a map of the meshes as given (a denoised map's are of smoothed copies, a
             # layered one's of an offset copy).
-            own = cached_bases(src, tgt, options["k"]) if not (options.get("denoise") or m.info.get("layer")) else {}
+            own = cached_bases(src, tgt, options["k"]) if not (options.get("denoise") or options.get("layer")) else {}
             _keep(_MATCH_BASES, key, fc.match_bases(src, tgt, **options, cache_dir=cache_dir, **own))
         m.source_basis, m.target_basis = _MATCH_BASES[key]
     return m.source_basis, m.target_basis
 
 
 def _given_bases(src, tgt, k, cache_dir):
-    """The cached bases to hand to match, the missing one built as match builds it; none when the two differ by a layer.
+    """The cached bases to hand to match: both, or none when either is missing or the two show a layer.
 
-    Match puts no layer on given bases (they are of the meshes as given), so the check is made here, as match makes it.
+    Match puts no layer on given bases (they are of the meshes as given) and closes no hole in a mesh whose basis
+    it is given, so the check is made here as match makes it; a mesh not cached is left to match (its holes, parts
+    and proxy are match's to handle; the disk cache spares the eigensolve of the other).
     """
     given = cached_bases(src, tgt, k)
-    if given["source_basis"] is None and given["target_basis"] is None:
+    if given["source_basis"] is None or given["target_basis"] is None:
         return {}
-    for name, mesh in (("source_basis", src), ("target_basis", tgt)):
-        if given[name] is None:
-            given[name] = fc.compute_basis(mesh, k, cache_dir=cache_dir).scaled_to_unit_area()
     layer = fc.spectral.layer.layer_of(given["source_basis"], given["target_basis"], src, tgt,
                                        fc.matching.options.BasisOptions.laplacian_weights, cache_dir)
     return {} if layer is not None else given

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+from ..errors import OptionError
 from ..geometry.components import several_parts
 from ..geometry.mesh import as_mesh
 from ..geometry.smooth import denoised, pair_steps
 from ..spectral.basis import Basis, extend_basis, spread_to_loose, unit_bases
-from ..spectral.layer import layer_bases
+from ..spectral.layer import layer_bases, offset_copy, valid_layer
 from .holes import closed_pair, cut_rows
 from .loose import in_faces, on_surface, restricted_basis
 from .options import BasisOptions, ProxyOptions
@@ -18,7 +19,7 @@ __all__ = ["match_bases"]
 def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: str = BasisOptions.laplacian_weights,
                 proxy_vertices: int = DEFAULT_VERTICES, proxy_above: int | None = DEFAULT_ABOVE,
                 proxy_shared: bool = ProxyOptions.proxy_shared, denoise: int | None = BasisOptions.denoise,
-                source_basis: Basis | None = None,
+                layer: dict | None | str = "auto", source_basis: Basis | None = None,
                 target_basis: Basis | None = None, cache_dir=None, n_jobs: int = 1):
     """The two bases that :func:`match` with these options expresses C in, on every input vertex.
 
@@ -28,9 +29,13 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
     ``fmaps_core.transfer_function(m.C, *match_bases(source, target, max(m.C.shape)), f)``, with the options
     the match had (:meth:`Match.rebuild_bases` uses ``m.basis_options()``).
     ``source_basis`` / ``target_basis``: precomputed bases of the meshes, used (as by match) only when
-    neither the parts nor the proxy path applies.
+    neither the parts nor the proxy path applies. ``layer``: a match's ``info["layer"]`` (None: no layer), or
+    "auto" to look for one as match does; a recorded layer's mesh gets its offset copy's basis, not a given one.
     """
     check_proxy(proxy_vertices, proxy_above, proxy_shared)
+    if not (isinstance(layer, str) and layer == "auto" or valid_layer(layer)):
+        raise OptionError(f"layer={layer!r} is not allowed: it is a match's info['layer'] ({{'mesh': 'source' or "
+                          f"'target', 'thickness': > 0}}), None (no layer) or 'auto' (looked for as match does).")
 
     src, tgt = as_mesh(source, "source"), as_mesh(target, "target")
     denoise = pair_steps(src, tgt, denoise, source_basis is not None or target_basis is not None)  # as match decides it
@@ -38,12 +43,12 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
     if not (used_s.all() and used_t.all()):  # as match: without the vertices in no face, then on every vertex
         bs, bt = match_bases(on_surface(src, used_s), on_surface(tgt, used_t), k, laplacian_weights=laplacian_weights,
                              proxy_vertices=proxy_vertices, proxy_above=proxy_above, proxy_shared=proxy_shared,
-                             denoise=denoise, source_basis=restricted_basis(source_basis, used_s, "source"),
+                             denoise=denoise, layer=layer, source_basis=restricted_basis(source_basis, used_s, "source"),
                              target_basis=restricted_basis(target_basis, used_t, "target"), cache_dir=cache_dir,
                              n_jobs=n_jobs)
         return spread_to_loose(bs, src.vertices, used_s), spread_to_loose(bt, tgt.vertices, used_t)
     common = dict(laplacian_weights=laplacian_weights, proxy_vertices=proxy_vertices, proxy_shared=proxy_shared,
-                  denoise=denoise, cache_dir=cache_dir, n_jobs=n_jobs)
+                  denoise=denoise, layer=layer, cache_dir=cache_dir, n_jobs=n_jobs)
     several = several_parts(src, tgt)
     if several is not None:  # as match_parts: the main parts' bases, zero elsewhere
         ms, mt = several[0][0], several[1][0]
@@ -61,7 +66,13 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
     # As the pipeline's sides: the bases of the denoised copies, the thinner on its offset copy when they differ by a
     # layer (given bases are used as they are).
     cs, ct = (denoised(src, denoise) if source_basis is None else src), (denoised(tgt, denoise) if target_basis is None else tgt)
+    if layer not in ("auto", None):  # the recorded layer, exactly as the match put it on
+        if layer["mesh"] == "source":
+            cs, source_basis = offset_copy(denoised(src, denoise), layer["thickness"]), None
+        else:
+            ct, target_basis = offset_copy(denoised(tgt, denoise), layer["thickness"]), None
     bs, bt = unit_bases(cs, ct, k, source_basis, target_basis, n_jobs, laplacian_weights, cache_dir)
-    if source_basis is None and target_basis is None:
+    if layer == "auto" and source_basis is None and target_basis is None:
         bs, bt, _ = layer_bases(bs, bt, cs, ct, k, laplacian_weights, cache_dir)
     return bs, bt
+

@@ -101,14 +101,14 @@ class Match:
     def basis_options(self) -> dict:
         """What :func:`match_bases` needs to rebuild the bases C is expressed in.
 
-        k, denoise, proxy_vertices, proxy_above and proxy_shared, as recorded, else as this match's ``info`` implies
+        k, denoise, layer, proxy_vertices, proxy_above and proxy_shared, as recorded, else as this match's ``info`` implies
         (a proxy match saved before the proxy size and sharing were recorded used 12000 vertices and a proxy
         of each mesh).
         """
         if self._basis_options is not None:
-            return {"denoise": 0, **self._basis_options}  # recorded before denoising was: none
+            return {"denoise": 0, "layer": None, **self._basis_options}  # recorded before denoising or layers: none
         proxy = self.info.get("proxy") or {}
-        return {"k": int(max(self.C.shape)), "denoise": int(self.info.get("denoise", 0)),
+        return {"k": int(max(self.C.shape)), "denoise": int(self.info.get("denoise", 0)), "layer": self.info.get("layer"),
                 "proxy_vertices": int(proxy.get("proxy_vertices", LEGACY_VERTICES if proxy else DEFAULT_VERTICES)),
                 "proxy_above": proxy.get("proxy_above", self.info.get("proxy_above", DEFAULT_ABOVE)),
                 "proxy_shared": bool(proxy.get("shared", False))}

@@ -40,13 +40,14 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..errors import MapError
+from ..spectral.layer import valid_layer
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "from_dict", "load", "save", "to_dict"]
 
 FORMAT = "fmaps match"
 FORMAT_VERSION = 2
 _JSON_KEYS = ("info", "timings", "basis_options")
-_BASIS_KEYS = ("k", "proxy_vertices", "proxy_above", "proxy_shared", "denoise")
+_BASIS_KEYS = ("k", "proxy_vertices", "proxy_above", "proxy_shared", "denoise", "layer")
 _AGAIN = "save the match again with fmaps_core (Match.save) or compute it again"
 
 
@@ -139,10 +140,10 @@ def _check_basis_options(opts, where):
     ok = (whole(opts.get("k", 1)) and opts.get("k", 1) >= 1 and whole(opts.get("proxy_vertices", 1))
           and whole(opts.get("denoise", 0)) and opts.get("denoise", 0) >= 0
           and (opts.get("proxy_above") is None or whole(opts["proxy_above"]))
-          and isinstance(opts.get("proxy_shared", False), (bool, np.bool_)))
+          and isinstance(opts.get("proxy_shared", False), (bool, np.bool_)) and valid_layer(opts.get("layer")))
     if not ok:
-        raise MapError(f"{where}: basis_options must hold whole numbers k, proxy_vertices, proxy_above (or null) and a "
-                       f"true/false proxy_shared, got {opts!r}; {_AGAIN}.")
+        raise MapError(f"{where}: basis_options must hold whole numbers k, proxy_vertices, proxy_above (or null), a "
+                       f"true/false proxy_shared and a layer (null or mesh and thickness), got {opts!r}; {_AGAIN}.")
     return opts
 
 

@@ -23,7 +23,7 @@ from ..geometry.winding import winding_numbers
 from .basis import Basis, unit_basis
 from .descriptors import vertex_normals
 
-__all__ = ["LOW_MODES", "LAYER_MODES", "find_layer", "inside_out", "layer_bases", "offset_copy"]
+__all__ = ["LOW_MODES", "LAYER_MODES", "find_layer", "inside_out", "layer_bases", "offset_copy", "valid_layer"]
 
 LOW_MODES = slice(1, 5)  # proportions
 LAYER_MODES = slice(10, 20)  # cross-sections of the limbs
@@ -41,8 +41,21 @@ def offset_copy(mesh: Mesh, thickness: float) -> Mesh:
     """
     if not thickness:
         return mesh
-    n = vertex_normals(mesh.vertices, mesh.faces)
+    # Normals of the welded surface, so that the copies of a vertex on a split seam move together (the
+    # operator welds them; apart, they would slit the copy open).
+    rep = mesh.weld_map()
+    n = vertex_normals(mesh.vertices, rep[mesh.faces])[rep]
     return Mesh(mesh.vertices + n * (thickness * np.sqrt(mesh.area)), mesh.faces, name=mesh.name)
+
+
+def valid_layer(record) -> bool:
+    """Whether ``record`` is None or a layer as a match records it: {"mesh": "source" | "target", "thickness": h > 0}."""
+    if record is None:
+        return True
+    if not isinstance(record, dict) or set(record) != {"mesh", "thickness"} or record["mesh"] not in ("source", "target"):
+        return False
+    h = record["thickness"]
+    return isinstance(h, (int, float, np.integer, np.floating)) and not isinstance(h, bool) and bool(np.isfinite(h) and h > 0)
 
 
 def _mean_edge(mesh: Mesh) -> float:
@@ -60,7 +73,8 @@ def inside_out(mesh: Mesh) -> bool:
     if not len(used):
         return False
     pick = used[np.random.default_rng(0).choice(len(used), min(_PROBES, len(used)), replace=False)]
-    n = vertex_normals(mesh.vertices, mesh.faces)[pick]
+    rep = mesh.weld_map()
+    n = vertex_normals(mesh.vertices, rep[mesh.faces])[rep][pick]
     h = _mean_edge(mesh)
     return bool((winding_numbers(mesh.vertices, mesh.faces, mesh.vertices[pick] + 0.1 * h * n) < -0.5).any())
 

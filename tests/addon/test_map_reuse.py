@@ -298,3 +298,22 @@ def test_a_layered_pair_neither_keeps_nor_uses_the_meshes_own_bases(monkeypatch)
     np.testing.assert_allclose(bs.evals, m.source_basis.evals)
     np.testing.assert_allclose(bt.evals, m.target_basis.evals)
     api.forget_bases()
+
+
+def test_a_pair_with_one_mesh_cached_is_matched_as_headless():
+    """One mesh's basis cached, the other with a hole of its own: the add-on's map is the headless one (the hole
+    closed for the match) and a stored copy is read in the same bases."""
+    source, target, _ = make_pair(700, 800, bend=0.2)
+    holed = Mesh(source.vertices, source.faces[~np.any(source.faces == 5, axis=1)])
+    api.forget_bases()
+    maps.remember(source, target, fmaps_addon._core.fc.match(source, target, k=K))
+    assert maps.cached_bases(holed, target, K)["target_basis"] is not None
+    m = maps.new_match(holed, target, "source", ([], [], np.zeros((0, 2), int)), k=K, orientation="preserving",
+                       evaluated=False, proxy_vertices=24000)
+    headless = fmaps_addon._core.fc.match(holed, target, k=K)
+    assert m.info["holes"] == headless.info["holes"]
+    np.testing.assert_array_equal(m.target_to_source, headless.target_to_source)
+    api.forget_bases()
+    bs, bt = maps.bases(fmaps_addon._core.fc.Match.from_dict(m.to_dict()), holed, target)
+    np.testing.assert_allclose(bs.evals, m.source_basis.evals)
+    api.forget_bases()

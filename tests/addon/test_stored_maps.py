@@ -196,8 +196,8 @@ def test_a_stored_map_that_cannot_be_read_is_refused_with_what_to_do():
         again = api.stored_match(src, tgt)
         np.testing.assert_allclose(again.C, m.C)
         np.testing.assert_array_equal(again.target_to_source, m.target_to_source)
-        # Made before the meshes were denoised for the operators: read in the bases of the meshes as given.
-        assert again.basis_options() == {"k": 20, "denoise": 0, "proxy_vertices": 24000, "proxy_above": 50000,
-                                         "proxy_shared": False}
+        # Made before the meshes were denoised or layered for the operators: read in the bases of the meshes as given.
+        assert again.basis_options() == {"k": 20, "denoise": 0, "layer": None, "proxy_vertices": 24000,
+                                         "proxy_above": 50000, "proxy_shared": False}
     finally:
         fmaps_addon.unregister()

@@ -29,7 +29,8 @@ def test_dict_round_trips_with_arrays_and_as_json():
     d = m.to_dict()
     assert d["format"] == "fmaps match" and d["format_version"] == stored.FORMAT_VERSION == 2
     assert isinstance(d["C"], np.ndarray) and d["target_to_source"].dtype == np.int64
-    assert d["basis_options"] == {"k": 4, "denoise": 0, "proxy_vertices": 2000, "proxy_above": 6, "proxy_shared": False}
+    assert d["basis_options"] == {"k": 4, "denoise": 0, "layer": None, "proxy_vertices": 2000, "proxy_above": 6,
+                                  "proxy_shared": False}
     _same(fc.Match.from_dict(d), m)
     text = json.dumps(m.to_dict(arrays=False))
     _same(fc.Match.from_dict(json.loads(text)), m)
@@ -50,10 +51,14 @@ def test_npz_round_trip_and_recorded_basis_options_rebuild_the_bases(tmp_path, m
     seen = []
     monkeypatch.setattr("fmaps_core.matching.result.match_bases", lambda *a, **kw: seen.append(kw) or (None, None))
     back.rebuild_bases("source", "target", cache_dir="here")
-    # A record without "denoise" is from before the meshes were denoised for the operators: rebuilt without.
-    assert seen == [{"denoise": 0, "k": 3, "proxy_vertices": 500, "proxy_above": 100, "proxy_shared": True, "cache_dir": "here"}]
-    fresh = fc.Match(np.eye(3), [0, 1, 2], info={"denoise": 10, "k": 3})
-    assert fc.Match.from_dict(fresh.to_dict()).basis_options()["denoise"] == 10
+    # A record without "denoise" or "layer" is from before the meshes were denoised or layered for the operators:
+    # rebuilt without.
+    assert seen == [{"denoise": 0, "layer": None, "k": 3, "proxy_vertices": 500, "proxy_above": 100, "proxy_shared": True,
+                     "cache_dir": "here"}]
+    layer = {"mesh": "target", "thickness": 0.0125}
+    fresh = fc.Match(np.eye(3), [0, 1, 2], info={"denoise": 10, "k": 3, "layer": layer})
+    again = fc.Match.from_dict(json.loads(json.dumps(fresh.to_dict(arrays=False))))
+    assert again.basis_options()["denoise"] == 10 and again.basis_options()["layer"] == layer
 
 
 def test_version_1_files_still_load(tmp_path):
@@ -134,6 +139,8 @@ def test_files_that_are_not_matches(tmp_path):
     ({"format_version": "2"}, "x: format version '2'"),
     ({"basis_options": {"k": 3, "proxy_size": 10}}, "x: basis_options has unknown keys proxy_size"),
     ({"basis_options": {"k": 0}}, "x: basis_options must hold"),
+    ({"basis_options": {"k": 3, "layer": {"mesh": "both", "thickness": 0.01}}}, "x: basis_options must hold"),
+    ({"basis_options": {"k": 3, "layer": {"mesh": "source", "thickness": -0.01}}}, "x: basis_options must hold"),
 ])
 def test_malformed_dicts_give_one_clear_error(change, message):
     d = {**_match().to_dict(arrays=False), **change}

@@ -83,3 +83,35 @@ def test_a_found_layer_is_recorded_and_rebuilt_with_the_bases(bent_pair, monkeyp
     given = fc.match(src, tgt, k=30, source_basis=plain.source_basis, target_basis=plain.target_basis)
     assert given.info["layer"] is None
 
+
+
+def test_offset_copy_keeps_a_split_seam_closed():
+    sphere = icosphere(3)
+    # Split along a seam, as UV seams come out of exports: the vertices with x > 0.3 get copies used by half
+    # of their faces.
+    seam = np.nonzero(sphere.vertices[:, 0] > 0.3)[0]
+    copy = np.arange(sphere.n_vertices)
+    copy[seam] = sphere.n_vertices + np.arange(len(seam))
+    faces = sphere.faces.copy()
+    upper = sphere.vertices[faces].mean(axis=1)[:, 1] > 0
+    faces[upper] = copy[faces[upper]]
+    split = fc.Mesh(np.vstack([sphere.vertices, sphere.vertices[seam]]), faces)
+    thick = offset_copy(split, 0.02)
+    np.testing.assert_allclose(thick.vertices[sphere.n_vertices:], thick.vertices[seam], atol=1e-12)
+    np.testing.assert_allclose(thick.vertices[:sphere.n_vertices], offset_copy(sphere, 0.02).vertices, atol=1e-9)
+
+
+def test_a_recorded_layer_is_rebuilt_as_recorded_whatever_the_search_says(bent_pair, monkeypatch):
+    """match_bases takes a stored map's layer as recorded (a precise map's larger bases, or a later version's
+    search, must not decide again), and no layer for a map recorded without one."""
+    src, tgt = bent_pair.source, bent_pair.target
+    monkeypatch.setattr(layer_mod, "find_layer", lambda *args: ("target", 0.02))
+    m = fc.match(src, tgt, k=30)
+    monkeypatch.setattr(layer_mod, "find_layer", lambda *args: None)
+    bs, bt = fc.match_bases(src, tgt, **m.basis_options())
+    np.testing.assert_array_equal(bt.evecs, m.target_basis.evecs)
+    np.testing.assert_array_equal(bs.evecs, m.source_basis.evecs)
+    plain = fc.match_bases(src, tgt, 30, layer=None)[1]
+    assert not np.allclose(plain.evals, m.target_basis.evals)
+    with pytest.raises(fc.OptionError, match="layer="):
+        fc.match_bases(src, tgt, 30, layer={"mesh": "target", "thickness": 0})
