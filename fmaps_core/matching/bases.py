@@ -65,14 +65,13 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
         return lift_basis(bs, ps, src), lift_basis(bt, pt, tgt)
     # As the pipeline's sides: the bases of the denoised copies, the thinner on its offset copy when they differ by a
     # layer (given bases are used as they are).
+    on = layer["mesh"] if isinstance(layer, dict) else None  # a recorded layer, put on exactly as the match put it
+    source_basis, target_basis = (None if on == "source" else source_basis), (None if on == "target" else target_basis)
     cs, ct = (denoised(src, denoise) if source_basis is None else src), (denoised(tgt, denoise) if target_basis is None else tgt)
-    if layer not in ("auto", None):  # the recorded layer, exactly as the match put it on
-        if layer["mesh"] == "source":
-            cs, source_basis = offset_copy(denoised(src, denoise), layer["thickness"]), None
-        else:
-            ct, target_basis = offset_copy(denoised(tgt, denoise), layer["thickness"]), None
+    if on is not None:
+        cs, ct = (offset_copy(cs, layer["thickness"]), ct) if on == "source" else (cs, offset_copy(ct, layer["thickness"]))
     bs, bt = unit_bases(cs, ct, k, source_basis, target_basis, n_jobs, laplacian_weights, cache_dir)
     if layer == "auto" and source_basis is None and target_basis is None:
-        bs, bt, _ = layer_bases(bs, bt, cs, ct, k, laplacian_weights, cache_dir)
+        bs, bt = layer_bases(bs, bt, cs, ct, k, laplacian_weights, cache_dir)
     return bs, bt
 

@@ -41,11 +41,16 @@ def offset_copy(mesh: Mesh, thickness: float) -> Mesh:
     """
     if not thickness:
         return mesh
-    # Normals of the welded surface, so that the copies of a vertex on a split seam move together (the
-    # operator welds them; apart, they would slit the copy open).
+    return Mesh(mesh.vertices + _welded_normals(mesh) * (thickness * np.sqrt(mesh.area)), mesh.faces, name=mesh.name)
+
+
+def _welded_normals(mesh: Mesh) -> np.ndarray:
+    """Outward vertex normals of the welded surface, the same for the copies of a vertex on a split seam.
+
+    The operator welds those copies; moved apart, they would slit an offset copy open.
+    """
     rep = mesh.weld_map()
-    n = vertex_normals(mesh.vertices, rep[mesh.faces])[rep]
-    return Mesh(mesh.vertices + n * (thickness * np.sqrt(mesh.area)), mesh.faces, name=mesh.name)
+    return vertex_normals(mesh.vertices, rep[mesh.faces])[rep]
 
 
 def valid_layer(record) -> bool:
@@ -73,10 +78,8 @@ def inside_out(mesh: Mesh) -> bool:
     if not len(used):
         return False
     pick = used[np.random.default_rng(0).choice(len(used), min(_PROBES, len(used)), replace=False)]
-    rep = mesh.weld_map()
-    n = vertex_normals(mesh.vertices, rep[mesh.faces])[rep][pick]
-    h = _mean_edge(mesh)
-    return bool((winding_numbers(mesh.vertices, mesh.faces, mesh.vertices[pick] + 0.1 * h * n) < -0.5).any())
+    probes = mesh.vertices[pick] + 0.1 * _mean_edge(mesh) * _welded_normals(mesh)[pick]
+    return bool((winding_numbers(mesh.vertices, mesh.faces, probes) < -0.5).any())
 
 
 def _gap(evals_a, evals_b, modes) -> float:
@@ -134,10 +137,10 @@ def find_layer(evals_source, evals_target, source: Mesh, target: Mesh, spectrum)
     if abs(gap) <= abs(_gap(ls, lt, LOW_MODES)):
         return None  # proportions differ at least as much: a build, not a layer
     role, mesh, own, other = ("source", source, ls, lt) if gap > 0 else ("target", target, lt, ls)
-    if inside_out(mesh):
-        return None  # thinner because it went through itself: offsetting it outward would deflate those parts more
-    h = _closing_offset(mesh, own, other, spectrum)
-    return None if h is None else (role, float(h))
+    h = _closing_offset(mesh, own, other, spectrum)  # first: it usually rejects in one eigensolve, cheaper than the test
+    if h is None or inside_out(mesh):
+        return None  # inside out: thinner because it went through itself, and offsetting it would deflate those parts more
+    return role, float(h)
 
 
 def layer_of(bs: Basis, bt: Basis, source: Mesh, target: Mesh, weights: str, cache_dir=None) -> tuple[str, float] | None:
@@ -150,11 +153,11 @@ def layer_of(bs: Basis, bt: Basis, source: Mesh, target: Mesh, weights: str, cac
 
 
 def layer_bases(bs: Basis, bt: Basis, source: Mesh, target: Mesh, k: int, weights: str, cache_dir=None) -> tuple:
-    """(bs, bt, layer): the thinner mesh's unit-area basis rebuilt on its offset copy when a layer is found."""
+    """(bs, bt) with the thinner mesh's unit-area basis rebuilt on its offset copy when a layer is found."""
     layer = layer_of(bs, bt, source, target, weights, cache_dir)
     if layer is not None:
         role, h = layer
         mesh = offset_copy(source if role == "source" else target, h)
         rebuilt = unit_basis(mesh, None, k, weights, cache_dir, role)
         bs, bt = (rebuilt, bt) if role == "source" else (bs, rebuilt)
-    return bs, bt, layer
+    return bs, bt
