@@ -61,9 +61,8 @@ def match(
     w_coords: float = _C.w_coords,
     w_orient_select: float = _S.w_orient_select,
     rigid_radius: float = _S.rigid_radius,
-    consensus_margin: float = _S.consensus_margin,
-    consensus_radius: float = _S.consensus_radius,
     n_verify: int = _V.n_verify,
+    apart_radius: float = _V.apart_radius,
     refine: str = _R.refine,
     zoomout_step: int = _R.zoomout_step,
     icp_iterations: int = _R.icp_iterations,
@@ -148,11 +147,7 @@ def match(
         Size at which the candidates are compared.
     w_orient_select, w_rigid : float, defaults 0.5, 5
         Weights of the orientation residual and of patch rigidity (patches of radius ``rigid_radius``,
-        default 0.2 of sqrt(area); 0: skip) in the score.
-    consensus_margin, consensus_radius : float, defaults 0.2, 0.03
-        Candidates within ``consensus_margin`` (relative) of the best score are a near tie; among three or
-        more, the largest group reaching one map (mean distance below ``consensus_radius``, fraction of
-        sqrt(area)) wins (0: the lowest score alone).
+        default 0.2 of sqrt(area); 0: skip) in the score. The lowest score is the pick.
 
     Verification (:class:`~fmaps_core.matching.options.VerificationOptions`)
 
@@ -161,6 +156,9 @@ def match(
         orientation's side are refined to k; one that preserves fine heights clearly better than a map
         differing from it on most of the surface, or that tears clearly less than one differing on part of
         it, replaces the score's pick (1: the pick only).
+    apart_radius : float, default 0.03
+        Two maps send a point apart when its images lie further apart than this (fraction of sqrt(area)); maps
+        closer on average are one map. "Differing on most of the surface" is apart on more than half of it.
 
     Refinement (:class:`~fmaps_core.matching.options.RefineOptions`)
 

@@ -193,9 +193,6 @@ class SelectionOptions(_Checked):
     w_orient_select: float = option("real", 0.5, "weight of the orientation residual in the score", low=0)
     w_rigid: float = option("real", 5.0, "weight of patch rigidity in the score (0: skip)", low=0)
     rigid_radius: float = option("real", 0.2, "patch radius for rigidity, fraction of sqrt(area)", above=0)
-    consensus_margin: float = option("real", 0.2, "relative score margin of a near tie (0: lowest score alone)", low=0)
-    consensus_radius: float = option("real", 0.03, "mean distance below which two maps are one, fraction of sqrt(area)",
-                                     low=0)
 
 
 @_documented
@@ -204,6 +201,8 @@ class VerificationOptions(_Checked):
     """How many of the best distinct maps are refined and judged by fine heights and seams (zoomout only)."""
 
     n_verify: int = option("int", 3, "maps refined and compared (1: the chosen one only)", low=1)
+    apart_radius: float = option("real", 0.03, "distance at which two maps send a point apart (a mean below it: one "
+                                 "map), fraction of sqrt(area)", low=0)
 
 
 @_documented

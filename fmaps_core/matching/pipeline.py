@@ -22,7 +22,7 @@ from .precision import precision_stage
 from .progress import StageProgress
 from .refinement import refined
 from .result import Match
-from .selection import scored_candidates, select
+from .selection import scored_candidates
 from .sides import landmark_pairs
 from .sides import sides as side_stage
 from .verification import TURN_SHARE, contenders, verified_maps, verify_reason
@@ -56,9 +56,8 @@ def match_direct(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, re
 
     report("selection", 0.48)
     t = time.perf_counter()
-    sel = options.selection
     candidates = scored_candidates(src, tgt, sd, starts, options, samples)
-    chosen, agreeing = select(candidates, sel.consensus_margin, sel.consensus_radius)
+    chosen = min(candidates, key=lambda c: c["score"])
     timings["select"] = time.perf_counter() - t
 
     report("refinement", 0.68)  # with the verification of the best distinct maps
@@ -66,18 +65,15 @@ def match_direct(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, re
     verification = None
     if options.refine.refine == "zoomout":
         n = options.verification.n_verify if options.descriptors.extrinsic else 1
-        taken = contenders(chosen, candidates, n, sel.consensus_radius, WANTED[options.orientation])
+        taken = contenders(chosen, candidates, n, options.verification.apart_radius, WANTED[options.orientation])
         if len(taken) > 1:
             verification = verified_maps(src, tgt, sd, taken, options)
-            _, winner, C, T = verification["maps"][verification["index"]]
-            if winner is not chosen:
-                agreeing = []  # a near tie's consensus, if any, went to the map the verification replaced
-            chosen = winner
+            _, chosen, C, T = verification["maps"][verification["index"]]
     if verification is None:
         C, T = refined(chosen, sd, options)
     timings["refine"] = time.perf_counter() - t
     C, T, sd = precision_stage(src, tgt, sd, options, C, T, timings)  # with k_precise only
-    info = _info(src, tgt, sd, options, candidates, chosen, agreeing, verification)
+    info = _info(src, tgt, sd, options, candidates, chosen, verification)
     timings["total"] = time.perf_counter() - t_start
     return Match(C, T, sd.bs, sd.bt, timings=timings, info=info)
 
@@ -91,7 +87,7 @@ def _rival(verification):
             "chosen_height_misfit": verification["maps"][verification["index"]][0]}
 
 
-def _info(src, tgt, sd, options, candidates, chosen, agreeing, verification) -> dict:
+def _info(src, tgt, sd, options, candidates, chosen, verification) -> dict:
     """The record of a match: sizes, options, the candidates' scores, which was chosen and why."""
     sel = options.selection
     best_fit = min(c["descriptor_fit"] for c in candidates)
@@ -116,8 +112,6 @@ def _info(src, tgt, sd, options, candidates, chosen, agreeing, verification) -> 
                    f"(residual {chosen['orientation_residual']:.2f})"
                    + (f" + {sel.w_rigid:g} x patch rigidity {chosen['patch_rigidity']:.3f}" if sel.w_rigid else "")
                    + f" among {len(candidates)} candidates"
-                   + (f"; chosen over the lowest score {best_score:.3f} in a near tie: its map is also reached "
-                      f"from {', '.join(agreeing)}" if agreeing else "")
                    + verify_reason(why, maps, seams)),
         "verified": [{"start": v[1]["start"], "height_misfit": v[0], "score": v[1]["score"], "seam": seams[i],
                       "share_apart_from_pick": shares[0][i], "differs_from_pick": shares[0][i] > TURN_SHARE}

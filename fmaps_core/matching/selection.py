@@ -1,4 +1,4 @@
-"""Stage 3 of the direct pipeline: every start refined cheaply, scored, and one chosen.
+"""Stage 3 of the direct pipeline: every start refined cheaply, scored, and the lowest score chosen.
 
 The score adds how well a candidate's point map preserves the descriptors, how well it commutes with the
 orientation operators (Ren et al. 2018) and how rigidly it moves small surface patches (which tells a
@@ -18,7 +18,7 @@ from .candidates import WANTED
 from .options import MatchOptions
 from .sides import Sides
 
-__all__ = ["orientation_penalty", "orientation_residual", "score_candidates", "scored_candidates", "select"]
+__all__ = ["orientation_penalty", "orientation_residual", "score_candidates", "scored_candidates"]
 
 
 def orientation_residual(C, Os, Ot) -> float:
@@ -78,7 +78,7 @@ def scored_candidates(src: Mesh, tgt: Mesh, sides: Sides, starts, options: Match
     col_w = np.ones(Ds.shape[1])
     if n_user:
         col_w[sides.n_plain:] = sides.n_plain / n_user
-    # Vertex positions in units of sqrt(area): the patch radius, the residual and the consensus radius are
+    # Vertex positions in units of sqrt(area): the patch radius, the residual and the apart radius are
     # scale-free.
     xs = (src.vertices[ss] - src.vertices[ss].mean(axis=0)) / np.sqrt(max(src.area, 1e-300))
     patches = None
@@ -100,41 +100,3 @@ def scored_candidates(src: Mesh, tgt: Mesh, sides: Sides, starts, options: Match
         c["score"] = (c["descriptor_fit"] / max(best_fit, 1e-300) - 1.0 + penalty
                       + sel.w_rigid * c.get("patch_rigidity", 0.0))
     return candidates
-
-
-def select(candidates, margin: float, radius: float) -> tuple:
-    """The candidate with the lowest score, unless a near tie is decided by the maps the candidates reach.
-
-    Three or more candidates tie with the lowest when their score is within ``margin`` of it (relative, at least
-    margin x 0.05): then the tied candidates are grouped by the map they reach (linked
-    where the mean distance of their sample images is below ``radius``) and the lowest score wins among the
-    members of the largest group that are close to at least half of the others in it. Returns (chosen,
-    names of its group's other members when that overrode a lower score, else []).
-
-    A map with one limb swapped can fit the descriptors a little better than the right one, and a swap is
-    locally rigid; but starts that converge to one map from different sides are evidence for it. Groups,
-    not votes: a map that is half wrong lies near several right ones and would collect their votes; and
-    only members close to most of their group, as links chain: a wrong map near a half-wrong one near the
-    right ones is in their group but not close to them.
-    """
-    from scipy.sparse.csgraph import connected_components
-
-    best = min(candidates, key=lambda c: c["score"])
-    limit = best["score"] + margin * max(abs(best["score"]), 0.05)
-    tied = [c for c in candidates if c["score"] <= limit] if margin > 0 else [best]
-    if len(tied) < 3:
-        return best, []
-    images = np.stack([c["images"] for c in tied])  # (m, n_samples, 3), units of sqrt(area)
-    dist = np.linalg.norm(images[:, None] - images[None, :], axis=3).mean(axis=2)  # (m, m)
-    close = (dist < radius) & ~np.eye(len(tied), dtype=bool)
-    _, group = connected_components(close, directed=False)
-    size = np.bincount(group)
-    winners = []
-    for g in np.flatnonzero(size == size.max()):
-        members = np.flatnonzero(group == g)
-        central = [i for i in members if 2 * close[i, members].sum() >= len(members) - 1]
-        winners.append(min(central, key=lambda i: tied[i]["score"]))
-    i = min(winners, key=lambda i: tied[i]["score"])
-    if tied[i]["score"] <= best["score"]:
-        return tied[i], []
-    return tied[i], [tied[j]["start"] for j in np.flatnonzero(group == group[i]) if j != i]

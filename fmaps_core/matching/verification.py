@@ -44,21 +44,24 @@ PART_SHARE = 0.02
 SEAM_RADIUS = 0.1
 SEAM_RATIO = 2.0
 SEAM_MARGIN = 0.2
-# The best distinct alternative to the pick is always refined beside it (in the second process), whatever its
-# coarse score: a coarse score ranks a turned body below the truth by 0.36 on a noisy target, and only the refined
-# maps tell. Further contenders only when close: a coarse score at most VERIFY_WINDOW above the lowest (scores
-# are in units of relative descriptor misfit, so the window is absolute).
+# The best turned alternative to the pick (apart on most of the samples) is always refined beside it (in the
+# second process), whatever its coarse score: a coarse score ranks a turned body below the truth by 0.36 on a
+# noisy target and by 0.57 on an inflated, noisy remeshed one, and only the refined maps tell. Further
+# contenders only when close: a coarse score at most VERIFY_WINDOW above the lowest (scores are in units of
+# relative descriptor misfit, so the window is absolute).
 VERIFY_WINDOW = 0.3
 
 
 def contenders(chosen, candidates, n: int, radius: float, wanted: float, window: float = VERIFY_WINDOW) -> list:
-    """The chosen candidate and the next best-scoring ones that reach other maps, at most n in all.
+    """The chosen candidate and the best-scoring ones that reach other maps, at most n in all.
 
-    Those taken differ from all taken before (mean sample image distance at least ``radius``); the first of
-    them whatever its score, the others only at most ``window`` above the lowest. With an orientation wanted,
-    only candidates on its side of the orientation residual's midpoint 1 (0: commutes, 2: anticommutes with
-    the orientation operators), since heights cannot tell a map from its mirror. The chosen one alone if it
-    is not.
+    First, whatever its score, the best candidate that sends most of the samples (over TURN_SHARE) more than
+    ``radius`` from the pick's images: a turned body, the case the fine heights judge, which the coarse score
+    can rank far below the truth; without one, the best distinct candidate. Then the next best distinct ones
+    (mean sample image distance at least ``radius`` from all taken) at most ``window`` above the lowest
+    score. With an orientation wanted, only candidates on its side of the orientation residual's midpoint 1
+    (0: commutes, 2: anticommutes with the orientation operators), since heights cannot tell a map from its
+    mirror. The chosen one alone if it is not.
     """
     def right_way(c):
         return wanted == 0 or (c["orientation_residual"] - 1.0) * wanted < 0
@@ -66,13 +69,15 @@ def contenders(chosen, candidates, n: int, radius: float, wanted: float, window:
     if not right_way(chosen):
         return [chosen]
     limit = min(c["score"] for c in candidates) + window
+    ranked = [c for c in sorted(candidates, key=lambda c: c["score"]) if right_way(c) and c is not chosen]
     taken = [chosen]
-    for c in sorted(candidates, key=lambda c: c["score"]):
+    turned = [c for c in ranked if np.mean(np.linalg.norm(c["images"] - chosen["images"], axis=1) > radius) > TURN_SHARE]
+    if turned and n > 1:
+        taken.append(turned[0])
+    for c in ranked:
         if len(taken) >= n or (len(taken) > 1 and c["score"] > limit):
             break
-        if any(c is t for t in taken):  # (with radius 0 every map is "distinct" from itself)
-            continue
-        if right_way(c) and all(np.linalg.norm(c["images"] - t["images"], axis=1).mean() >= radius for t in taken):
+        if all(c is not t and np.linalg.norm(c["images"] - t["images"], axis=1).mean() >= radius for t in taken):
             taken.append(c)
     return taken
 
@@ -170,7 +175,7 @@ def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: Matc
     threads = 1 if n_processes(options.n_jobs, len(contenders_)) > 1 else options.n_jobs
     grown = fork_map(lambda cand: grow(cand, sides, options, n_threads=threads), contenders_, options.n_jobs)
     unit_src = src.vertices / np.sqrt(max(src.area, 1e-300))
-    shares = apart([T for _, T in grown], unit_src, bt.mass, options.selection.consensus_radius)
+    shares = apart([T for _, T in grown], unit_src, bt.mass, options.verification.apart_radius)
     edges = tgt.edges()[0]
     unit_tgt = tgt.vertices / np.sqrt(max(tgt.area, 1e-300))
     seams = [seam(T, unit_src, unit_tgt, edges) for _, T in grown]

@@ -252,27 +252,18 @@ def test_two_processes_give_the_serial_result(bilateral_pair, default, monkeypat
     assert len(forks) == 5  # bases, candidates, the verified maps and their fine heights, the judge's mesh functions
 
 
-def test_an_overriding_near_tie_is_reported_and_saved(bilateral_pair, bilateral_bases, monkeypatch, tmp_path):
-    """When the tie rule picks a candidate over the lowest score, the reason says so; the sample images the
-    rule compared stay out of info, so the Match saves."""
-    module = importlib.import_module("fmaps_core.matching.pipeline")
-    real = module.select
+def _worst_right_way(candidates):
+    return max((c for c in candidates if c["orientation_residual"] < 1.0), key=lambda c: c["score"])
 
-    def second_best(candidates, margin, radius):
-        ranked = sorted(candidates, key=lambda c: c["score"])
-        assert all(c["images"].shape == ranked[0]["images"].shape for c in candidates)
-        return ranked[1], [ranked[2]["start"]]
 
-    monkeypatch.setattr(module, "select", second_best)
-    m = run(bilateral_pair, bilateral_bases, n_verify=1)  # the tie rule's pick, not overturned by the heights
-    ranked = sorted(m.info["candidates"], key=lambda c: c["score"])
-    assert m.info["chosen"] == ranked[1]["start"]
-    assert m.info["reason"].startswith("score ") and f"chosen over the lowest score {ranked[0]['score']:.3f}" in m.info["reason"]
-    assert ranked[2]["start"] in m.info["reason"]
-    assert all("images" not in c for c in m.info["candidates"])
-    m.save(tmp_path / "m.npz")
-    assert fc.Match.load(tmp_path / "m.npz").info["chosen"] == ranked[1]["start"]
-    monkeypatch.setattr(module, "select", real)
+def _lowest(scored_candidates, choose):
+    """``scored_candidates`` with the candidate ``choose`` names given the lowest score: a forced wrong pick."""
+    def scored(*args, **kwargs):
+        cands = scored_candidates(*args, **kwargs)
+        chosen = choose(cands)
+        chosen["score"] = min(c["score"] for c in cands) - 1e-3
+        return cands
+    return scored
 
 
 def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, monkeypatch):
@@ -280,10 +271,7 @@ def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, m
     is overturned when the best distinct maps are refined and judged by fine surface heights."""
     module = importlib.import_module("fmaps_core.matching.pipeline")
 
-    def worst_right_way(candidates, margin, radius):
-        return max((c for c in candidates if c["orientation_residual"] < 1.0), key=lambda c: c["score"]), []
-
-    monkeypatch.setattr(module, "select", worst_right_way)
+    monkeypatch.setattr(module, "scored_candidates", _lowest(module.scored_candidates, _worst_right_way))
     wrong = run(bilateral_pair, bilateral_bases, n_verify=1)
     assert bilateral_pair.error(wrong.target_to_source) > MIRROR and wrong.info["verified"] == []
     fixed = run(bilateral_pair, bilateral_bases)
@@ -303,10 +291,7 @@ def test_the_best_distinct_map_is_refined_whatever_its_coarse_score(bilateral_pa
     maps tell them apart."""
     module = importlib.import_module("fmaps_core.matching.pipeline")
 
-    def worst_right_way(candidates, margin, radius):
-        return max((c for c in candidates if c["orientation_residual"] < 1.0), key=lambda c: c["score"]), []
-
-    monkeypatch.setattr(module, "select", worst_right_way)
+    monkeypatch.setattr(module, "scored_candidates", _lowest(module.scored_candidates, _worst_right_way))
     monkeypatch.setattr(module, "contenders", functools.partial(verification.contenders, window=-np.inf))
     m = run(bilateral_pair, bilateral_bases)
     assert len(m.info["verified"]) == 2  # the pick and its best distinct alternative: the window admits no score

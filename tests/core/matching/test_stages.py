@@ -93,7 +93,7 @@ def test_sign_candidates_start_with_the_best_fitting_diagonal():
 
 
 def test_selection_picks_the_known_map_over_its_mirror(bilateral_pair, stage_sides, scored):
-    chosen, _ = selection.select(scored, 0.2, 0.03)
+    chosen = min(scored, key=lambda c: c["score"])
     T = pointwise_from_fmap(chosen["C"], stage_sides.bs, stage_sides.bt)
     assert bilateral_pair.error(T) < 0.1 < bilateral_pair.error(T, bilateral_pair.mirror)
     assert chosen["orientation_residual"] < 1.0
@@ -174,57 +174,6 @@ def _candidates(rng, scores_and_offsets):
         images = base + offset
         out.append({"start": f"c{i}", "score": score, "images": images})
     return out
-
-
-def test_a_near_tie_goes_to_the_map_several_starts_reach():
-    from fmaps_core.matching.selection import select
-    rng = np.random.default_rng(0)
-    swap = np.zeros((300, 3))
-    swap[:30] = 0.5  # a tenth of the samples sent half a unit away: one limb on the other side
-    noise = 1e-3 * rng.normal(size=(300, 3))
-    cands = _candidates(rng, [(0.30, swap), (0.335, 0.0), (0.337, noise), (0.9, 0.0)])
-    chosen, agreeing = select(cands, margin=0.2, radius=0.03)
-    assert chosen["start"] == "c1" and agreeing == ["c2"]  # c3 reaches it too but is no near tie
-    # Two in the tie, or no tie margin: the lowest score decides.
-    chosen, agreeing = select(cands[:2] + cands[3:], margin=0.2, radius=0.03)
-    assert chosen["start"] == "c0" and agreeing == []
-    assert select(cands, margin=0.0, radius=0.03) == (cands[0], [])
-    # Maps that differ by more than the radius are no group: the lowest score again.
-    far = _candidates(rng, [(0.30, swap), (0.335, 0.0), (0.337, 0.1)])
-    assert select(far, margin=0.2, radius=0.03)[0]["start"] == "c0"
-    # The lowest score is kept when its own group is the largest.
-    cands = _candidates(rng, [(0.30, 0.0), (0.31, noise), (0.32, swap)])
-    assert select(cands, margin=0.2, radius=0.03) == (cands[0], [])
-
-
-def test_a_half_wrong_map_near_the_group_does_not_take_it_over():
-    """Links chain: a wrong map near a half-wrong one near the right maps is in their group, but only members
-    close to at least half of the group can win."""
-    from fmaps_core.matching.selection import select
-    rng = np.random.default_rng(1)
-    half = np.full((300, 3), 0.0167)  # 0.029 from each right map, under the radius
-    wrong = np.full((300, 3), 0.0334)  # 0.029 from the half-wrong map, 0.058 from the right ones
-    cands = _candidates(rng, [(0.30, wrong), (0.33, half), (0.331, 0.0), (0.332, 0.0), (0.333, 0.0)])
-    chosen, agreeing = select(cands, margin=0.2, radius=0.03)
-    assert chosen["start"] == "c1" and sorted(agreeing) == ["c0", "c2", "c3", "c4"]  # close to all, lowest of them
-    cands = _candidates(rng, [(0.30, wrong), (0.34, half), (0.331, 0.0), (0.332, 0.0), (0.333, 0.0)])
-    chosen, agreeing = select(cands, margin=0.2, radius=0.03)
-    assert chosen["start"] == "c2" and sorted(agreeing) == ["c0", "c1", "c3", "c4"]
-
-
-def test_near_tie_window_when_the_lowest_score_is_zero():
-    """Scores are relative misfits, so the best can be exactly 0 (no rigidity, any orientation): the window
-    keeps a floor instead of closing."""
-    from fmaps_core.matching.selection import select
-    rng = np.random.default_rng(2)
-    swap = np.zeros((300, 3))
-    swap[:30] = 0.5
-    cands = _candidates(rng, [(0.0, swap), (0.005, 0.0), (0.006, 0.0)])
-    assert select(cands, margin=0.2, radius=0.03)[0]["start"] == "c1"
-    # Equal scores: the lowest score wins and nothing is reported as overridden.
-    cands = _candidates(rng, [(0.3, 0.0), (0.3, 0.0), (0.3, swap)])
-    chosen, agreeing = select(cands, margin=0.2, radius=0.03)
-    assert chosen["score"] == 0.3 and agreeing == []
 
 
 def test_verification_rules_maps_out_and_the_score_decides():
@@ -339,6 +288,23 @@ def test_contenders_are_distinct_and_keep_the_orientation():
     assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, 0.1)) == ["c0", "c3"]
     # With radius 0 every other map is distinct, and the pick is not taken twice.
     assert names(module.contenders(cands[0], cands, 3, 0.0, 1.0, np.inf)) == ["c0", "c1", "c3"]
+
+
+def test_contenders_include_the_best_turn_whatever_its_score():
+    """The heights judge only maps apart on most of the surface: the best such map is refined first."""
+    module = verification
+    rng = np.random.default_rng(0)
+    part = np.zeros((300, 3))
+    part[:90] = 0.5  # 30% of the samples elsewhere: a swapped limb, judged by seams
+    cands = _candidates(rng, [(0.1, 0.0), (0.2, part), (0.3, part * 2), (0.9, 1.0), (1.0, 2.0)])
+    for c in cands:
+        c["orientation_residual"] = 0.3
+    names = lambda taken: [c["start"] for c in taken]  # noqa: E731
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, 0.3)) == ["c0", "c3", "c1"]
+    assert names(module.contenders(cands[0], cands, 2, 0.03, 1.0, 0.3)) == ["c0", "c3"]
+    # Without a turn, the first distinct alternative whatever its score, as before.
+    plain = [cands[0], dict(cands[1], score=0.9)]
+    assert names(module.contenders(plain[0], plain, 3, 0.03, 1.0, 0.1)) == ["c0", "c1"]
 
 
 def test_height_misfit_is_zero_for_the_truth_and_about_one_for_an_unrelated_map(bilateral_pair, bilateral_bases):
