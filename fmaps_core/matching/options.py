@@ -198,11 +198,11 @@ class SelectionOptions(_Checked):
 @_documented
 @dataclass(frozen=True)
 class VerificationOptions(_Checked):
-    """How many of the best distinct maps are refined and judged by fine heights and seams (zoomout only)."""
+    """How many distinct maps are refined and judged by fine heights and seams (zoomout only)."""
 
     n_verify: int = option("int", 3, "maps refined and compared (1: the chosen one only)", low=1)
-    apart_radius: float = option("real", 0.03, "distance at which two maps send a point apart (a mean below it: one "
-                                 "map), fraction of sqrt(area)", low=0)
+    apart_radius: float = option("real", 0.03, "distance beyond which two maps send a point apart (a mean below it: "
+                                 "one map), fraction of sqrt(area)", low=0)
 
 
 @_documented

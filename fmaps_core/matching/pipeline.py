@@ -3,7 +3,8 @@
 1. sides: bases, descriptors and operators of both meshes (sides.py);
 2. candidates: energy solves from several starts (candidates.py);
 3. selection: each start refined cheaply, scored, one chosen (selection.py);
-4. verification: the best distinct maps refined to k and judged by heights and seams (verification.py);
+4. verification: the pick, its best turned alternative and close distinct maps refined to k and judged by
+   heights and seams (verification.py);
 5. refinement and point map of the chosen map (refinement.py);
 6. precision, with k_precise only: ZoomOut on every vertex into larger bases, then rounds of a
    deformation of the source onto the target (precision.py); then the info record.
@@ -60,7 +61,7 @@ def match_direct(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, re
     chosen = min(candidates, key=lambda c: c["score"])
     timings["select"] = time.perf_counter() - t
 
-    report("refinement", 0.68)  # with the verification of the best distinct maps
+    report("refinement", 0.68)  # with the verification of the distinct alternatives
     t = time.perf_counter()
     verification = None
     if options.refine.refine == "zoomout":

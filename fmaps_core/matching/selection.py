@@ -38,7 +38,8 @@ def score_candidates(ctx: dict, starts) -> list:
     """Refine each start cheaply and measure it: descriptor fit, orientation residual, patch rigidity.
 
     Returns one dict per start: its label, C0, the (k_select, k_select) C, the measures and the sample
-    images (source sample positions of the target samples, units of sqrt(area)) that :func:`select` compares.
+    images (source sample positions of the target samples, units of sqrt(area)) that
+    :func:`~.verification.contenders` compares.
     """
     bs, bt, ss, st, k_select = ctx["bs"], ctx["bt"], ctx["ss"], ctx["st"], ctx["k_select"]
     out = []

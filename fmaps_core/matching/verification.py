@@ -1,4 +1,4 @@
-"""Stage 4 of the direct pipeline: the best distinct maps refined to k and judged by heights and tears.
+"""Stage 4 of the direct pipeline: distinct alternatives to the pick refined to k and judged by heights and tears.
 
 A front/back turn of a body can score as well as the truth at k_select; refined, the turned map sends a
 face to the back of a head and toes to heels, which fine extrinsic heights see. Heights cannot tell a map
@@ -55,8 +55,8 @@ VERIFY_WINDOW = 0.3
 def contenders(chosen, candidates, n: int, radius: float, wanted: float, window: float = VERIFY_WINDOW) -> list:
     """The chosen candidate and the best-scoring ones that reach other maps, at most n in all.
 
-    First, whatever its score, the best candidate that sends most of the samples (over TURN_SHARE) more than
-    ``radius`` from the pick's images: a turned body, the case the fine heights judge, which the coarse score
+    First, whatever its score, the best distinct candidate that sends most of the samples (over TURN_SHARE of
+    them) more than ``radius`` from the pick's images: a turned body, the case the fine heights judge, which the coarse score
     can rank far below the truth; without one, the best distinct candidate. Then the next best distinct ones
     (mean sample image distance at least ``radius`` from all taken) at most ``window`` above the lowest
     score. With an orientation wanted, only candidates on its side of the orientation residual's midpoint 1
@@ -71,9 +71,13 @@ def contenders(chosen, candidates, n: int, radius: float, wanted: float, window:
     limit = min(c["score"] for c in candidates) + window
     ranked = [c for c in sorted(candidates, key=lambda c: c["score"]) if right_way(c) and c is not chosen]
     taken = [chosen]
-    turned = [c for c in ranked if np.mean(np.linalg.norm(c["images"] - chosen["images"], axis=1) > radius) > TURN_SHARE]
-    if turned and n > 1:
-        taken.append(turned[0])
+    if n > 1:
+        def turned(c):  # distinct, and apart on most of the samples
+            d = np.linalg.norm(c["images"] - chosen["images"], axis=1)
+            return d.mean() >= radius and np.mean(d > radius) > TURN_SHARE
+        turn = next((c for c in ranked if turned(c)), None)
+        if turn is not None:
+            taken.append(turn)
     for c in ranked:
         if len(taken) >= n or (len(taken) > 1 and c["score"] > limit):
             break
@@ -207,4 +211,4 @@ def verify_reason(why: str, maps, seams) -> str:
     figures = ("height misfit: " + ", ".join(f"{v[1]['start']} {v[0]:.3f}" for v in maps) + "; "
                if maps[0][0] is not None else "")
     torn = ", ".join(f"{v[1]['start']} {s:.2f}" for v, s in zip(maps, seams, strict=True))
-    return f"; refined with the next best distinct maps, {text} ({figures}seam: {torn})"
+    return f"; refined with distinct alternatives, {text} ({figures}seam: {torn})"

@@ -285,8 +285,8 @@ def test_verification_overturns_a_turned_pick(bilateral_pair, bilateral_bases, m
     assert "preserves the fine extrinsic heights clearly worse" in fixed.info["reason"]
 
 
-def test_the_best_distinct_map_is_refined_whatever_its_coarse_score(bilateral_pair, bilateral_bases, monkeypatch):
-    """The best distinct alternative to a wrong pick is refined and judged even when no coarse score is close:
+def test_the_best_turned_map_is_refined_whatever_its_coarse_score(bilateral_pair, bilateral_bases, monkeypatch):
+    """The best turned alternative to a wrong pick is refined and judged even when no coarse score is close:
     the coarse score can rank a turned body well below the truth (a noisy FAUST target), and only the refined
     maps tell them apart."""
     module = importlib.import_module("fmaps_core.matching.pipeline")
@@ -294,7 +294,8 @@ def test_the_best_distinct_map_is_refined_whatever_its_coarse_score(bilateral_pa
     monkeypatch.setattr(module, "scored_candidates", _lowest(module.scored_candidates, _worst_right_way))
     monkeypatch.setattr(module, "contenders", functools.partial(verification.contenders, window=-np.inf))
     m = run(bilateral_pair, bilateral_bases)
-    assert len(m.info["verified"]) == 2  # the pick and its best distinct alternative: the window admits no score
+    assert len(m.info["verified"]) == 2  # the pick and its best turned alternative: the window admits no score
+    assert m.info["verified"][1]["differs_from_pick"]
     assert bilateral_pair.error(m.target_to_source) < GOOD
 
 
