@@ -74,4 +74,3 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
     if layer == "auto" and source_basis is None and target_basis is None:
         bs, bt = layer_bases(bs, bt, cs, ct, k, laplacian_weights, cache_dir)
     return bs, bt
-

@@ -73,7 +73,7 @@ def contenders(chosen, candidates, n: int, radius: float, wanted: float, window:
     taken = [chosen]
     if n > 1:
         def turned(c):  # distinct, and apart on most of the samples
-            d = np.linalg.norm(c["images"] - chosen["images"], axis=1)
+            d = _image_distances(c, chosen)
             return d.mean() >= radius and np.mean(d > radius) > TURN_SHARE
         turn = next((c for c in ranked if turned(c)), None)
         if turn is not None:
@@ -81,9 +81,14 @@ def contenders(chosen, candidates, n: int, radius: float, wanted: float, window:
     for c in ranked:
         if len(taken) >= n or (len(taken) > 1 and c["score"] > limit):
             break
-        if all(c is not t and np.linalg.norm(c["images"] - t["images"], axis=1).mean() >= radius for t in taken):
+        if all(c is not t and _image_distances(c, t).mean() >= radius for t in taken):
             taken.append(c)
     return taken
+
+
+def _image_distances(a, b) -> np.ndarray:
+    """Per sample, how far apart two candidates send it (units of sqrt(area))."""
+    return np.linalg.norm(a["images"] - b["images"], axis=1)
 
 
 def _area_weights(mass) -> np.ndarray:

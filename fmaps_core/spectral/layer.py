@@ -23,7 +23,7 @@ from ..geometry.winding import winding_numbers
 from .basis import Basis, unit_basis
 from .descriptors import vertex_normals
 
-__all__ = ["LOW_MODES", "LAYER_MODES", "find_layer", "inside_out", "layer_bases", "offset_copy", "valid_layer"]
+__all__ = ["LOW_MODES", "LAYER_MODES", "find_layer", "inside_out", "layer_bases", "layer_of", "offset_copy", "valid_layer"]
 
 LOW_MODES = slice(1, 5)  # proportions
 LAYER_MODES = slice(10, 20)  # cross-sections of the limbs
