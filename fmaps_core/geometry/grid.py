@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["radius_pairs", "close_pairs"]
+__all__ = ["radius_pairs", "close_pairs", "runs"]
 
 _MAX_CANDIDATES = 1 << 22  # candidate pairs examined at once, per grid offset
 _CUBES = 1 << 20  # cubes per axis at most
@@ -74,10 +74,8 @@ def radius_pairs(queries, points, radius: float):
         start = 0
         while start < len(qi):
             stop = max(int(np.searchsorted(ends, (ends[start - 1] if start else 0) + _MAX_CANDIDATES, "right")), start + 1)
-            c = count[start:stop]
-            rows = np.repeat(qi[start:stop], c)
-            within = np.arange(len(rows)) - np.repeat(np.cumsum(c) - c, c)
-            cols = order[np.repeat(lo[start:stop], c) + within]
+            rows, at = runs(qi[start:stop], lo[start:stop], count[start:stop])
+            cols = order[at]
             diff = q[rows] - p[cols]
             # Squared distances rule out most candidates without a square root; the few near the sphere are
             # then tested as the brute-force path tests them, so both keep the same pairs and distances.
@@ -94,6 +92,17 @@ def radius_pairs(queries, points, radius: float):
     i, j, d = np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_d)
     s = np.argsort(i * len(p) + j)  # i, then j: one key (the pairs are distinct), faster than a lexsort
     return i[s], j[s], d[s]
+
+
+def runs(owners, starts, counts) -> tuple:
+    """Runs of consecutive indices laid end to end: (the owner of each element, its index).
+
+    Run i is starts[i], starts[i] + 1, ..., starts[i] + counts[i] - 1, owned by owners[i].
+    """
+    counts = np.asarray(counts, np.int64)
+    rows = np.repeat(owners, counts)
+    within = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
+    return rows, np.repeat(starts, counts) + within
 
 
 def close_pairs(points, radius: float) -> np.ndarray:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from fmaps_core.geometry import grid
-from fmaps_core.geometry.grid import close_pairs, radius_pairs
+from fmaps_core.geometry.grid import close_pairs, radius_pairs, runs
 
 
 def direct(q, p, r):
@@ -55,3 +55,11 @@ def test_a_radius_past_every_distance_gives_all_pairs(monkeypatch):
     i, j, d = radius_pairs(q, p, 1e200)
     assert len(i) == 30 * 40 and np.array_equal(i * 40 + j, np.arange(30 * 40))
     np.testing.assert_allclose(d, np.linalg.norm(q[i] - p[j], axis=1))
+
+
+def test_runs_lay_index_runs_end_to_end_with_their_owners():
+    rows, idx = runs(np.array([7, 8, 9]), np.array([10, 20, 30]), np.array([2, 0, 3]))
+    np.testing.assert_array_equal(rows, [7, 7, 9, 9, 9])
+    np.testing.assert_array_equal(idx, [10, 11, 30, 31, 32])
+    rows, idx = runs(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
+    assert rows.shape == idx.shape == (0,)

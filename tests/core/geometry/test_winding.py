@@ -4,7 +4,8 @@ import numpy as np
 from shapes import icosphere
 
 import fmaps_core as fc
-from fmaps_core.geometry.winding import winding_numbers
+from fmaps_core.geometry.winding import fast_winding_numbers, winding_numbers
+from fmaps_core.spectral.descriptors import vertex_normals
 from fmaps_core.spectral.layer import inside_out, offset_copy
 
 
@@ -29,3 +30,42 @@ def test_a_body_deflated_past_its_small_part_is_inside_out():
     assert not inside_out(offset_copy(body, 0.3 * unit))  # a layer on it is fine
     # Deflated by 0.3, the small part (radius 0.2) goes through its centre: the body is inside out there.
     assert inside_out(offset_copy(body, -0.3 * unit))
+
+
+def test_fast_winding_numbers_agree_with_the_exact_sum_on_and_off_the_surface():
+    big, small = icosphere(4), icosphere(3, radius=0.2)
+    body = fc.Mesh(np.vstack([big.vertices, small.vertices + [3.0, 0.0, 0.0]]),
+                   np.vstack([big.faces, small.faces + big.n_vertices]))
+    open_faces = big.faces[big.vertices[big.faces].mean(axis=1)[:, 2] > 0]  # a hemisphere: fractions
+    turned = offset_copy(body, -0.3 / np.sqrt(body.area)).vertices  # the small sphere through itself
+    rng = np.random.default_rng(0)
+    for v, f in ((body.vertices, body.faces), (big.vertices, open_faces), (turned, body.faces)):
+        # Just off the surface on either side along the normals, and anywhere around.
+        at = rng.choice(np.unique(f), 200, replace=False)
+        off = 0.01 * vertex_normals(v, f)[at]
+        points = np.vstack([v[at] + off, v[at] - off, rng.normal(size=(100, 3)) * 2.0])
+        exact = winding_numbers(v, f, points)
+        assert np.ptp(exact) > 0.4  # the points see the surface from more than one side
+        np.testing.assert_allclose(fast_winding_numbers(v, f, points), exact, atol=0.05)
+        assert (exact < -0.5).any() == (v is turned)  # -1 just off the part turned inside out
+    assert fast_winding_numbers(body.vertices, body.faces, np.zeros((0, 3))).shape == (0,)
+    flat = np.zeros((3, 3))  # faces of no area: no surface, 0 everywhere, as the exact sum says
+    np.testing.assert_array_equal(fast_winding_numbers(flat, [[0, 1, 2], [0, 2, 1]], points[:5]), np.zeros(5))
+    np.testing.assert_allclose(winding_numbers(flat, [[0, 1, 2], [0, 2, 1]], points[:5]), 0.0, atol=1e-9)
+
+
+def test_a_body_pressed_into_itself_is_not_inside_out_whatever_its_winding():
+    """Two overlapping spheres (a hand pressed into a thigh): just off one, a point is inside the other, winding
+    number 1 in an outward winding and -1 in an inward one; neither is a surface pushed through itself."""
+    a, b = icosphere(3), icosphere(3)
+    body = fc.Mesh(np.vstack([a.vertices, b.vertices + [1.5, 0.0, 0.0]]), np.vstack([a.faces, b.faces + a.n_vertices]))
+    assert not inside_out(body)
+    assert not inside_out(fc.Mesh(body.vertices, body.faces[:, ::-1]))
+    assert inside_out(fc.Mesh(offset_copy(_deflatable(), -0.3 / np.sqrt(_deflatable().area)).vertices,
+                              _deflatable().faces[:, ::-1]))
+
+
+def _deflatable():
+    big, small = icosphere(3), icosphere(2, radius=0.2)
+    return fc.Mesh(np.vstack([big.vertices, small.vertices + [3.0, 0.0, 0.0]]),
+                   np.vstack([big.faces, small.faces + big.n_vertices]))
