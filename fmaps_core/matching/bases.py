@@ -35,7 +35,8 @@ def match_bases(source, target, k: int = BasisOptions.k, *, laplacian_weights: s
     check_proxy(proxy_vertices, proxy_above, proxy_shared)
     if not (isinstance(layer, str) and layer == "auto" or valid_layer(layer)):
         raise OptionError(f"layer={layer!r} is not allowed: it is a match's info['layer'] ({{'mesh': 'source' or "
-                          f"'target', 'thickness': > 0}}), None (no layer) or 'auto' (looked for as match does).")
+                          f"'target', 'thickness': nonzero, negative inward}}), None (no layer) or 'auto' (looked for as "
+                          "match does).")
 
     src, tgt = as_mesh(source, "source"), as_mesh(target, "target")
     denoise = pair_steps(src, tgt, denoise, source_basis is not None or target_basis is not None)  # as match decides it

@@ -94,8 +94,11 @@ class Match:
         layer = self.info.get("layer")
         if layer:
             other = "target" if layer["mesh"] == "source" else "source"
-            lines.append(f"the {other} looks like the {layer['mesh']} under a layer {layer['thickness']:.4f} x sqrt(area) "
-                         f"thick: the {layer['mesh']}'s operators were built on a copy offset outward by it")
+            h = layer["thickness"]
+            lines.append(f"the {other} looks like the {layer['mesh']} under a layer {h:.4f} x sqrt(area) thick: the "
+                         f"{layer['mesh']}'s operators were built on a copy offset outward by it" if h > 0 else
+                         f"the {other} looks like the {layer['mesh']} deflated by {-h:.4f} x sqrt(area) through itself: "
+                         f"the {layer['mesh']}'s operators were built on a copy offset inward by it")
         return "\n".join(lines)
 
     def basis_options(self) -> dict:

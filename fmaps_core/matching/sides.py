@@ -100,7 +100,7 @@ class Sides:
     seconds_basis: float  # wall time of the bases
     source_op: Mesh  # the copies the operators were built on (denoised, a layer put on): the maps are the inputs'
     target_op: Mesh
-    layer: tuple | None  # ("source" | "target", thickness in sqrt(area)) of a layer put on that mesh, or None
+    layer: tuple | None  # ("source" | "target", thickness in sqrt(area), < 0 inward) of that mesh's offset, or None
 
 
 def _side_job(args):
@@ -161,7 +161,7 @@ def sides(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=N
     layer = None
     if source_basis is None and target_basis is None:  # a given basis is of its mesh as given
         layer = layer_of(bs, bt, copies[0], copies[1], b.laplacian_weights, b.cache_dir)
-    if layer is not None:  # the thinner mesh's side again, on its offset copy
+    if layer is not None:  # that mesh's side again, on its offset copy
         i = 0 if layer[0] == "source" else 1
         copies[i] = offset_copy(copies[i], layer[1])
         thin = _side_job((copies[i],) + jobs[i][1:])

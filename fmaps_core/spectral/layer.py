@@ -10,8 +10,9 @@ A layer is told from a difference of build (a heavier person) by where it moves 
 measured on human bodies (FAUST): a build changes the body's proportions, the lowest modes (1-4: the lengths of
 trunk and limbs against the area) most; a layer changes the limbs' cross-sections, the modes after them (10-19)
 more than the lowest. The thickness is the offset that brings those modes back together. An offset under half an
-edge is within the meshing's own resolution and is not applied, and a thinner mesh that went through itself
-(deflated past its fingers' axes: inside out there) is not offset.
+edge is within the meshing's own resolution and is not applied. A thinner mesh that went through itself (deflated
+past its fingers' axes: inside out there) is not offset outward, which would fold those parts further; the other
+mesh is offset inward instead, so that its fingers go through themselves alike.
 """
 
 from __future__ import annotations
@@ -19,9 +20,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry.mesh import Mesh
-from ..geometry.winding import winding_numbers
+from ..geometry.winding import fast_winding_numbers
 from .basis import Basis, unit_basis
 from .descriptors import vertex_normals
+from .operators import orientation_sign
 
 __all__ = ["LOW_MODES", "LAYER_MODES", "find_layer", "inside_out", "layer_bases", "layer_of", "offset_copy", "valid_layer"]
 
@@ -54,13 +56,16 @@ def _welded_normals(mesh: Mesh) -> np.ndarray:
 
 
 def valid_layer(record) -> bool:
-    """Whether ``record`` is None or a layer as a match records it: {"mesh": "source" | "target", "thickness": h > 0}."""
+    """Whether ``record`` is None or a layer as a match records it: {"mesh": "source" | "target", "thickness": h != 0}.
+
+    A negative thickness is an inward offset (of the thicker mesh, when the thinner went through itself).
+    """
     if record is None:
         return True
     if not isinstance(record, dict) or set(record) != {"mesh", "thickness"} or record["mesh"] not in ("source", "target"):
         return False
     h = record["thickness"]
-    return isinstance(h, (int, float, np.integer, np.floating)) and not isinstance(h, bool) and bool(np.isfinite(h) and h > 0)
+    return isinstance(h, (int, float, np.integer, np.floating)) and not isinstance(h, bool) and bool(np.isfinite(h) and h != 0)
 
 
 def _mean_edge(mesh: Mesh) -> float:
@@ -79,7 +84,9 @@ def inside_out(mesh: Mesh) -> bool:
         return False
     pick = used[np.random.default_rng(0).choice(len(used), min(_PROBES, len(used)), replace=False)]
     probes = mesh.vertices[pick] + 0.1 * _mean_edge(mesh) * _welded_normals(mesh)[pick]
-    return bool((winding_numbers(mesh.vertices, mesh.faces, probes) < -0.5).any())
+    # In the faces' own winding the inside of an inward-wound body is -1: made outward as the normals are.
+    sign = orientation_sign(mesh.vertices, mesh.faces)
+    return bool((sign * fast_winding_numbers(mesh.vertices, mesh.faces, probes) < -0.5).any())
 
 
 def _gap(evals_a, evals_b, modes) -> float:
@@ -87,25 +94,28 @@ def _gap(evals_a, evals_b, modes) -> float:
     return float(np.median(np.log(evals_b[modes] / evals_a[modes])))
 
 
-def _closing_offset(mesh: Mesh, own, other, spectrum) -> float | None:
-    """The outward offset h of ``mesh`` (eigenvalues ``own``) that closes the layer modes' gap to ``other``, or None.
+def _closing_offset(mesh: Mesh, own, other, spectrum, direction: int = 1) -> float | None:
+    """The offset h > 0 of ``mesh`` (eigenvalues ``own``) that closes the layer modes' gap to ``other``, or None.
 
-    The gap (median log of other's eigenvalues to the offset copy's) shrinks as h grows. Secant steps from h = 0
+    Outward (``direction`` 1) for the thinner mesh, inward (-1) for the thicker. The gap (median log of other's
+    eigenvalues to the offset copy's, signed to start positive) shrinks as h grows. Secant steps from h = 0
     and half an edge, kept inside the bracket once there is one; the first step already tells a gap that no
     offset up to the thickest layer closes (one eigensolve).
     """
     h_min = 0.5 * _mean_edge(mesh) / np.sqrt(mesh.area)
     if not np.isfinite(h_min) or h_min <= 0 or h_min >= _THICKEST:
         return None
+    gap0 = _gap(own, other, LAYER_MODES)
+    sign = 1.0 if gap0 > 0 else -1.0
 
     def f(h):
-        x = np.asarray(spectrum(offset_copy(mesh, h)), float)
-        return _gap(x, other, LAYER_MODES) if len(x) >= _MODES and x[1] > 0 else -np.inf
+        x = np.asarray(spectrum(offset_copy(mesh, direction * h)), float)
+        return sign * _gap(x, other, LAYER_MODES) if len(x) >= _MODES and x[1] > 0 else -np.inf
 
     f_min = f(h_min)
     if not f_min > 0:
         return None  # the layer is thinner than half an edge
-    points = [(0.0, _gap(own, other, LAYER_MODES)), (h_min, f_min)]
+    points = [(0.0, sign * gap0), (h_min, f_min)]
     lo, hi = h_min, None
     for _ in range(_MAX_EVALUATIONS - 1):
         (h0, f0), (h1, f1) = points[-2], points[-1]
@@ -123,24 +133,29 @@ def _closing_offset(mesh: Mesh, own, other, spectrum) -> float | None:
 
 
 def find_layer(evals_source, evals_target, source: Mesh, target: Mesh, spectrum) -> tuple[str, float] | None:
-    """("source" or "target", thickness in sqrt(area) of that mesh) of the outward offset that puts a layer on it.
+    """("source" or "target", thickness in sqrt(area) of that mesh) of the offset that makes the two alike.
 
     None when the two do not differ by a layer. ``evals_*``: unit-area eigenvalues (at least 20) of the operator
     copies ``source`` and ``target``; ``spectrum(mesh)``: the first 20 unit-area eigenvalues of a mesh, built as
-    those were. Only the thinner mesh is offset, outward: an inward offset of the thicker would push its thin
-    parts (fingers) through themselves.
+    those were. The thinner mesh is offset outward (thickness > 0): an inward offset of the thicker would push its
+    thin parts (fingers) through themselves. Unless the thinner has gone through itself already: then the thicker
+    is offset inward (thickness < 0), to go through itself alike.
     """
     ls, lt = np.asarray(evals_source, float), np.asarray(evals_target, float)
     if min(len(ls), len(lt)) < _MODES or min(ls[1], lt[1]) <= 0:
         return None
     gap = _gap(ls, lt, LAYER_MODES)  # > 0: the target's limbs are thicker than the source's
+    thin, thick = [("source", source, ls, lt), ("target", target, lt, ls)][:: 1 if gap > 0 else -1]
+    if inside_out(thin[1]):
+        # Thinner because it went through itself (deflated past its fingers' axes): offset outward, those parts
+        # would only fold further, and the folds move the lowest modes too, so the build test cannot apply. The
+        # thicker one pushed inward by the same layer goes through itself alike.
+        h = _closing_offset(*thick[1:], spectrum, direction=-1)
+        return None if h is None else (thick[0], -float(h))
     if abs(gap) <= abs(_gap(ls, lt, LOW_MODES)):
         return None  # proportions differ at least as much: a build, not a layer
-    role, mesh, own, other = ("source", source, ls, lt) if gap > 0 else ("target", target, lt, ls)
-    h = _closing_offset(mesh, own, other, spectrum)  # first: it usually rejects in one eigensolve, cheaper than the test
-    if h is None or inside_out(mesh):
-        return None  # inside out: thinner because it went through itself, and offsetting it would deflate those parts more
-    return role, float(h)
+    h = _closing_offset(*thin[1:], spectrum)
+    return None if h is None else (thin[0], float(h))
 
 
 def layer_of(bs: Basis, bt: Basis, source: Mesh, target: Mesh, weights: str, cache_dir=None) -> tuple[str, float] | None:
@@ -153,7 +168,7 @@ def layer_of(bs: Basis, bt: Basis, source: Mesh, target: Mesh, weights: str, cac
 
 
 def layer_bases(bs: Basis, bt: Basis, source: Mesh, target: Mesh, k: int, weights: str, cache_dir=None) -> tuple:
-    """(bs, bt) with the thinner mesh's unit-area basis rebuilt on its offset copy when a layer is found."""
+    """(bs, bt) with one mesh's unit-area basis rebuilt on its offset copy when a layer is found (:func:`find_layer`)."""
     layer = layer_of(bs, bt, source, target, weights, cache_dir)
     if layer is not None:
         role, h = layer

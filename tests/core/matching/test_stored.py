@@ -140,7 +140,7 @@ def test_files_that_are_not_matches(tmp_path):
     ({"basis_options": {"k": 3, "proxy_size": 10}}, "x: basis_options has unknown keys proxy_size"),
     ({"basis_options": {"k": 0}}, "x: basis_options must hold"),
     ({"basis_options": {"k": 3, "layer": {"mesh": "both", "thickness": 0.01}}}, "x: basis_options must hold"),
-    ({"basis_options": {"k": 3, "layer": {"mesh": "source", "thickness": -0.01}}}, "x: basis_options must hold"),
+    ({"basis_options": {"k": 3, "layer": {"mesh": "source", "thickness": 0.0}}}, "x: basis_options must hold"),
 ])
 def test_malformed_dicts_give_one_clear_error(change, message):
     d = {**_match().to_dict(arrays=False), **change}

@@ -64,6 +64,31 @@ def test_find_layer_leaves_builds_thin_layers_and_unreachable_gaps_alone(thin, b
     assert find_layer(base[:15], base[:15], thin, thin, spectrum) is None  # too few eigenvalues to tell
 
 
+def _body():
+    """A sphere with a small one beside it: deflated by 0.3, the small part (radius 0.2) goes through itself."""
+    big, small = icosphere(3), icosphere(2, radius=0.2)
+    return fc.Mesh(np.vstack([big.vertices, small.vertices + [3.0, 0.0, 0.0]]),
+                   np.vstack([big.faces, small.faces + big.n_vertices]))
+
+
+def test_find_layer_deflates_the_thicker_mesh_when_the_thinner_went_through_itself(base):
+    body = _body()
+    h = 0.3 / np.sqrt(body.area)
+    deflated = offset_copy(body, -h)
+    # Its lowest modes moved more than the layer modes (parts folded away): the build test alone would say "build".
+    spectrum = _model(base, body, 3.0, 2.0)
+    thin = spectrum(deflated)
+    gaps = [abs(np.median(np.log(thin[modes] / base[modes]))) for modes in (LOW_MODES, LAYER_MODES)]
+    assert gaps[0] > gaps[1]
+    role, found = find_layer(base, thin, body, deflated, spectrum)
+    assert role == "source" and found == pytest.approx(-h, rel=0.03)
+    role, found = find_layer(thin, base, deflated, body, spectrum)
+    assert role == "target" and found == pytest.approx(-h, rel=0.03)
+    # The same spectra without the fold (a thinner mesh the right way out): a build, left alone.
+    shrunk = fc.Mesh(body.vertices * 0.8, body.faces)
+    assert find_layer(base, thin, body, shrunk, spectrum) is None
+
+
 def test_a_found_layer_is_recorded_and_rebuilt_with_the_bases(bent_pair, monkeypatch):
     src, tgt = bent_pair.source, bent_pair.target
     plain = fc.match(src, tgt, k=30)
@@ -115,3 +140,20 @@ def test_a_recorded_layer_is_rebuilt_as_recorded_whatever_the_search_says(bent_p
     assert not np.allclose(plain.evals, m.target_basis.evals)
     with pytest.raises(fc.OptionError, match="layer="):
         fc.match_bases(src, tgt, 30, layer={"mesh": "target", "thickness": 0})
+
+
+def test_an_inward_layer_is_recorded_said_saved_and_rebuilt(bent_pair, monkeypatch, tmp_path):
+    """A negative thickness (the thicker mesh deflated, as the thinner went through itself) goes the same way."""
+    src, tgt = bent_pair.source, bent_pair.target
+    monkeypatch.setattr(layer_mod, "find_layer", lambda *args: ("target", -0.01))
+    m = fc.match(src, tgt, k=30)
+    assert m.info["layer"] == {"mesh": "target", "thickness": -0.01}
+    assert "deflated by 0.0100" in m.summary() and "offset inward" in m.summary()
+    inward = fc.compute_basis(offset_copy(tgt, -0.01), 30).scaled_to_unit_area()
+    np.testing.assert_allclose(m.target_basis.evals, inward.evals, rtol=1e-10)
+    m.save(tmp_path / "m.npz")
+    loaded = fc.Match.load(tmp_path / "m.npz")
+    assert loaded.info["layer"] == m.info["layer"]
+    monkeypatch.setattr(layer_mod, "find_layer", lambda *args: None)  # rebuilt as recorded, not searched again
+    _, bt = loaded.rebuild_bases(src, tgt)
+    np.testing.assert_allclose(bt.evals, m.target_basis.evals, rtol=1e-10)
