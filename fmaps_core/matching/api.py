@@ -151,16 +151,18 @@ def match(
 
     Verification (:class:`~fmaps_core.matching.options.VerificationOptions`)
 
-    n_verify : int, default 3
+    n_verify : int, default 4
         With refine "zoomout" and extrinsic heights, this many distinct maps on the wanted orientation's side
         are refined to k: the pick, the best-scoring map that differs from it on most of the surface (a turned
-        body; else the best distinct one), and the next best within 0.3 of the lowest score (with 2, no
-        partial alternative is checked when a turned one exists). One that preserves fine heights clearly
+        body, read at the coarse maps' resolution; else the best distinct one), and the next best within 0.3 of
+        the lowest score (with 2, no partial alternative is checked when a turned one exists). With n_jobs=2
+        they are refined two at a time, so a fourth costs no wall time beside a third. One that preserves fine heights clearly
         better than a map differing from it on most of the surface, or that tears clearly less than one
         differing on part of it, replaces the score's pick (1: the pick only).
     apart_radius : float, default 0.03
-        Two maps send a point apart when its images lie further apart than this (fraction of sqrt(area)); maps
-        closer on average are one map. "Differing on most of the surface" is apart on more than half of it.
+        Two refined maps send a point apart when its images lie further apart than this (fraction of
+        sqrt(area)); "differing on most of the surface" is apart on more than half of it. Candidates closer on
+        average than this are one map and are not both refined.
 
     Refinement (:class:`~fmaps_core.matching.options.RefineOptions`)
 

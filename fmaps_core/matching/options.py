@@ -200,7 +200,7 @@ class SelectionOptions(_Checked):
 class VerificationOptions(_Checked):
     """How many distinct maps are refined and judged by fine heights and seams (zoomout only)."""
 
-    n_verify: int = option("int", 3, "maps refined and compared (1: the chosen one only)", low=1)
+    n_verify: int = option("int", 4, "maps refined and compared (1: the chosen one only)", low=1)
     apart_radius: float = option("real", 0.03, "distance beyond which two maps send a point apart (a mean below it: "
                                  "one map), fraction of sqrt(area)", low=0)
 

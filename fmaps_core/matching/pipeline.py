@@ -26,7 +26,7 @@ from .result import Match
 from .selection import scored_candidates
 from .sides import landmark_pairs
 from .sides import sides as side_stage
-from .verification import TURN_SHARE, contenders, verified_maps, verify_reason
+from .verification import TURN_SHARE, coarse_resolution, contenders, verified_maps, verify_reason
 
 __all__ = ["match_direct"]
 
@@ -66,7 +66,8 @@ def match_direct(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, re
     verification = None
     if options.refine.refine == "zoomout":
         n = options.verification.n_verify if options.descriptors.extrinsic else 1
-        taken = contenders(chosen, candidates, n, options.verification.apart_radius, WANTED[options.orientation])
+        taken = contenders(chosen, candidates, n, options.verification.apart_radius, WANTED[options.orientation],
+                           coarse_resolution(sd.bs.evals, sd.k_select))  # the images are on the source
         if len(taken) > 1:
             verification = verified_maps(src, tgt, sd, taken, options)
             _, chosen, C, T = verification["maps"][verification["index"]]

@@ -19,15 +19,17 @@ from .refinement import grow
 from .sides import Sides
 
 __all__ = ["PART_SHARE", "SEAM_MARGIN", "SEAM_RADIUS", "SEAM_RATIO", "TURN_SHARE", "VERIFY_MARGIN", "VERIFY_PROBES",
-           "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "contenders", "height_misfit", "rival", "seam",
-           "verdict", "verified_maps", "verify_reason"]
+           "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "coarse_resolution", "contenders", "height_misfit",
+           "rival", "seam", "verdict", "verified_maps", "verify_reason"]
 
 # The heights that judge the refined contenders: ball radii (fractions of sqrt(area)) finer than the
 # descriptors' (0.04, 0.08, 0.16), to see noses and toes, and dense sampling, so that sampling noise in a
-# ball of radius 0.02 does not make a wrong map look better than the truth.
+# ball of radius 0.02 does not make a wrong map look better than the truth: every vertex of the bodies the
+# margin below was measured on (FAUST, 6890-8830 vertices with damage) is a probe; on larger meshes more probes
+# only cost time and memory (the pairs grow with them).
 VERIFY_RADII = (0.02, 0.04, 0.08)
 VERIFY_QUERIES = 4000
-VERIFY_PROBES = 20000
+VERIFY_PROBES = 10000
 # The heights veto, the score decides, and only between maps that differ on most of the surface: the chosen
 # map stays unless such a map has a height misfit this much lower (relatively); then the best-scoring map
 # that no such map rules out is taken. A swapped leg changes the heights as a pose does, either way, so
@@ -52,16 +54,19 @@ SEAM_MARGIN = 0.2
 VERIFY_WINDOW = 0.3
 
 
-def contenders(chosen, candidates, n: int, radius: float, wanted: float, window: float = VERIFY_WINDOW) -> list:
+def contenders(chosen, candidates, n: int, radius: float, wanted: float, resolution: float,
+               window: float = VERIFY_WINDOW) -> list:
     """The chosen candidate and the best-scoring ones that reach other maps, at most n in all.
 
-    First, whatever its score, the best distinct candidate that sends most of the samples (over TURN_SHARE of
-    them) more than ``radius`` from the pick's images: a turned body, the case the fine heights judge, which the coarse score
-    can rank far below the truth; without one, the best distinct candidate. Then the next best distinct ones
-    (mean sample image distance at least ``radius`` from all taken) at most ``window`` above the lowest
-    score. With an orientation wanted, only candidates on its side of the orientation residual's midpoint 1
-    (0: commutes, 2: anticommutes with the orientation operators), since heights cannot tell a map from its
-    mirror. The chosen one alone if it is not.
+    First, whatever its score, the best candidate that sends most of the samples (over TURN_SHARE of them)
+    more than ``resolution`` from the pick's images: a turned body, the case the fine heights judge, which the
+    coarse score can rank far below the truth; without one, the best distinct candidate. ``resolution`` is what
+    the candidates' coarse maps resolve (half the wavelength of their last eigenfunction, :func:`coarse_resolution`):
+    two of them reaching one map differ by about that much, on a large share of the samples on a damaged pair.
+    Then the next best distinct ones (mean sample image distance at least ``radius`` from all taken) at most
+    ``window`` above the lowest score. With an orientation wanted, only candidates on its side of the
+    orientation residual's midpoint 1 (0: commutes, 2: anticommutes with the orientation operators), since
+    heights cannot tell a map from its mirror. The chosen one alone if it is not.
     """
     def right_way(c):
         return wanted == 0 or (c["orientation_residual"] - 1.0) * wanted < 0
@@ -72,10 +77,8 @@ def contenders(chosen, candidates, n: int, radius: float, wanted: float, window:
     ranked = [c for c in sorted(candidates, key=lambda c: c["score"]) if right_way(c) and c is not chosen]
     taken = [chosen]
     if n > 1:
-        def turned(c):  # distinct, and apart on most of the samples
-            d = _image_distances(c, chosen)
-            return d.mean() >= radius and np.mean(d > radius) > TURN_SHARE
-        turn = next((c for c in ranked if turned(c)), None)
+        far = max(resolution, radius)  # and never a map one with the pick
+        turn = next((c for c in ranked if np.mean(_image_distances(c, chosen) > far) > TURN_SHARE), None)
         if turn is not None:
             taken.append(turn)
     for c in ranked:
@@ -84,6 +87,15 @@ def contenders(chosen, candidates, n: int, radius: float, wanted: float, window:
         if all(c is not t and _image_distances(c, t).mean() >= radius for t in taken):
             taken.append(c)
     return taken
+
+
+def coarse_resolution(evals, k: int) -> float:
+    """Half the wavelength of the k-th eigenfunction, pi / sqrt(lambda_k), of unit-area eigenvalues ``evals``.
+
+    The detail a map of k eigenfunctions resolves, in units of sqrt(area) (a plane wave of eigenvalue lambda has
+    wavelength 2 pi / sqrt(lambda)).
+    """
+    return float(np.pi / np.sqrt(max(float(evals[k - 1]), 1e-300)))
 
 
 def _image_distances(a, b) -> np.ndarray:

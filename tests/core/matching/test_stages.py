@@ -277,17 +277,17 @@ def test_contenders_are_distinct_and_keep_the_orientation():
         c["orientation_residual"] = ori
     names = lambda taken: [c["start"] for c in taken]  # noqa: E731
     # c1 reaches c0's map; c2 is a mirror (anticommutes with the orientation operators).
-    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, np.inf)) == ["c0", "c3", "c4"]
-    assert names(module.contenders(cands[0], cands, 3, 0.03, 0.0, np.inf)) == ["c0", "c2", "c3"]
-    assert names(module.contenders(cands[2], cands, 3, 0.03, -1.0, np.inf)) == ["c2"]
-    assert names(module.contenders(cands[3], cands, 2, 0.03, 1.0, np.inf)) == ["c3", "c0"]
-    assert names(module.contenders(cands[2], cands, 3, 0.03, 1.0, np.inf)) == ["c2"]  # a mirror pick is left to the score
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, 0.1, np.inf)) == ["c0", "c3", "c4"]
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 0.0, 0.1, np.inf)) == ["c0", "c2", "c3"]
+    assert names(module.contenders(cands[2], cands, 3, 0.03, -1.0, 0.1, np.inf)) == ["c2"]
+    assert names(module.contenders(cands[3], cands, 2, 0.03, 1.0, 0.1, np.inf)) == ["c3", "c0"]
+    assert names(module.contenders(cands[2], cands, 3, 0.03, 1.0, 0.1, np.inf)) == ["c2"]  # a mirror pick is left to the score
     # Only close contenders: scores at most the window above the lowest (0.1 + 0.3 keeps c3, not c4).
-    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, 0.3)) == ["c0", "c3"]
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, 0.1, 0.3)) == ["c0", "c3"]
     # The best turned alternative whatever its score (0.4 against a limit of 0.1 + 0.1), then no other.
-    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, 0.1)) == ["c0", "c3"]
-    # With radius 0 every other map is distinct, and the pick is not taken twice.
-    assert names(module.contenders(cands[0], cands, 3, 0.0, 1.0, np.inf)) == ["c0", "c1", "c3"]
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, 0.1, 0.1)) == ["c0", "c3"]
+    # With radius 0 every other map is distinct (c1 after the turn), and the pick is not taken twice.
+    assert names(module.contenders(cands[0], cands, 3, 0.0, 1.0, 0.1, np.inf)) == ["c0", "c3", "c1"]
 
 
 def test_contenders_include_the_best_turn_whatever_its_score():
@@ -300,21 +300,35 @@ def test_contenders_include_the_best_turn_whatever_its_score():
     for c in cands:
         c["orientation_residual"] = 0.3
     names = lambda taken: [c["start"] for c in taken]  # noqa: E731
-    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, 0.3)) == ["c0", "c3", "c1"]
-    assert names(module.contenders(cands[0], cands, 2, 0.03, 1.0, 0.3)) == ["c0", "c3"]
+    assert names(module.contenders(cands[0], cands, 3, 0.03, 1.0, 0.1, 0.3)) == ["c0", "c3", "c1"]
+    assert names(module.contenders(cands[0], cands, 2, 0.03, 1.0, 0.1, 0.3)) == ["c0", "c3"]
     # After the turn, only close scores (limit 0.1 + 0.3): c4 is out however many may be refined.
-    assert names(module.contenders(cands[0], cands, 5, 0.03, 1.0, 0.3)) == ["c0", "c3", "c1", "c2"]
+    assert names(module.contenders(cands[0], cands, 5, 0.03, 1.0, 0.1, 0.3)) == ["c0", "c3", "c1", "c2"]
     # A mirrored turn is not taken: the next turn is.
     cands[3]["orientation_residual"] = 1.6
-    assert names(module.contenders(cands[0], cands, 2, 0.03, 1.0, 0.3)) == ["c0", "c4"]
+    assert names(module.contenders(cands[0], cands, 2, 0.03, 1.0, 0.1, 0.3)) == ["c0", "c4"]
     # Without a turn, the first distinct alternative whatever its score, then only close ones (limit 0.1 + 0.1).
     plain = [cands[0], dict(cands[1], score=0.9), dict(cands[2], score=0.95)]
-    assert names(module.contenders(plain[0], plain, 3, 0.03, 1.0, 0.1)) == ["c0", "c1"]
+    assert names(module.contenders(plain[0], plain, 3, 0.03, 1.0, 0.1, 0.1)) == ["c0", "c1"]
     # Over half of the samples just beyond the radius, the rest unmoved: one map with the pick, not a turn.
     near = np.zeros((300, 3))
     near[:160] = 0.031
     close = [cands[0], dict(cands[0], start="c5", score=0.15, images=cands[0]["images"] + near)]
-    assert names(module.contenders(close[0], close, 3, 0.03, 1.0, 0.3)) == ["c0"]
+    assert names(module.contenders(close[0], close, 3, 0.03, 1.0, 0.1, 0.3)) == ["c0"]
+    # Distinct from the pick on over half of the samples, but by less than the coarse maps resolve (0.1): the
+    # same map as the pick at that resolution, so the turn after it in score is the one refined.
+    fuzz = np.zeros((300, 3))
+    fuzz[:170] = 0.05
+    blurred = [cands[0], dict(cands[0], start="c5", score=0.15, images=cands[0]["images"] + fuzz), cands[4]]
+    assert names(module.contenders(blurred[0], blurred, 2, 0.03, 1.0, 0.1, 0.3)) == ["c0", "c4"]
+    assert names(module.contenders(blurred[0], blurred, 2, 0.03, 1.0, 0.04, 0.3)) == ["c0", "c5"]
+
+
+def test_coarse_resolution_is_half_the_wavelength_of_the_last_eigenfunction():
+    # The unit flat torus: eigenvalue (2 pi)^2 (m^2 + n^2), plane waves of wavelength 1 / sqrt(m^2 + n^2).
+    evals = (2 * np.pi) ** 2 * np.array([0.0, 1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0, 4.0])
+    assert verification.coarse_resolution(evals, 2) == pytest.approx(0.5)
+    assert verification.coarse_resolution(evals, 10) == pytest.approx(0.25)
 
 
 def test_height_misfit_is_zero_for_the_truth_and_about_one_for_an_unrelated_map(bilateral_pair, bilateral_bases):
