@@ -23,6 +23,13 @@ def icosphere(subdivisions, radius=1.0):
     return fc.Mesh(s.vertices, s.faces, name=f"icosphere{subdivisions}")
 
 
+def sphere_and_small_part(subdivisions=(3, 2)):
+    """A unit sphere with a sphere of radius 0.2 beside it: deflated by 0.3, the small part goes through itself."""
+    big, small = icosphere(subdivisions[0]), icosphere(subdivisions[1], radius=0.2)
+    return fc.Mesh(np.vstack([big.vertices, small.vertices + [3.0, 0.0, 0.0]]),
+                   np.vstack([big.faces, small.faces + big.n_vertices]))
+
+
 def grid(nx, ny, width, height):
     """Flat triangulated rectangle in the z=0 plane: (vertices, faces)."""
     x, y = np.meshgrid(np.linspace(0, width, nx), np.linspace(0, height, ny), indexing="ij")

@@ -1,7 +1,7 @@
 """Generalized winding numbers, and the surface pushed through itself that they reveal."""
 
 import numpy as np
-from shapes import icosphere
+from shapes import icosphere, sphere_and_small_part
 
 import fmaps_core as fc
 from fmaps_core.geometry.winding import fast_winding_numbers, winding_numbers
@@ -21,9 +21,7 @@ def test_winding_numbers_count_the_sides_of_closed_and_open_surfaces():
 
 
 def test_a_body_deflated_past_its_small_part_is_inside_out():
-    big, small = icosphere(3), icosphere(2, radius=0.2)
-    body = fc.Mesh(np.vstack([big.vertices, small.vertices + [3.0, 0.0, 0.0]]),
-                   np.vstack([big.faces, small.faces + big.n_vertices]))
+    body = sphere_and_small_part()
     unit = 1.0 / np.sqrt(body.area)  # offsets are in sqrt(area)
     assert not inside_out(body)
     assert not inside_out(offset_copy(body, -0.1 * unit))  # thinner, still the right way out
@@ -33,9 +31,7 @@ def test_a_body_deflated_past_its_small_part_is_inside_out():
 
 
 def test_fast_winding_numbers_agree_with_the_exact_sum_on_and_off_the_surface():
-    big, small = icosphere(4), icosphere(3, radius=0.2)
-    body = fc.Mesh(np.vstack([big.vertices, small.vertices + [3.0, 0.0, 0.0]]),
-                   np.vstack([big.faces, small.faces + big.n_vertices]))
+    big, body = icosphere(4), sphere_and_small_part((4, 3))
     open_faces = big.faces[big.vertices[big.faces].mean(axis=1)[:, 2] > 0]  # a hemisphere: fractions
     turned = offset_copy(body, -0.3 / np.sqrt(body.area)).vertices  # the small sphere through itself
     rng = np.random.default_rng(0)
@@ -61,11 +57,6 @@ def test_a_body_pressed_into_itself_is_not_inside_out_whatever_its_winding():
     body = fc.Mesh(np.vstack([a.vertices, b.vertices + [1.5, 0.0, 0.0]]), np.vstack([a.faces, b.faces + a.n_vertices]))
     assert not inside_out(body)
     assert not inside_out(fc.Mesh(body.vertices, body.faces[:, ::-1]))
-    assert inside_out(fc.Mesh(offset_copy(_deflatable(), -0.3 / np.sqrt(_deflatable().area)).vertices,
-                              _deflatable().faces[:, ::-1]))
-
-
-def _deflatable():
-    big, small = icosphere(3), icosphere(2, radius=0.2)
-    return fc.Mesh(np.vstack([big.vertices, small.vertices + [3.0, 0.0, 0.0]]),
-                   np.vstack([big.faces, small.faces + big.n_vertices]))
+    deflatable = sphere_and_small_part()
+    deflated = offset_copy(deflatable, -0.3 / np.sqrt(deflatable.area))
+    assert inside_out(fc.Mesh(deflated.vertices, deflatable.faces[:, ::-1]))

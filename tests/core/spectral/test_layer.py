@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from shapes import icosphere
+from shapes import icosphere, sphere_and_small_part
 
 import fmaps_core as fc
 from fmaps_core.matching.bases import match_bases
@@ -64,15 +64,8 @@ def test_find_layer_leaves_builds_thin_layers_and_unreachable_gaps_alone(thin, b
     assert find_layer(base[:15], base[:15], thin, thin, spectrum) is None  # too few eigenvalues to tell
 
 
-def _body():
-    """A sphere with a small one beside it: deflated by 0.3, the small part (radius 0.2) goes through itself."""
-    big, small = icosphere(3), icosphere(2, radius=0.2)
-    return fc.Mesh(np.vstack([big.vertices, small.vertices + [3.0, 0.0, 0.0]]),
-                   np.vstack([big.faces, small.faces + big.n_vertices]))
-
-
 def test_find_layer_deflates_the_thicker_mesh_when_the_thinner_went_through_itself(base):
-    body = _body()
+    body = sphere_and_small_part()
     h = 0.3 / np.sqrt(body.area)
     deflated = offset_copy(body, -h)
     # Its lowest modes moved more than the layer modes (parts folded away): the build test alone would say "build".
