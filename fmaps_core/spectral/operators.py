@@ -10,6 +10,8 @@ from .basis import Basis
 
 __all__ = ["multiplication_operators", "normalize_operators", "orientation_operators", "orientation_sign"]
 
+_FACE_BLOCK = 2048  # faces per block of the orientation operators: their (faces, d, k) products fit in cache
+
 
 def multiplication_operators(basis: Basis, functions: ArrayLike, k: int) -> np.ndarray:
     """Multiplication by each descriptor in the reduced basis, for descriptor commutativity.
@@ -93,20 +95,26 @@ def orientation_operators(vertices: ArrayLike, faces: ArrayLike, basis: Basis, f
     G = gradient_matrix(vertices, faces)
     m = len(faces)
     phi = basis.evecs[:, :k]
-    grad_phi = (G @ phi).reshape(3, m, k)
-    avg_phi = face_average_matrix(len(vertices), faces) @ phi  # (m, k)
-    grad_f = (G @ f).reshape(3, m, -1).transpose(1, 2, 0)  # (m, d, 3)
-    norm = np.linalg.norm(grad_f, axis=2, keepdims=True)
-    grad_f = np.where(norm > 0, grad_f / np.where(norm > 0, norm, 1.0), 0.0)
-    rot = np.cross(normals[:, None, :], grad_f)  # (m, d, 3)
-    weighted_avg = avg_phi * areas[:, None]
+    grad_phi = np.ascontiguousarray((G @ phi).reshape(3, m, k).transpose(1, 0, 2))  # (m, 3, k)
+    weighted_avg = (face_average_matrix(len(vertices), faces) @ phi) * areas[:, None]  # (m, k)
+    grad_f = (G @ f).reshape(3, m, -1)  # (3, m, d)
+    groups = [(int(kd), np.flatnonzero(sizes == kd)) for kd in np.unique(sizes)]
+    acc = [np.zeros((kd, len(same) * kd)) for kd, same in groups]
+    # O_d = avg_phi^T diag(area) W_d with W_d[t, j] = <N x unit grad f_d, grad phi_j> on face t: all d at once,
+    # over blocks of faces whose temporaries stay in cache
+    for s in range(0, m, _FACE_BLOCK):
+        e = min(s + _FACE_BLOCK, m)
+        gx, gy, gz = grad_f[:, s:e]
+        norm = np.sqrt(gx * gx + gy * gy + gz * gz)
+        inv = np.divide(1.0, norm, out=np.zeros_like(norm), where=norm > 0)
+        nx, ny, nz = (normals[s:e, i, None] * inv for i in range(3))
+        rot = np.stack([ny * gz - nz * gy, nz * gx - nx * gz, nx * gy - ny * gx], axis=2)  # (faces, d, 3)
+        for (kd, same), total in zip(groups, acc, strict=True):
+            W = np.matmul(rot[:, same], grad_phi[s:e, :, :kd])  # (faces, len(same), kd)
+            total += weighted_avg[s:e, :kd].T @ W.reshape(e - s, -1)
     ops = np.zeros((f.shape[1], k, k))
-    for d, kd in enumerate(sizes):
-        # W[t, j] = <rot_f(t), grad phi_j(t)>;  O_d = avg_phi^T diag(area) W (summed in place: half the time)
-        W = rot[:, d, 0, None] * grad_phi[0, :, :kd]
-        W += rot[:, d, 1, None] * grad_phi[1, :, :kd]
-        W += rot[:, d, 2, None] * grad_phi[2, :, :kd]
-        ops[d, :kd, :kd] = weighted_avg[:, :kd].T @ W
+    for (kd, same), total in zip(groups, acc, strict=True):
+        ops[same, :kd, :kd] = total.reshape(kd, len(same), kd).transpose(1, 0, 2)
     return normalize_operators(ops) if normalize else ops
 
 
