@@ -19,6 +19,9 @@ from .laplacian import laplacian
 
 __all__ = ["Basis", "compute_basis", "compute_bases", "spread_to_loose"]
 
+_SLICE = 50  # eigenpairs per shift-invert solve (see _sliced)
+_OVERLAP = 10  # pairs below its predecessor's top that a slice aims to reach
+_SPARE = 5  # pairs a slice asks beyond those it needs: the spacing it is placed by is a guess within ~20 %
 _CACHE_VERSION = 4  # 3: what the entry was built from, and a checksum, stored with it; 4: no doubled faces or flaps
 
 
@@ -160,21 +163,76 @@ def _eigs(L, mass, k, name):
     D = sp.diags(d)
     S = (D @ L @ D).tocsc()
     try:
-        # The shift-inverted operator from a symmetric-mode LU (minimum degree on S + S^T, diagonal
-        # pivots): the matrix is symmetric positive definite, and its factors are a third sparser
-        # than with scipy's default column ordering, so each of ARPACK's ~2.5k solves is faster.
-        lu = sla.splu((S - sigma * sp.identity(n, format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A",
-                      diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-        OPinv = sla.LinearOperator((n, n), matvec=lu.solve, dtype=float)
-        w, y = sla.eigsh(S, k=k, sigma=sigma, which="LM", v0=v0, tol=1e-9, OPinv=OPinv)
+        try:
+            w, y = _sliced(S, k, sigma, v0)
+        except _Unsliced:  # the slices did not meet: the whole range in one solve
+            w, y = _shift_invert(S, sigma, k, v0)
         v = d[:, None] * y
     except (sla.ArpackNoConvergence, sla.ArpackError, RuntimeError) as exc:
         raise BasisError(
             f"{name}: the Laplace-Beltrami eigensolver did not converge for k={k} ({exc}); "
             "try a smaller k or clean the mesh (degenerate or duplicate faces)."
         ) from None
+    return w, v
+
+
+class _Unsliced(Exception):
+    """Two slices of the spectrum did not overlap as they must; solved in one piece instead."""
+
+
+def _shift_invert(S, sigma: float, k: int, v0):
+    """The k eigenpairs of S nearest sigma, ascending, by ARPACK in shift-invert mode.
+
+    The shifted matrix comes from a symmetric-mode LU (minimum degree on S + S^T): its factors are a third
+    sparser than with scipy's default column ordering. Below the spectrum it is positive definite and
+    diagonal pivots are safe; inside it, pivots are checked (a threshold of 0.1).
+    """
+    n = S.shape[0]
+    lu = sla.splu((S - sigma * sp.identity(n, format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A",
+                  diag_pivot_thresh=0.0 if sigma < 0 else 0.1, options={"SymmetricMode": True})
+    OPinv = sla.LinearOperator((n, n), matvec=lu.solve, dtype=float)
+    w, y = sla.eigsh(S, k=k, sigma=sigma, which="LM", v0=v0, tol=1e-9, OPinv=OPinv)
     order = np.argsort(w)
-    return w[order], v[:, order]
+    return w[order], y[:, order]
+
+
+def _sliced(S, k: int, sigma: float, v0):
+    """The k smallest eigenpairs of S, ascending, in slices of about _SLICE eigenpairs.
+
+    ARPACK's own work (orthogonalising and restarting its ~2k Lanczos vectors) grows as k^2 and is most of a
+    solve's time, so two solves of 50 pairs take a third less than one of 100. A solve near a shift finds
+    every eigenvalue between its lowest and highest, and the first slice every one below its top; so a slice
+    that reaches below its predecessor's top joins it with nothing skipped. Each is centred where the
+    eigenvalue spacing met so far (Weyl's law: lambda_i grows about linearly with i on a surface) puts its
+    lowest pair _OVERLAP below that top; when it does not reach that far, it is solved once more about the
+    spacing it found. The slices are joined at the widest gap among the pairs both hold, so that no cluster of
+    close eigenvalues is split between two solves (their eigenvectors would not be orthogonal).
+    """
+    if k <= _SLICE + _OVERLAP:
+        return _shift_invert(S, sigma, k, v0)
+    w, y = _shift_invert(S, sigma, _SLICE, v0)
+    while len(w) < k:
+        top, count = w[-1], len(w)
+        want = max(min(_SLICE, k - count), _OVERLAP) + _OVERLAP + _SPARE
+        spacing = max(top, 1e-300) / count
+        for _ in range(2):
+            w2, y2 = _shift_invert(S, top + (want / 2 - _OVERLAP) * spacing, want, v0)
+            tol = 1e-9 * max(abs(w2[-1]), 1e-300)
+            # Joints between known pairs j and j+1 at a real gap, with the new slice reaching pair j.
+            joints = [j for j in range(max(count - 1 - 2 * _OVERLAP, 0), count - 1)
+                      if w2[0] <= w[j] + tol and w[j + 1] - w[j] > 1e-6 * abs(w[j + 1])]
+            if joints:
+                break
+            spacing = (w2[-1] - w2[0]) / max(len(w2) - 1, 1)  # the density it met, for the second try
+        else:
+            raise _Unsliced
+        j = max(joints, key=lambda i: (w[i + 1] - w[i]) / abs(w[i + 1]))
+        new = w2 > 0.5 * (w[j] + w[j + 1])
+        shared = count - 1 - j  # known pairs above the joint: the new slice's first ones must be those
+        if new.sum() <= shared or not np.allclose(w2[new][:shared], w[j + 1:], rtol=1e-6, atol=tol):
+            raise _Unsliced
+        w, y = np.concatenate([w[:j + 1], w2[new]]), np.hstack([y[:, :j + 1], y2[:, new]])
+    return w[:k], y[:, :k]
 
 
 def compute_basis(

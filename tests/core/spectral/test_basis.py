@@ -192,3 +192,40 @@ def test_save_load(tmp_path, asym_basis):
     back = Basis.load(tmp_path / "b.npz")
     for name in ("evals", "evecs", "mass"):
         np.testing.assert_array_equal(getattr(back, name), getattr(asym_basis, name))
+
+
+def _operator(mesh):
+    """(S, sigma, v0) as the eigensolver sets them up: D L D with D = M^(-1/2), shift below the spectrum."""
+    import scipy.sparse as sp
+
+    L, mass = fc.laplacian(mesh.vertices, mesh.faces)
+    d = sp.diags(1.0 / np.sqrt(mass))
+    return (d @ L @ d).tocsc(), -1e-3 / mass.sum(), np.random.default_rng(0).standard_normal(mesh.n_vertices)
+
+
+@pytest.mark.parametrize("k", [100, 140])
+def test_sliced_spectrum_is_the_whole_spectrum(asym, k):
+    """The spectrum in slices (two or three shift-invert solves) is the dense solver's, pair for pair."""
+    import scipy.linalg
+
+    from fmaps_core.spectral.basis import _sliced
+
+    S, sigma, v0 = _operator(asym)
+    w, y = _sliced(S, k, sigma, v0)  # raises if the slices did not join
+    w_all, y_all = scipy.linalg.eigh(S.toarray())
+    np.testing.assert_allclose(w, w_all[:k], rtol=1e-9, atol=1e-9 * w_all[k])
+    np.testing.assert_allclose(y.T @ y, np.eye(k), atol=1e-8)
+    np.testing.assert_allclose(np.abs(np.sum(y * y_all[:, :k], axis=0)), 1.0, atol=1e-6)  # distinct eigenvalues
+
+
+def test_clustered_spectrum_is_complete(sphere):
+    """A sphere's bands of 2l+1 near-equal eigenvalues do not split between slices: every band is whole."""
+    b = compute_basis(sphere, 100)
+    L, mass = fc.laplacian(sphere.vertices, sphere.faces)
+    import scipy.linalg
+
+    w_all = scipy.linalg.eigh(L.toarray(), np.diag(mass), eigvals_only=True)
+    np.testing.assert_allclose(b.evals, w_all[:100], rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(gram(b), np.eye(100), atol=1e-8)
+    residual = L @ b.evecs - (mass[:, None] * b.evecs) * b.evals
+    assert np.abs(residual).max() < 1e-6 * b.evals[-1] * mass.max()
