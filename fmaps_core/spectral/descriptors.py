@@ -16,6 +16,8 @@ from .operators import orientation_sign
 __all__ = ["hks", "wks", "landmark_functions", "region_functions", "normalize_functions", "height_functions", "ball_heights",
            "vertex_normals"]
 
+_QUERY_BLOCK = 512  # queries of the ball heights whose pairs are held at once (~0.3M pairs, a few MB)
+
 
 def _positive(basis: Basis):
     """Eigenpairs with strictly positive eigenvalue (the constant modes carry no shape information)."""
@@ -282,6 +284,19 @@ def ball_heights(x: np.ndarray, normals: np.ndarray, basis: Basis, where: np.nda
     live = np.flatnonzero(where)
     queries = np.sort(rng.choice(live, size=min(n_queries, len(live)), replace=False))
     probes = np.sort(rng.choice(live, size=min(n_probes, len(live)), replace=False))
+    values = np.zeros((len(queries), len(radii)))
+    # Blocks of queries: their (query, probe) pairs stay in cache (a block's pairs come out in the order
+    # the whole set's would, so the sums are the same).
+    for s in range(0, len(queries), _QUERY_BLOCK):
+        values[s:s + _QUERY_BLOCK] = _ball_values(x, normals, mass, queries[s:s + _QUERY_BLOCK], probes, radii, plane)
+    k = min(k, basis.k, len(queries))
+    sw = np.sqrt(mass[queries])[:, None]
+    coef = np.linalg.lstsq(sw * basis.evecs[queries, :k], sw * values, rcond=None)[0]
+    return basis.evecs[:, :k] @ coef
+
+
+def _ball_values(x, normals, mass, queries, probes, radii, plane) -> np.ndarray:
+    """(len(queries), len(radii)) mean heights over the probes in each ball, divided by the radius."""
     # All (query, probe) pairs within the largest radius at once; the smaller balls are subsets.
     rows, cols, dist = radius_pairs(x[queries], x[probes], max(radii))
     cols = probes[cols]
@@ -304,7 +319,4 @@ def ball_heights(x: np.ndarray, normals: np.ndarray, basis: Basis, where: np.nda
         num = np.bincount(ri, wi * hi, len(queries))
         den = np.bincount(ri, wi, len(queries))
         values[:, c] = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0) / r
-    k = min(k, basis.k, len(queries))
-    sw = np.sqrt(mass[queries])[:, None]
-    coef = np.linalg.lstsq(sw * basis.evecs[queries, :k], sw * values, rcond=None)[0]
-    return basis.evecs[:, :k] @ coef
+    return values
