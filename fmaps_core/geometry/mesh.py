@@ -112,16 +112,31 @@ def _read_off(path, name):
     n_v, n_f = int(head[0]), int(head[1])
     if len(rest) < n_v + n_f:
         raise MeshError(f"{name}: the OFF header promises {n_v} vertices and {n_f} faces, the file is shorter.")
-    vertices = np.array(" ".join(ln for ln in rest[:n_v]).split(), dtype=float)
-    if vertices.size != 3 * n_v:
+    vertices = _numbers(rest[:n_v], float)
+    if vertices.size != 3 * n_v:  # colours or normals after the coordinates
         vertices = np.array([ln.split()[:3] for ln in rest[:n_v]], dtype=float)
     face_lines = rest[n_v : n_v + n_f]
+    flat = _numbers(face_lines, np.int64)
+    if flat.size == 4 * n_f and (flat[::4] == 3).all():  # triangles only, nothing after the indices
+        return vertices.reshape(-1, 3), flat.reshape(-1, 4)[:, 1:]
     tokens = [ln.split() for ln in face_lines]
-    if tokens and all(len(t) == 4 and t[0] == "3" for t in tokens):
-        faces = np.array(tokens, dtype=np.int64)[:, 1:]
-    else:
-        faces = [[int(x) for x in t[1 : 1 + int(t[0])]] for t in tokens]
-    return vertices.reshape(-1, 3), faces
+    return vertices.reshape(-1, 3), [[int(x) for x in t[1 : 1 + int(t[0])]] for t in tokens]
+
+
+def _numbers(lines, dtype) -> np.ndarray:
+    """The whitespace-separated numbers of some lines, by numpy's C parser (a tenth of a Python split's time).
+
+    Shorter than all of them when a token is not a number of that type: the caller then reads line by line.
+    """
+    text = " ".join(lines)
+    if np.issubdtype(dtype, np.integer) and any(c in text for c in ".eE"):
+        return np.zeros(0, dtype)  # numpy would read "3.5" as 3
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # numpy 1 warns where it stops early, numpy 2 raises
+        try:
+            return np.fromstring(text, dtype=dtype, sep=" ")
+        except ValueError:
+            return np.zeros(0, dtype)
 
 
 def _read_obj(path, name):

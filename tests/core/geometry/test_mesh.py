@@ -250,6 +250,22 @@ def test_load_ply_and_off_polygons_keep_order(tmp_path):
         assert m.report()["unreferenced_vertices"] == 1
 
 
+@pytest.mark.parametrize("faces, expected", [
+    ("3 0 1 2\n3 0 2 3\n", [[0, 1, 2], [0, 2, 3]]),
+    ("3 0 1 2 255 0 0\n3 0 2 3 0 255 0\n", [[0, 1, 2], [0, 2, 3]]),  # colours after the indices
+    ("3 0 1 2\n4 0 1 2 3\n", [[0, 1, 2], [0, 1, 2], [0, 2, 3]]),  # a quad among triangles
+])
+def test_load_off_faces_as_written(tmp_path, faces, expected):
+    """Triangles by the fast reader; colours after coordinates or indices and other polygons by the general one."""
+    coloured = "".join(f"{x:g} {y:g} {z:g} 0.5 0.5 0.5 1\n" for x, y, z in SQUARE[:4])
+    plain = "".join(f"{x:g} {y:g} {z:g}\n" for x, y, z in SQUARE[:4])
+    for vertices in (plain, coloured):
+        (tmp_path / "t.off").write_text(f"OFF\n4 {len(faces.splitlines())} 0\n" + vertices + faces)
+        m = Mesh.load(tmp_path / "t.off")
+        np.testing.assert_array_equal(m.vertices, SQUARE[:4])
+        np.testing.assert_array_equal(np.sort(m.faces, axis=1), np.sort(expected, axis=1))
+
+
 def _report(vertices, faces):
     r = Mesh(vertices, faces).report()
     keys = ("degenerate_faces", "unreferenced_vertices", "components", "boundary_edges", "non_manifold_edges")
