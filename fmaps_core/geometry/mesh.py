@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import warnings
 
 import numpy as np
@@ -141,33 +142,59 @@ def _numbers(lines, dtype) -> np.ndarray:
 
 def _read_obj(path, name):
     """OBJ vertices and polygons in file order; every 'v' line is kept (trimesh drops trailing unused ones)."""
-    vertices, faces = [], []
-    last = None
     with open(path, encoding="utf-8-sig", errors="replace") as fh:  # (-sig: a BOM is not vertex 1's)
-        for line in fh:
-            parts = line.split("#", 1)[0].split()
-            if not parts:
-                continue
-            last = parts[0]
-            if parts[0] == "v":
-                if len(parts) < 4:
-                    raise MeshError(f"{name}: vertex {len(vertices) + 1} has {len(parts) - 1} coordinates; OBJ 'v' lines need 3.")
-                vertices.append([float(x) for x in parts[1:4]])
-            elif parts[0] == "f":
-                idx = []
-                for token in parts[1:]:
-                    i = int(token.split("/")[0])
-                    if i == 0:
-                        raise MeshError(f"{name}: OBJ face index 0 is not valid (OBJ counts vertices from 1).")
-                    idx.append(i - 1 if i > 0 else len(vertices) + i)  # negative: relative to the end
-                faces.append(idx)
-    if last == "f" and len(vertices) >= 8:
+        lines = [ln for ln in (raw.split("#", 1)[0].strip() for raw in fh) if ln]
+    vertices, faces = _obj_arrays(lines)
+    if vertices is None:
+        vertices, faces = _obj_lines(lines, name)
+    if lines and lines[-1].split()[0] == "f" and len(vertices) >= 8:
         # Faces last, and most vertices in none: the file was cut short after a whole line.
         used = np.zeros(len(vertices), bool)
         used[[i for f in faces for i in f if -len(vertices) <= i < len(vertices)]] = True
         if used.sum() < 0.5 * len(vertices):  # a warning: such a file can also be whole
             warnings.warn(f"{name}: only {int(used.sum())} of its {len(vertices)} vertices are in a face and the file "
                           "ends with faces: it looks truncated; if so, export it again.", stacklevel=3)
+    return vertices, faces
+
+
+def _obj_arrays(lines):
+    """(vertices, faces) of plain 'v x y z' and 'f a[/..] b[/..] ...' lines by numpy's parser, or (None, None).
+
+    None (read line by line instead) for anything else: colours after a vertex, relative (negative) or zero
+    indices, a token that is not a number.
+    """
+    v = [ln[1:] for ln in lines if ln[0] == "v" and ln[1:2].isspace()]
+    f = [ln[1:] for ln in lines if ln[0] == "f" and ln[1:2].isspace()]
+    vertices = _numbers(v, float)
+    if vertices.size != 3 * len(v) or any("-" in ln for ln in f):
+        return None, None
+    counts = np.array([len(ln.split()) for ln in f], dtype=np.int64)
+    text = " ".join(f)
+    flat = _numbers([re.sub(r"/\S*", "", text) if "/" in text else text], np.int64)  # each corner's vertex
+    if flat.size != counts.sum() or (flat == 0).any():
+        return None, None
+    flat -= 1
+    faces = flat.reshape(-1, 3) if (counts == 3).all() else np.split(flat, np.cumsum(counts)[:-1])
+    return vertices.reshape(-1, 3), faces
+
+
+def _obj_lines(lines, name):
+    """(vertices, faces) of an OBJ's lines, one at a time: every form, and an error that says which line."""
+    vertices, faces = [], []
+    for line in lines:
+        parts = line.split()
+        if parts[0] == "v":
+            if len(parts) < 4:
+                raise MeshError(f"{name}: vertex {len(vertices) + 1} has {len(parts) - 1} coordinates; OBJ 'v' lines need 3.")
+            vertices.append([float(x) for x in parts[1:4]])
+        elif parts[0] == "f":
+            idx = []
+            for token in parts[1:]:
+                i = int(token.split("/")[0])
+                if i == 0:
+                    raise MeshError(f"{name}: OBJ face index 0 is not valid (OBJ counts vertices from 1).")
+                idx.append(i - 1 if i > 0 else len(vertices) + i)  # negative: relative to the end
+            faces.append(idx)
     return np.asarray(vertices, float).reshape(-1, 3), faces
 
 

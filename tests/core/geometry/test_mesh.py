@@ -266,6 +266,22 @@ def test_load_off_faces_as_written(tmp_path, faces, expected):
         np.testing.assert_array_equal(np.sort(m.faces, axis=1), np.sort(expected, axis=1))
 
 
+@pytest.mark.parametrize("faces, expected", [
+    ("f 1 2 3\nf 1 3 4\n", [[0, 1, 2], [0, 2, 3]]),
+    ("f 1/1/1 2/2/2 3/3/3\nf 1//1 3//3 4//4\n", [[0, 1, 2], [0, 2, 3]]),  # texture and normal indices
+    ("f 1 2 3 4\n", [[0, 1, 2], [0, 2, 3]]),  # a quad
+    ("f -4 -3 -2\nf 1 3 -1\n", [[0, 1, 2], [0, 2, 3]]),  # relative indices
+])
+def test_load_obj_faces_as_written(tmp_path, faces, expected):
+    """Plain lines by the fast reader; vertex colours, relative indices by the general one: the same mesh."""
+    for colour in ("", " 0.5 0.5 0.5"):
+        vertices = "".join(f"v {x:g} {y:g} {z:g}{colour}\n" for x, y, z in SQUARE[:4])
+        (tmp_path / "t.obj").write_text("o square\nvt 0 0\nvn 0 0 1\n" + vertices + "s off\n" + faces)
+        m = Mesh.load(tmp_path / "t.obj")
+        np.testing.assert_array_equal(m.vertices, SQUARE[:4])
+        np.testing.assert_array_equal(np.sort(m.faces, axis=1), np.sort(expected, axis=1))
+
+
 def _report(vertices, faces):
     r = Mesh(vertices, faces).report()
     keys = ("degenerate_faces", "unreferenced_vertices", "components", "boundary_edges", "non_manifold_edges")
