@@ -216,7 +216,10 @@ def _sliced(S, k: int, sigma: float, v0):
         want = max(min(_SLICE, k - count), _OVERLAP) + _OVERLAP + _SPARE
         spacing = max(top, 1e-300) / count
         for _ in range(2):
-            w2, y2 = _shift_invert(S, top + (want / 2 - _OVERLAP) * spacing, want, v0)
+            try:
+                w2, y2 = _shift_invert(S, top + (want / 2 - _OVERLAP) * spacing, want, v0)
+            except (sla.ArpackNoConvergence, sla.ArpackError, RuntimeError):  # a shift on an eigenvalue, say
+                raise _Unsliced from None
             tol = 1e-9 * max(abs(w2[-1]), 1e-300)
             # Joints between known pairs j and j+1 at a real gap, with the new slice reaching pair j.
             joints = [j for j in range(max(count - 1 - 2 * _OVERLAP, 0), count - 1)

@@ -229,3 +229,21 @@ def test_clustered_spectrum_is_complete(sphere):
     np.testing.assert_allclose(gram(b), np.eye(100), atol=1e-8)
     residual = L @ b.evecs - (mass[:, None] * b.evecs) * b.evals
     assert np.abs(residual).max() < 1e-6 * b.evals[-1] * mass.max()
+
+
+def test_a_slice_that_fails_leaves_one_solve(asym, monkeypatch):
+    """A slice's solve that fails (a shift on an eigenvalue, say) costs time, not the basis: one solve instead."""
+    from fmaps_core.spectral import basis as basis_module
+
+    expected = compute_basis(asym, 100)
+    solve = basis_module._shift_invert
+
+    def failing_inside(S, sigma, k, v0):
+        if sigma > 0:
+            raise RuntimeError("Factor is exactly singular")
+        return solve(S, sigma, k, v0)
+
+    monkeypatch.setattr(basis_module, "_shift_invert", failing_inside)
+    b = compute_basis(asym, 100)
+    np.testing.assert_allclose(b.evals, expected.evals, rtol=1e-9)
+    np.testing.assert_allclose(np.abs(np.sum(b.evecs * expected.evecs * b.mass[:, None], axis=0)), 1.0, atol=1e-6)
