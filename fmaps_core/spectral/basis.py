@@ -200,13 +200,14 @@ def _sliced(S, k: int, sigma: float, v0):
     """The k smallest eigenpairs of S, ascending, in slices of about _SLICE eigenpairs.
 
     ARPACK's own work (orthogonalising and restarting its ~2k Lanczos vectors) grows as k^2 and is most of a
-    solve's time, so two solves of 50 pairs take a third less than one of 100. A solve near a shift finds
-    every eigenvalue between its lowest and highest, and the first slice every one below its top; so a slice
-    that reaches below its predecessor's top joins it with nothing skipped. Each is centred where the
-    eigenvalue spacing met so far (Weyl's law: lambda_i grows about linearly with i on a surface) puts its
-    lowest pair _OVERLAP below that top; when it does not reach that far, it is solved once more about the
-    spacing it found. The slices are joined at the widest gap among the pairs both hold, so that no cluster of
-    close eigenvalues is split between two solves (their eigenvectors would not be orthogonal).
+    solve's time, so two solves of 50 pairs take a fifth less than one of 100. A solve near a shift finds the
+    eigenvalues between its lowest and highest, so a slice that reaches below its predecessor's top joins it.
+    Each is centred where the eigenvalue spacing met so far (Weyl's law: lambda_i grows about linearly with i on
+    a surface) puts its lowest pair _OVERLAP below that top; when it does not reach that far, it is solved once
+    more about the spacing it found. The slices are joined at the widest gap among the pairs both hold, so
+    that no cluster of close eigenvalues is split between two solves (their eigenvectors would not be
+    orthogonal). A solve can miss copies of a repeated eigenvalue (a symmetric shape, several parts), so the
+    result is checked by counting the eigenvalues below a gap above the k-th (:func:`_count_below`).
     """
     if k <= _SLICE + _OVERLAP:
         return _shift_invert(S, sigma, k, v0)
@@ -220,10 +221,9 @@ def _sliced(S, k: int, sigma: float, v0):
                 w2, y2 = _shift_invert(S, top + (want / 2 - _OVERLAP) * spacing, want, v0)
             except (sla.ArpackNoConvergence, sla.ArpackError, RuntimeError):  # a shift on an eigenvalue, say
                 raise _Unsliced from None
-            tol = 1e-9 * max(abs(w2[-1]), 1e-300)
             # Joints between known pairs j and j+1 at a real gap, with the new slice reaching pair j.
             joints = [j for j in range(max(count - 1 - 2 * _OVERLAP, 0), count - 1)
-                      if w2[0] <= w[j] + tol and w[j + 1] - w[j] > 1e-6 * abs(w[j + 1])]
+                      if w2[0] <= w[j] + _tolerance(w2) and _real_gap(w, j)]
             if joints:
                 break
             spacing = (w2[-1] - w2[0]) / max(len(w2) - 1, 1)  # the density it met, for the second try
@@ -232,10 +232,40 @@ def _sliced(S, k: int, sigma: float, v0):
         j = max(joints, key=lambda i: (w[i + 1] - w[i]) / abs(w[i + 1]))
         new = w2 > 0.5 * (w[j] + w[j + 1])
         shared = count - 1 - j  # known pairs above the joint: the new slice's first ones must be those
-        if new.sum() <= shared or not np.allclose(w2[new][:shared], w[j + 1:], rtol=1e-6, atol=tol):
+        if new.sum() <= shared or not np.allclose(w2[new][:shared], w[j + 1:], rtol=1e-6, atol=_tolerance(w2)):
             raise _Unsliced
         w, y = np.concatenate([w[:j + 1], w2[new]]), np.hstack([y[:, :j + 1], y2[:, new]])
+    # Complete up to a gap at or above the k-th pair when as many eigenvalues lie below it as were found.
+    gaps = [i for i in range(k - 1, len(w) - 1) if _real_gap(w, i)]
+    if not gaps or _count_below(S, 0.5 * (w[gaps[0]] + w[gaps[0] + 1])) != gaps[0] + 1:
+        raise _Unsliced
     return w[:k], y[:, :k]
+
+
+def _tolerance(w) -> float:
+    return 1e-9 * max(abs(w[-1]), 1e-300)
+
+
+def _real_gap(w, i: int) -> bool:
+    """Whether eigenvalues i and i + 1 are apart by more than a cluster's spread (1e-6 relative)."""
+    return w[i + 1] - w[i] > 1e-6 * max(abs(w[i + 1]), 1e-300)
+
+
+def _count_below(S, x: float) -> int | None:
+    """The number of eigenvalues of S below x, by Sylvester's law of inertia, or None.
+
+    S - x I = P^T L D L^T P from a symmetric-mode LU with diagonal pivots (U = D L^T): as many eigenvalues lie
+    below x as D has negative entries. None when the factorisation had to pivot off the diagonal.
+    """
+    n = S.shape[0]
+    try:
+        lu = sla.splu((S - x * sp.identity(n, format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A",
+                      diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError:  # exactly singular: x is an eigenvalue
+        return None
+    if not np.array_equal(lu.perm_r, lu.perm_c):
+        return None
+    return int(np.count_nonzero(lu.U.diagonal() < 0))
 
 
 def compute_basis(

@@ -4,7 +4,7 @@ import os
 
 import numpy as np
 import pytest
-from shapes import K, grid, rotation
+from shapes import K, grid, icosphere, rotation
 
 import fmaps_core as fc
 from fmaps_core import Basis, Mesh, compute_basis
@@ -216,6 +216,38 @@ def test_sliced_spectrum_is_the_whole_spectrum(asym, k):
     np.testing.assert_allclose(w, w_all[:k], rtol=1e-9, atol=1e-9 * w_all[k])
     np.testing.assert_allclose(y.T @ y, np.eye(k), atol=1e-8)
     np.testing.assert_allclose(np.abs(np.sum(y * y_all[:, :k], axis=0)), 1.0, atol=1e-6)  # distinct eigenvalues
+
+
+def _dense_spectrum(mesh, k):
+    import scipy.linalg
+
+    L, mass = fc.laplacian(mesh.vertices, mesh.faces)
+    return scipy.linalg.eigh(L.toarray(), np.diag(mass), eigvals_only=True)[:k]
+
+
+def test_repeated_eigenvalues_are_all_found():
+    """Exact copies of an eigenvalue (an icosphere's bands, 61 separate parts' zeros), which one ARPACK solve of
+    half the pairs can miss, are all there: the count of eigenvalues below the top (inertia) checks the slices."""
+    sphere = icosphere(3)
+    np.testing.assert_allclose(compute_basis(sphere, 100).evals, _dense_spectrum(sphere, 100), rtol=1e-8, atol=1e-10)
+    rng = np.random.default_rng(0)
+    parts = [icosphere(0, radius=0.1) for _ in range(60)] + [icosphere(2)]
+    offsets = np.cumsum([0] + [p.n_vertices for p in parts])[:-1]
+    vertices = np.vstack([p.vertices + rng.normal(size=3) * 3 for p in parts[:-1]]
+                         + [parts[-1].vertices + rng.normal(scale=1e-3, size=parts[-1].vertices.shape)])
+    several = Mesh(vertices, np.vstack([p.faces + o for p, o in zip(parts, offsets, strict=True)]), name="61 parts")
+    b = compute_basis(several, 100)
+    np.testing.assert_allclose(b.evals, _dense_spectrum(several, 100), rtol=1e-8, atol=1e-10 * b.evals[-1])
+    assert np.sum(b.evals < 1e-8 * b.evals[-1]) == 61
+
+
+def test_count_below_is_the_inertia(asym):
+    from fmaps_core.spectral.basis import _count_below
+
+    S, _, _ = _operator(asym)
+    w = np.linalg.eigvalsh(S.toarray())
+    for i in (0, 10, 99):
+        assert _count_below(S, 0.5 * (w[i] + w[i + 1])) == i + 1
 
 
 def test_clustered_spectrum_is_complete(sphere):
