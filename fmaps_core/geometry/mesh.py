@@ -113,15 +113,26 @@ def _read_off(path, name):
     n_v, n_f = int(head[0]), int(head[1])
     if len(rest) < n_v + n_f:
         raise MeshError(f"{name}: the OFF header promises {n_v} vertices and {n_f} faces, the file is shorter.")
-    vertices = _numbers(rest[:n_v], float)
-    if vertices.size != 3 * n_v:  # colours or normals after the coordinates
-        vertices = np.array([ln.split()[:3] for ln in rest[:n_v]], dtype=float)
+    vertices = _numbers(rest[:n_v], float) if (_tokens(rest[:n_v]) == 3).all() else np.zeros(0)
+    if vertices.size != 3 * n_v:  # every token a number (or an error), the first three of a line the vertex
+        vertices = np.array(" ".join(rest[:n_v]).split(), dtype=float)
+        if vertices.size != 3 * n_v:  # colours or normals after the coordinates
+            vertices = np.array([ln.split()[:3] for ln in rest[:n_v]], dtype=float)
     face_lines = rest[n_v : n_v + n_f]
-    flat = _numbers(face_lines, np.int64)
-    if flat.size == 4 * n_f and (flat[::4] == 3).all():  # triangles only, nothing after the indices
-        return vertices.reshape(-1, 3), flat.reshape(-1, 4)[:, 1:]
+    if (_tokens(face_lines) == 4).all():  # "3 a b c" lines: triangles, nothing after the indices
+        flat = _numbers(face_lines, np.int64)
+        if flat.size == 4 * n_f and (flat[::4] == 3).all():
+            return vertices.reshape(-1, 3), flat.reshape(-1, 4)[:, 1:]
     tokens = [ln.split() for ln in face_lines]
     return vertices.reshape(-1, 3), [[int(x) for x in t[1 : 1 + int(t[0])]] for t in tokens]
+
+
+def _tokens(lines) -> np.ndarray:
+    """The number of whitespace-separated tokens on each line (by counting single spaces where that is exact)."""
+    text = "\n".join(lines)
+    if "\t" in text or "  " in text or "\r" in text or "\x0b" in text or "\x0c" in text:
+        return np.array([len(ln.split()) for ln in lines], dtype=np.int64)
+    return np.array([ln.count(" ") + 1 for ln in lines], dtype=np.int64)
 
 
 def _numbers(lines, dtype) -> np.ndarray:
@@ -163,12 +174,15 @@ def _obj_arrays(lines):
     None (read line by line instead) for anything else: colours after a vertex, relative (negative) or zero
     indices, a token that is not a number.
     """
-    v = [ln[1:] for ln in lines if ln[0] == "v" and ln[1:2].isspace()]
-    f = [ln[1:] for ln in lines if ln[0] == "f" and ln[1:2].isspace()]
-    vertices = _numbers(v, float)
-    if vertices.size != 3 * len(v) or any("-" in ln for ln in f):
+    v = [ln for ln in lines if ln[0] == "v" and (len(ln) == 1 or ln[1].isspace())]
+    f = [ln for ln in lines if ln[0] == "f" and (len(ln) == 1 or ln[1].isspace())]
+    if not (_tokens(v) == 4).all() or any("-" in ln for ln in f):
         return None, None
-    counts = np.array([len(ln.split()) for ln in f], dtype=np.int64)
+    vertices = _numbers([ln[1:] for ln in v], float)
+    counts = _tokens(f) - 1
+    f = [ln[1:] for ln in f]
+    if vertices.size != 3 * len(v) or (counts < 3).any():
+        return None, None
     text = " ".join(f)
     flat = _numbers([re.sub(r"/\S*", "", text) if "/" in text else text], np.int64)  # each corner's vertex
     if flat.size != counts.sum() or (flat == 0).any():

@@ -263,7 +263,7 @@ def test_load_off_faces_as_written(tmp_path, faces, expected):
         (tmp_path / "t.off").write_text(f"OFF\n4 {len(faces.splitlines())} 0\n" + vertices + faces)
         m = Mesh.load(tmp_path / "t.off")
         np.testing.assert_array_equal(m.vertices, SQUARE[:4])
-        np.testing.assert_array_equal(np.sort(m.faces, axis=1), np.sort(expected, axis=1))
+        np.testing.assert_array_equal(m.faces, expected)
 
 
 @pytest.mark.parametrize("faces, expected", [
@@ -279,7 +279,31 @@ def test_load_obj_faces_as_written(tmp_path, faces, expected):
         (tmp_path / "t.obj").write_text("o square\nvt 0 0\nvn 0 0 1\n" + vertices + "s off\n" + faces)
         m = Mesh.load(tmp_path / "t.obj")
         np.testing.assert_array_equal(m.vertices, SQUARE[:4])
-        np.testing.assert_array_equal(np.sort(m.faces, axis=1), np.sort(expected, axis=1))
+        np.testing.assert_array_equal(m.faces, expected)
+
+
+@pytest.mark.parametrize("name, text, message", [
+    ("bare.obj", "v\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "vertex 1 has 0 coordinates"),
+    ("short.obj", "v 0 0\nv 1 0 0 1\nv 0 1 0\nf 1 2 3\n", "vertex 1 has 2 coordinates"),  # 6 numbers in all
+    ("noface.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf\nf 1 2 3\n", "0 vertices"),
+    ("zero.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", "index 0"),
+    ("shifted.off", "OFF\n3 2 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2 3\n0 1 2\n", "0 vertices"),  # 8 numbers in all
+    ("junk.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0 junk\n3 0 1 2\n", "junk"),
+])
+def test_load_rejects_malformed_lines(tmp_path, name, text, message):
+    """A line the fast readers would misread (its numbers fit only in total) goes to the line-by-line reader's error."""
+    (tmp_path / name).write_text(text)
+    with pytest.raises(MeshError, match=message):
+        Mesh.load(tmp_path / name)
+
+
+def test_load_tabs_and_double_spaces(tmp_path):
+    (tmp_path / "t.obj").write_text("v\t0 0 0\nv  1 0 0\nv 1 1 0\nv 0 1 0\nf 1  2 3\nf\t1 3 4\n")
+    (tmp_path / "t.off").write_text("OFF\n4 2 0\n0\t0 0\n1  0 0\n1 1 0\n0 1 0\n3  0 1 2\n3\t0 2 3\n")
+    for name in ("t.obj", "t.off"):
+        m = Mesh.load(tmp_path / name)
+        np.testing.assert_array_equal(m.vertices, SQUARE[:4])
+        np.testing.assert_array_equal(m.faces, [[0, 1, 2], [0, 2, 3]])
 
 
 def _report(vertices, faces):
