@@ -10,7 +10,7 @@ from .basis import Basis
 
 __all__ = ["multiplication_operators", "normalize_operators", "orientation_operators", "orientation_sign"]
 
-_FACE_BLOCK = 2048  # faces per block of the orientation operators: their (faces, d, k) products fit in cache
+_BLOCK_ELEMENTS = 1 << 21  # entries of a block's (faces, d, k) products in the orientation operators (16 MB)
 
 
 def multiplication_operators(basis: Basis, functions: ArrayLike, k: int) -> np.ndarray:
@@ -101,9 +101,10 @@ def orientation_operators(vertices: ArrayLike, faces: ArrayLike, basis: Basis, f
     groups = [(int(kd), np.flatnonzero(sizes == kd)) for kd in np.unique(sizes)]
     acc = [np.zeros((kd, len(same) * kd)) for kd, same in groups]
     # O_d = avg_phi^T diag(area) W_d with W_d[t, j] = <N x unit grad f_d, grad phi_j> on face t: all d at once,
-    # over blocks of faces whose temporaries stay in cache
-    for s in range(0, m, _FACE_BLOCK):
-        e = min(s + _FACE_BLOCK, m)
+    # over blocks of faces: their temporaries stay small
+    block = max(64, _BLOCK_ELEMENTS // max(f.shape[1] * k, 1))  # ~2000 faces for the pipeline's 29 x 30
+    for s in range(0, m, block):
+        e = min(s + block, m)
         gx, gy, gz = grad_f[:, s:e]
         norm = np.sqrt(gx * gx + gy * gy + gz * gz)
         inv = np.divide(1.0, norm, out=np.zeros_like(norm), where=norm > 0)
