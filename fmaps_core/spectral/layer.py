@@ -132,21 +132,23 @@ def _closing_offset(mesh: Mesh, own, other, spectrum, direction: int = 1) -> flo
     return None if hi is None else min(points[1:], key=lambda p: abs(p[1]))[0]  # the evaluated offset nearest the root
 
 
-def find_layer(evals_source, evals_target, source: Mesh, target: Mesh, spectrum) -> tuple[str, float] | None:
+def find_layer(evals_source, evals_target, source: Mesh, target: Mesh, spectrum,
+               inside=None) -> tuple[str, float] | None:
     """("source" or "target", thickness in sqrt(area) of that mesh) of the offset that makes the two alike.
 
     None when the two do not differ by a layer. ``evals_*``: unit-area eigenvalues (at least 20) of the operator
     copies ``source`` and ``target``; ``spectrum(mesh)``: the first 20 unit-area eigenvalues of a mesh, built as
     those were. The thinner mesh is offset outward (thickness > 0): an inward offset of the thicker would push its
     thin parts (fingers) through themselves. Unless the thinner has gone through itself already: then the thicker
-    is offset inward (thickness < 0), to go through itself alike.
+    is offset inward (thickness < 0), to go through itself alike. ``inside``: (source, target) :func:`inside_out`
+    when already known, else None.
     """
     ls, lt = np.asarray(evals_source, float), np.asarray(evals_target, float)
     if min(len(ls), len(lt)) < _MODES or min(ls[1], lt[1]) <= 0:
         return None
     gap = _gap(ls, lt, LAYER_MODES)  # > 0: the target's limbs are thicker than the source's
     thin, thick = [("source", source, ls, lt), ("target", target, lt, ls)][:: 1 if gap > 0 else -1]
-    if inside_out(thin[1]):
+    if inside_out(thin[1]) if inside is None else inside[0 if thin[0] == "source" else 1]:
         # Thinner because it went through itself (deflated past its fingers' axes): offset outward, those parts
         # would only fold further, and the folds move the lowest modes too, so the build test cannot apply. The
         # thicker one pushed inward by the same layer goes through itself alike.
@@ -158,13 +160,14 @@ def find_layer(evals_source, evals_target, source: Mesh, target: Mesh, spectrum)
     return None if h is None else (thin[0], float(h))
 
 
-def layer_of(bs: Basis, bt: Basis, source: Mesh, target: Mesh, weights: str, cache_dir=None) -> tuple[str, float] | None:
+def layer_of(bs: Basis, bt: Basis, source: Mesh, target: Mesh, weights: str, cache_dir=None,
+             inside=None) -> tuple[str, float] | None:
     """:func:`find_layer` of two unit-area bases of the operator copies, their Laplacians of kind ``weights``.
 
     The offset copies' spectra are cached in ``cache_dir`` like bases, so a map made again pays no eigensolve.
     """
     return find_layer(bs.evals, bt.evals, source, target,
-                      lambda mesh: unit_basis(mesh, None, _MODES, weights, cache_dir, "layer").evals)
+                      lambda mesh: unit_basis(mesh, None, _MODES, weights, cache_dir, "layer").evals, inside)
 
 
 def layer_bases(bs: Basis, bt: Basis, source: Mesh, target: Mesh, k: int, weights: str, cache_dir=None) -> tuple:
