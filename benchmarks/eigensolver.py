@@ -23,11 +23,11 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 import fmaps_core as fc  # noqa: E402
-from fmaps_core.spectral import basis as basis_module  # noqa: E402
+from fmaps_core.spectral import eigensolver  # noqa: E402
 
 
 def _one_solve(S, k, sigma, v0):
-    raise basis_module._Unsliced
+    raise eigensolver._Unsliced
 
 
 def meshes(data: str) -> list:
@@ -44,13 +44,13 @@ def main() -> None:
     ap.add_argument("--k", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=3, help="timings per solver and mesh (median)")
     args = ap.parse_args()
-    sliced = basis_module._sliced
+    sliced = eigensolver._sliced
     fell = []
 
     def watched(S, k, sigma, v0):
         try:
             return sliced(S, k, sigma, v0)
-        except basis_module._Unsliced:
+        except eigensolver._Unsliced:
             fell.append(True)
             raise
 
@@ -61,7 +61,7 @@ def main() -> None:
         fell.clear()
         for _ in range(args.repeats):
             for name, solver in (("sliced", watched), ("one", _one_solve)):
-                basis_module._sliced = solver
+                eigensolver._sliced = solver
                 t = time.perf_counter()
                 b = fc.compute_basis(mesh, args.k)
                 times[name].append(time.perf_counter() - t)
@@ -69,7 +69,7 @@ def main() -> None:
                     mine = b
                 else:
                     ref = b
-        basis_module._sliced = sliced
+        eigensolver._sliced = sliced
         gram = mine.evecs.T @ (mine.mass[:, None] * mine.evecs)
         ratio = np.median(times["sliced"]) / np.median(times["one"])
         ratios.append(ratio)

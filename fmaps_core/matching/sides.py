@@ -131,7 +131,7 @@ def _side_job(args):
                                      [k_top] * D.shape[1] + [k_orient] * H.shape[1], normalize=False),
         "seconds_basis": seconds_basis,
         # for the layer search, which tests the thinner mesh of the two: here both, side by side
-        "inside_out": inside_out(mesh) if spec["layer_search"] else None,
+        "inside_out": inside_out(mesh) if spec["inside_out"] else None,
     }
 
 
@@ -153,7 +153,9 @@ def sides(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=N
                 laplacian_weights=b.laplacian_weights, cache_dir=b.cache_dir)
     # What the operators see; the maps are of the inputs' vertices.
     copies = [denoised(src, denoise), denoised(tgt, denoise)]
-    spec["layer_search"] = source_basis is None and target_basis is None  # a given basis is of its mesh as given
+    search = source_basis is None and target_basis is None  # a given basis is of its mesh as given
+    # Both meshes' inside-out tests in the side jobs when they run side by side; one after, only when needed.
+    spec["inside_out"] = search and n_processes(options.n_jobs, 2) > 1
     jobs = [(copies[0], source_basis, dict(spec, landmarks=None if landmarks is None else landmarks[:, 0], regions=rs),
              "source"),
             (copies[1], target_basis, dict(spec, landmarks=None if landmarks is None else landmarks[:, 1], regions=rt),
@@ -162,13 +164,13 @@ def sides(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, regions=N
     seconds = (side_s["seconds_basis"], side_t["seconds_basis"])
     t = time.perf_counter()
     layer = None
-    if spec["layer_search"]:
+    if search:
         layer = layer_of(bs, bt, copies[0], copies[1], b.laplacian_weights, b.cache_dir,
-                         (side_s["inside_out"], side_t["inside_out"]))
+                         (side_s["inside_out"], side_t["inside_out"]) if spec["inside_out"] else None)
     if layer is not None:  # that mesh's side again, on its offset copy
         i = 0 if layer[0] == "source" else 1
         copies[i] = offset_copy(copies[i], layer[1])
-        thin = _side_job((copies[i], jobs[i][1], dict(jobs[i][2], layer_search=False), jobs[i][3]))
+        thin = _side_job((copies[i], jobs[i][1], dict(jobs[i][2], inside_out=False), jobs[i][3]))
         (bs, side_s), (bt, side_t) = (thin, (bt, side_t)) if i == 0 else ((bs, side_s), thin)
     searched = time.perf_counter() - t  # counted with the bases
     k = min(b.k, bs.k, bt.k)  # a given basis may have fewer functions

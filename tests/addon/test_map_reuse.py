@@ -140,13 +140,13 @@ def _count_eigensolves(monkeypatch):
     from fmaps_core.spectral import basis
 
     calls = []
-    real = basis._eigs
+    real = basis.eigenpairs
 
     def counted(*args, **kwargs):
         calls.append(args[2])
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(basis, "_eigs", counted)
+    monkeypatch.setattr(basis, "eigenpairs", counted)
     return calls
 
 
@@ -179,8 +179,8 @@ sys.path.insert(0, {str(ROOT)!r})
 import fmaps_addon
 from fmaps_core.spectral import basis
 calls = []
-real = basis._eigs
-basis._eigs = lambda *a, **kw: (calls.append(1), real(*a, **kw))[1]
+real = basis.eigenpairs
+basis.eigenpairs = lambda *a, **kw: (calls.append(1), real(*a, **kw))[1]
 bpy.ops.wm.open_mainfile(filepath={str(blend)!r})
 fmaps_addon.register()
 src, tgt = bpy.data.objects["Source"], bpy.data.objects["Target"]

@@ -289,6 +289,9 @@ def test_load_obj_faces_as_written(tmp_path, faces, expected):
     ("zero.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", "index 0"),
     ("shifted.off", "OFF\n3 2 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2 3\n0 1 2\n", "0 vertices"),  # 8 numbers in all
     ("junk.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0 junk\n3 0 1 2\n", "junk"),
+    ("tail.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0x\n3 0 1 2\n", "0x"),  # numpy 1 would stop at the x
+    ("tailface.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2x\n", "2x"),
+    ("tail.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0x\nf 1 2 3\n", "0x"),
 ])
 def test_load_rejects_malformed_lines(tmp_path, name, text, message):
     """A line the fast readers would misread (its numbers fit only in total) goes to the line-by-line reader's error."""
@@ -300,7 +303,8 @@ def test_load_rejects_malformed_lines(tmp_path, name, text, message):
 def test_load_tabs_and_double_spaces(tmp_path):
     (tmp_path / "t.obj").write_text("v\t0 0 0\nv  1 0 0\nv 1 1 0\nv 0 1 0\nf 1  2 3\nf\t1 3 4\n")
     (tmp_path / "t.off").write_text("OFF\n4 2 0\n0\t0 0\n1  0 0\n1 1 0\n0 1 0\n3  0 1 2\n3\t0 2 3\n")
-    for name in ("t.obj", "t.off"):
+    (tmp_path / "u.obj").write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\u00a04\n")  # a no-break space
+    for name in ("t.obj", "t.off", "u.obj"):
         m = Mesh.load(tmp_path / name)
         np.testing.assert_array_equal(m.vertices, SQUARE[:4])
         np.testing.assert_array_equal(m.faces, [[0, 1, 2], [0, 2, 3]])

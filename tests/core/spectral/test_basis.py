@@ -208,7 +208,7 @@ def test_sliced_spectrum_is_the_whole_spectrum(asym, k):
     """The spectrum in slices (two or three shift-invert solves) is the dense solver's, pair for pair."""
     import scipy.linalg
 
-    from fmaps_core.spectral.basis import _sliced
+    from fmaps_core.spectral.eigensolver import _sliced
 
     S, sigma, v0 = _operator(asym)
     w, y = _sliced(S, k, sigma, v0)  # raises if the slices did not join
@@ -242,7 +242,7 @@ def test_repeated_eigenvalues_are_all_found():
 
 
 def test_count_below_is_the_inertia(asym):
-    from fmaps_core.spectral.basis import _count_below
+    from fmaps_core.spectral.eigensolver import _count_below
 
     S, _, _ = _operator(asym)
     w = np.linalg.eigvalsh(S.toarray())
@@ -265,17 +265,17 @@ def test_clustered_spectrum_is_complete(sphere):
 
 def test_a_slice_that_fails_leaves_one_solve(asym, monkeypatch):
     """A slice's solve that fails (a shift on an eigenvalue, say) costs time, not the basis: one solve instead."""
-    from fmaps_core.spectral import basis as basis_module
+    from fmaps_core.spectral import eigensolver
 
     expected = compute_basis(asym, 100)
-    solve = basis_module._shift_invert
+    solve = eigensolver._shift_invert
 
     def failing_inside(S, sigma, k, v0):
         if sigma > 0:
             raise RuntimeError("Factor is exactly singular")
         return solve(S, sigma, k, v0)
 
-    monkeypatch.setattr(basis_module, "_shift_invert", failing_inside)
+    monkeypatch.setattr(eigensolver, "_shift_invert", failing_inside)
     b = compute_basis(asym, 100)
     np.testing.assert_allclose(b.evals, expected.evals, rtol=1e-9)
     np.testing.assert_allclose(np.abs(np.sum(b.evecs * expected.evecs * b.mass[:, None], axis=0)), 1.0, atol=1e-6)
