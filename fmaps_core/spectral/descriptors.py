@@ -16,7 +16,7 @@ from .operators import orientation_sign
 __all__ = ["hks", "wks", "landmark_functions", "region_functions", "normalize_functions", "height_functions", "ball_heights",
            "vertex_normals"]
 
-_QUERY_BLOCK = 512  # queries of the ball heights whose pairs are held at once (~0.3M pairs, a few MB)
+_BLOCK_PAIRS = 1 << 17  # (query, probe) pairs of the ball heights held at once, as probes spread evenly would give
 
 
 def _positive(basis: Basis):
@@ -287,8 +287,9 @@ def ball_heights(x: np.ndarray, normals: np.ndarray, basis: Basis, where: np.nda
     values = np.zeros((len(queries), len(radii)))
     # Blocks of queries: their (query, probe) pairs stay in cache (a block's pairs come out in the order
     # the whole set's would, so the sums are the same).
-    for s in range(0, len(queries), _QUERY_BLOCK):
-        values[s:s + _QUERY_BLOCK] = _ball_values(x, normals, mass, queries[s:s + _QUERY_BLOCK], probes, radii, plane)
+    block = max(64, int(_BLOCK_PAIRS / max(len(probes) * np.pi * max(radii) ** 2, 1e-300)))  # unit area
+    for s in range(0, len(queries), block):
+        values[s:s + block] = _ball_values(x, normals, mass, queries[s:s + block], probes, radii, plane)
     k = min(k, basis.k, len(queries))
     sw = np.sqrt(mass[queries])[:, None]
     coef = np.linalg.lstsq(sw * basis.evecs[queries, :k], sw * values, rcond=None)[0]
