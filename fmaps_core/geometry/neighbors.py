@@ -143,17 +143,11 @@ def _clustered(X, Y, n_threads):
     # float32 distances are off by up to about sqrt(d eps (|x|^2 + |y|^2)) (cancellation in the expansion).
     slack = np.float32(np.sqrt(8 * Yf.shape[1] * np.finfo(np.float32).eps))
     cluster = np.empty(len(Y), dtype=np.int64)
-    # Each point joins its nearest centre: the argmin of |c|^2 - 2 y.c, one product ([y, 1] against
-    # [-2 c, |c|^2]) and no pass over the distances (any assignment is correct: the radii are measured).
-    Ca = np.empty((n_centres, Yf.shape[1] + 1), dtype=np.float32)
-    np.multiply(centres, -2.0, out=Ca[:, :-1])
-    Ca[:, -1] = c2
+    # Each point joins its nearest centre: the argmin of |c|^2 - 2 y.c, one product of the points as queries
+    # against the centres, no pass over the distances (any assignment is correct: the radii are measured).
+    Pa, Ca, _ = _float32_terms(Yf, centres)
     for s in range(0, len(Y), _BLOCK_ROWS):
-        block = slice(s, s + _BLOCK_ROWS)
-        Pa = np.empty((len(Yf[block]), Ca.shape[1]), dtype=np.float32)
-        Pa[:, :-1] = Yf[block]
-        Pa[:, -1] = 1.0
-        cluster[block] = np.argmin(Pa @ Ca.T, axis=1)
+        cluster[s:s + _BLOCK_ROWS] = np.argmin(Pa[s:s + _BLOCK_ROWS] @ Ca.T, axis=1)
     cluster[at] = np.arange(n_centres)  # a duplicate row may round nearer to another copy: no cluster stays empty
     radius = np.zeros(n_centres, dtype=np.float32)
     np.maximum.at(radius, cluster, np.linalg.norm(Yf - centres[cluster], axis=1))

@@ -66,12 +66,17 @@ def _shift_invert(S, sigma: float, k: int, v0):
     diagonal pivots are safe; inside it, pivots are checked (a threshold of 0.1).
     """
     n = S.shape[0]
-    lu = sla.splu((S - sigma * sp.identity(n, format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A",
-                  diag_pivot_thresh=0.0 if sigma < 0 else 0.1, options={"SymmetricMode": True})
+    lu = _shifted_lu(S, sigma, 0.0 if sigma < 0 else 0.1)
     OPinv = sla.LinearOperator((n, n), matvec=lu.solve, dtype=float)
     w, y = sla.eigsh(S, k=k, sigma=sigma, which="LM", v0=v0, tol=1e-9, OPinv=OPinv)
     order = np.argsort(w)
     return w[order], y[:, order]
+
+
+def _shifted_lu(S, x: float, pivot_threshold: float):
+    """Symmetric-mode SuperLU of S - x I: minimum degree on S + S^T, diagonal pivots unless below the threshold."""
+    return sla.splu((S - x * sp.identity(S.shape[0], format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A",
+                    diag_pivot_thresh=pivot_threshold, options={"SymmetricMode": True})
 
 
 def _sliced(S, k: int, sigma: float, v0):
@@ -135,10 +140,8 @@ def _count_below(S, x: float) -> int | None:
     S - x I = P^T L D L^T P from a symmetric-mode LU with diagonal pivots (U = D L^T): as many eigenvalues lie
     below x as D has negative entries. None when the factorisation had to pivot off the diagonal.
     """
-    n = S.shape[0]
     try:
-        lu = sla.splu((S - x * sp.identity(n, format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A",
-                      diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        lu = _shifted_lu(S, x, 0.0)
     except RuntimeError:  # exactly singular: x is an eigenvalue
         return None
     if not np.array_equal(lu.perm_r, lu.perm_c):
