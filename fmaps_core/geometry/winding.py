@@ -29,9 +29,8 @@ def winding_numbers(vertices: ArrayLike, faces: ArrayLike, points: ArrayLike) ->
     surface, whatever the mesh's holes or parts (an open surface gives fractions).
     """
     # float32: each solid angle to about 1e-6 of a sphere, far below the half that tells a side; twice as fast.
-    v = np.asarray(vertices, np.float32)
     f = np.asarray(faces, np.int64)
-    p = np.asarray(points, np.float32)
+    v, p = (x.astype(np.float32) for x in _unit_frame(vertices, points))
     out = np.zeros(len(p))
     if not len(f) or not len(p):
         return out
@@ -40,6 +39,22 @@ def winding_numbers(vertices: ArrayLike, faces: ArrayLike, points: ArrayLike) ->
     for i in range(0, len(p), step):
         out[i:i + step] = _solid_angles(a[None], b[None], c[None], p[i:i + step, None, :]).sum(axis=1, dtype=np.float64)
     return out / (4 * np.pi)
+
+
+def _unit_frame(vertices, points) -> tuple:
+    """(vertices, points) as float64, centred on the vertices and scaled to a largest extent of 1.
+
+    Winding numbers do not change under translation and scaling, and float32 then neither overflows (1e60) nor
+    flushes to zero (1e-60).
+    """
+    v = np.asarray(vertices, float)
+    p = np.asarray(points, float).reshape(-1, 3)
+    if not len(v):
+        return v.reshape(-1, 3), p
+    centre = v.mean(axis=0)
+    scale = float(np.abs(v - centre).max())
+    scale = scale if np.isfinite(scale) and scale > 0 else 1.0
+    return (v - centre) / scale, (p - centre) / scale
 
 
 def _solid_angles(a, b, c, q):
@@ -63,9 +78,8 @@ def fast_winding_numbers(vertices: ArrayLike, faces: ArrayLike, points: ArrayLik
     first term); nearer groups' faces are summed exactly. Enough to tell inside (1), outside (0) and inside out
     (-1) apart at points off the surface.
     """
-    v = np.asarray(vertices, float)
+    v, p = _unit_frame(vertices, points)
     f = np.asarray(faces, np.int64)
-    p = np.asarray(points, float).reshape(-1, 3)
     out = np.zeros(len(p))
     normals, areas = face_normals(v, f) if len(f) else (None, np.zeros(0))
     if not len(p) or not areas.sum() > 0:

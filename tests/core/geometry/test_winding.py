@@ -1,6 +1,7 @@
 """Generalized winding numbers, and the surface pushed through itself that they reveal."""
 
 import numpy as np
+import pytest
 from shapes import icosphere, sphere_and_small_part
 
 import fmaps_core as fc
@@ -60,3 +61,14 @@ def test_a_body_pressed_into_itself_is_not_inside_out_whatever_its_winding():
     deflatable = sphere_and_small_part()
     deflated = offset_copy(deflatable, -0.3 / np.sqrt(deflatable.area))
     assert inside_out(fc.Mesh(deflated.vertices, deflatable.faces[:, ::-1]))
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("scale", [1e60, 1e-60])
+def test_winding_numbers_of_huge_and_tiny_meshes(scale):
+    """Winding numbers are scale-free: a body in coordinates float32 cannot hold gives the unit body's numbers."""
+    body = sphere_and_small_part()
+    points = np.array([[0.0, 0.0, 0.0], [0.5, 0.2, 0.1], [3.0, 0.0, 0.0], [2.0, 2.0, 2.0]])
+    for winding in (winding_numbers, fast_winding_numbers):
+        expected = winding(body.vertices, body.faces, points)
+        np.testing.assert_allclose(winding(body.vertices * scale, body.faces, points * scale), expected, atol=1e-4)
