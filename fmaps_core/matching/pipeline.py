@@ -21,6 +21,7 @@ from .candidates import WANTED, candidate_starts, sample_vertices
 from .options import MatchOptions
 from .precision import precision_stage
 from .progress import StageProgress
+from .quality import Judge
 from .refinement import refined
 from .result import Match
 from .selection import scored_candidates
@@ -73,23 +74,31 @@ def match_direct(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, re
             _, chosen, C, T = verification["maps"][verification["index"]]
     if verification is None:
         C, T = refined(chosen, sd, options)
+    rival = _rival(src, tgt, sd, options, verification)
     timings["refine"] = time.perf_counter() - t
     C, T, sd = precision_stage(src, tgt, sd, options, C, T, timings)  # with k_precise only
-    info = _info(src, tgt, sd, options, candidates, chosen, verification)
+    info = _info(src, tgt, sd, options, candidates, chosen, verification, rival)
     timings["total"] = time.perf_counter() - t_start
     return Match(C, T, sd.bs, sd.bt, timings=timings, info=info)
 
 
-def _rival(verification):
-    """The verification's :func:`~.verification.rival` of the returned map as a record, or None."""
-    if verification is None or verification["rival"] is None:
+def _rival(src, tgt, sd, options, verification):
+    """The returned map's rival among the turned maps the verification's heights left unsettled, or None.
+
+    Judged by the quality's figures (:meth:`~.quality.Judge.rival`) on the meshes and bases the match returns,
+    whose per-mesh functions the quality then reuses.
+    """
+    if verification is None or not verification["unsettled"]:
         return None
-    misfit, cand = verification["maps"][verification["rival"]][:2]
-    return {"start": cand["start"], "height_misfit": misfit,
-            "chosen_height_misfit": verification["maps"][verification["index"]][0]}
+    judge = Judge(src, tgt, sd.bs, sd.bt, options.orientation, options.n_jobs)
+    if judge.empty:
+        return None
+    maps = verification["maps"]
+    _, _, C, T = maps[verification["index"]]
+    return judge.rival((C, T), [(maps[j][1]["start"], maps[j][2], maps[j][3]) for j in verification["unsettled"]])
 
 
-def _info(src, tgt, sd, options, candidates, chosen, verification) -> dict:
+def _info(src, tgt, sd, options, candidates, chosen, verification, rival) -> dict:
     """The record of a match: sizes, options, the candidates' scores, which was chosen and why."""
     sel = options.selection
     best_fit = min(c["descriptor_fit"] for c in candidates)
@@ -119,5 +128,5 @@ def _info(src, tgt, sd, options, candidates, chosen, verification) -> dict:
                       "share_apart_from_pick": shares[0][i], "differs_from_pick": shares[0][i] > TURN_SHARE}
                      for i, v in enumerate(maps)],
         "candidates": [{kk: v for kk, v in c.items() if kk not in ("C0", "C", "images")} for c in candidates],
-        "rival": _rival(verification),
+        "rival": rival,
     }

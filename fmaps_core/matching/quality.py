@@ -39,7 +39,7 @@ from ..parallel import fork_map
 from ..spectral.basis import Basis
 from ..spectral.descriptors import ball_heights, vertex_normals, wks
 
-__all__ = ["THRESHOLDS", "Judge", "assess", "attach", "height_radii", "verdict"]
+__all__ = ["COMPARED", "THRESHOLDS", "Judge", "assess", "attach", "beats", "height_radii", "verdict"]
 
 MAIN_PART_SHARE = 0.1  # parts smaller than this share of the largest are eyes, buttons, props: not judged
 ORTHO_K = 30  # orthonormality is judged on the coarse modes, which any sound map must carry over
@@ -100,6 +100,11 @@ THRESHOLDS = {
     "low_confidence_share": (0.1, 0.3),
 }
 _HIGHER_IS_BETTER = {"coverage", "orientation"}
+# A map sent elsewhere on most of the surface (a body turned front to back) that the verification's heights
+# left unsettled casts doubt unless the returned map beats it on each figure that can tell a turn: the fine
+# heights (extrinsic), the wave kernel signature (intrinsic) and the orientation balance (a turn keeps
+# orientation only roughly). Each alone is noisy; a right map beats a turned one on all three in most pairs.
+COMPARED = ("height_misfit", "descriptor_misfit", "orientation")
 _WORDS = {
     "height_misfit": "the map preserves local surface heights poorly (height misfit {v:.2f})",
     "descriptor_misfit": "the map preserves the wave kernel signature poorly (misfit {v:.2f})",
@@ -193,24 +198,30 @@ def _orientation_balance(ys, xt, ns, nt, faces, keep):
 def attach(match, source_mesh: Mesh, target_mesh: Mesh, orientation: str = "preserving", n_jobs: int = 1):
     """Set ``match.info["quality"]`` and ``match.confidence`` by :func:`assess`; the match is returned.
 
-    A map is at best doubtful when the match's verification left it a rival (``info["rival"]``): a map
-    that sends most of the surface elsewhere and fits the fine heights about as well, so that only the
-    coarse score chose between them.
+    A map is at best doubtful when the match left it a rival (``info["rival"]``, :meth:`Judge.rival`): a map
+    that sends most of the surface elsewhere and that it does not beat on every figure of COMPARED.
     """
     t = time.perf_counter()
     quality, match.confidence = assess(source_mesh, target_mesh, match.C, match.target_to_source,
                                        match.source_basis, match.target_basis, orientation, n_jobs)
     rival = match.info.get("rival")
     if rival:
-        quality["reasons"].append(
-            f"another map that sends most of the surface elsewhere ({rival['start']}) preserves the fine heights "
-            f"about as well ({rival['height_misfit']:.2f} against {rival['chosen_height_misfit']:.2f}): "
-            "the body may be turned")
+        mine, its = rival["chosen_figures"], rival["figures"]
+        level = ", ".join(f"{key.replace('_', ' ')} {its[key]:.2f} against {mine[key]:.2f}" for key in COMPARED
+                          if not beats({key: mine[key]}, {key: its[key]}))
+        quality["reasons"].append(f"another map that sends most of the surface elsewhere ({rival['start']}) is as "
+                                  f"good by {level}: the body may be turned")
         if quality["verdict"] == "good":
             quality["verdict"] = "doubtful"
     match.info["quality"] = quality
     match.timings["quality"] = time.perf_counter() - t
     return match
+
+
+def beats(figures, other) -> bool:
+    """Whether ``figures`` are strictly better than ``other`` on each figure of COMPARED that both have."""
+    return all((1.0 if key in _HIGHER_IS_BETTER else -1.0) * (figures[key] - other[key]) > 0
+               for key in COMPARED if key in figures and key in other)
 
 
 def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_basis: Basis, target_basis: Basis,
@@ -305,6 +316,19 @@ class Judge:
         figures = {"height_misfit": h_mean, "descriptor_misfit": d_mean, "ortho_error": ortho, "tear": tear,
                    "coverage": coverage, "orientation": ori}
         return (figures, (d_per, length_s, torn)) if local else figures
+
+    def rival(self, chosen, alternatives):
+        """The first of ``alternatives`` that the ``chosen`` map does not beat (:func:`beats`), or None.
+
+        Maps are (C, target_to_source), alternatives (name, C, target_to_source); the rival is returned as
+        {"start": its name, "figures", "chosen_figures"} (the figures of COMPARED).
+        """
+        mine = {key: self.figures(*chosen)[key] for key in COMPARED}
+        for name, C, T in alternatives:
+            its = {key: self.figures(C, T)[key] for key in COMPARED}
+            if not beats(mine, its):
+                return {"start": name, "figures": its, "chosen_figures": mine}
+        return None
 
     def confidence(self, d_per, length_s, torn) -> np.ndarray:
         """(n_target,) in [0, 1]: local badness (tearing, stretch, descriptor misfit), smoothed over SMOOTH_RADIUS."""

@@ -20,7 +20,7 @@ from .sides import Sides
 
 __all__ = ["PART_SHARE", "SEAM_MARGIN", "SEAM_RADIUS", "SEAM_RATIO", "TURN_SHARE", "VERIFY_MARGIN", "VERIFY_PROBES",
            "VERIFY_QUERIES", "VERIFY_RADII", "VERIFY_WINDOW", "apart", "coarse_resolution", "contenders", "height_misfit",
-           "rival", "seam", "verdict", "verified_maps", "verify_reason"]
+           "seam", "unsettled", "verdict", "verified_maps", "verify_reason"]
 
 # The heights that judge the refined contenders: ball radii (fractions of sqrt(area)) finer than the
 # descriptors' (0.04, 0.08, 0.16), to see noses and toes, and dense sampling, so that sampling noise in a
@@ -148,18 +148,19 @@ def verdict(misfits, scores, shares, seams) -> tuple:
     return pick, why
 
 
-def rival(index: int, misfits, shares):
-    """A refined map that differs from map ``index`` on most of the surface and that it is not clearly better than.
+def unsettled(index: int, misfits, shares) -> list:
+    """The refined maps that differ from map ``index`` on most of the surface and that it is not clearly better than.
 
     Clearly better is what lets :func:`verdict` rule a map out (:func:`_clearly_better`); when it is not, the
     choice between two maps that send most of the surface to different places (a body turned front to back)
-    rested on the coarse score alone. The lowest-misfit such map's index, or None.
+    rested on the coarse score alone, and the quality judge weighs them (:meth:`~.quality.Judge.rival`).
+    Their indices, lowest misfit first.
     """
     if misfits[index] is None:
-        return None
+        return []
     close = [j for j in range(len(misfits)) if j != index and shares[index][j] > TURN_SHARE
              and not _clearly_better(misfits[index], misfits[j])]
-    return min(close, key=lambda j: misfits[j]) if close else None
+    return sorted(close, key=lambda j: misfits[j])
 
 
 def apart(point_maps, source_points, target_mass, radius: float) -> list:
@@ -187,8 +188,9 @@ def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: Matc
     """Refine each contender to k (:func:`grow`) and judge them (:func:`verdict`).
 
     Returns {"index": the winner's index in ``contenders_``, "why", "maps": [(height misfit, candidate, C,
-    target_to_source)], "apart": shares between the maps, "seams", "rival": :func:`rival` of the winner}; the
-    misfits are None when no two maps differ on most of the surface (the heights would not be consulted).
+    target_to_source)], "apart": shares between the maps, "seams", "unsettled": :func:`unsettled` of the
+    winner}; the misfits are None when no two maps differ on most of the surface (the heights would not be
+    consulted).
     """
     bs, bt = sides.bs, sides.bt
     # The grown maps are independent jobs, and so are the two meshes' heights: with n_jobs=2, two processes
@@ -211,7 +213,7 @@ def verified_maps(src: Mesh, tgt: Mesh, sides: Sides, contenders_, options: Matc
     maps = [(m, cand, C, T) for m, cand, (C, T) in zip(misfits, contenders_, grown, strict=True)]
     index, why = verdict(misfits, [v[1]["score"] for v in maps], shares, seams)
     return {"index": index, "why": why, "maps": maps, "apart": shares, "seams": seams,
-            "rival": rival(index, misfits, shares)}
+            "unsettled": unsettled(index, misfits, shares)}
 
 
 def verify_reason(why: str, maps, seams) -> str:

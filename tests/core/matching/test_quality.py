@@ -164,17 +164,47 @@ def test_a_right_map_between_two_coarse_meshings_is_good(k):
 
 
 def test_a_map_with_a_rival_is_at_best_doubtful(pair):
-    """When the verification left a turned map the heights cannot tell from the returned one, the verdict says so."""
+    """When the match left a turned map the returned one does not beat on every compared figure, the verdict says so."""
     p, bs, bt = pair
     C = _fmap(p.truth, bs, bt)
     plain = attach(fc.Match(C, p.truth, bs, bt, info={"rival": None}), p.source, p.target)
     assert plain.info["quality"]["verdict"] == "good", plain.info["quality"]["reasons"]
-    rival = {"start": "rigid alignment 1", "height_misfit": 0.57, "chosen_height_misfit": 0.54}
+    rival = {"start": "rigid alignment 1", "figures": {"height_misfit": 0.57, "descriptor_misfit": 0.2, "orientation": 0.9},
+             "chosen_figures": {"height_misfit": 0.54, "descriptor_misfit": 0.21, "orientation": 0.95}}
     doubted = attach(fc.Match(C, p.truth, bs, bt, info={"rival": rival}), p.source, p.target)
     quality = doubted.info["quality"]
     assert quality["verdict"] == "doubtful"
-    assert any("rigid alignment 1" in r and "0.57 against 0.54" in r for r in quality["reasons"])
+    # Only the figure the rival is as good by is named.
+    assert any("rigid alignment 1" in r and "descriptor misfit 0.20 against 0.21" in r and "height" not in r
+               for r in quality["reasons"])
     assert np.array_equal(doubted.confidence, plain.confidence)  # the per-vertex figures are the map's own
+
+
+def test_beats_is_strict_on_every_compared_figure():
+    from fmaps_core.matching.quality import beats
+
+    good = {"height_misfit": 0.3, "descriptor_misfit": 0.1, "orientation": 0.9, "tear": 0.5}
+    assert beats(good, {"height_misfit": 0.31, "descriptor_misfit": 0.11, "orientation": 0.89, "tear": 0.0})
+    assert not beats(good, {"height_misfit": 0.31, "descriptor_misfit": 0.11, "orientation": 0.91})  # orientation
+    assert not beats(good, {"height_misfit": 0.29, "descriptor_misfit": 0.11, "orientation": 0.89})  # heights
+    assert not beats(good, dict(good))  # a tie is no evidence against the other map
+
+
+def test_the_judge_finds_the_rival_the_true_map_does_not_beat(pair):
+    """The true map beats unrelated alternatives on every compared figure; an alternative as good is its rival."""
+    from fmaps_core.matching.quality import Judge
+
+    p, bs, bt = pair
+    judge = Judge(p.source, p.target, bs, bt)
+    truth = (_fmap(p.truth, bs, bt), p.truth)
+    rng = np.random.default_rng(5)
+    shuffled = p.truth[rng.permutation(len(p.truth))]  # the truth's images, each given to another target vertex
+    unrelated = rng.integers(0, p.source.n_vertices, p.target.n_vertices)
+    others = [("shuffled", _fmap(shuffled, bs, bt), shuffled), ("random", _fmap(unrelated, bs, bt), unrelated)]
+    assert judge.rival(truth, others) is None
+    rival = judge.rival(truth, [*others, ("the same map", *truth)])
+    assert rival["start"] == "the same map" and rival["figures"] == rival["chosen_figures"]
+    assert set(rival["figures"]) == {"height_misfit", "descriptor_misfit", "orientation"}
 
 
 def test_one_judge_scores_several_maps_as_assess_does(pair):

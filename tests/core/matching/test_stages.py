@@ -196,18 +196,18 @@ def test_verification_rules_maps_out_and_the_score_decides():
     assert verdict([0.5], [1.0], [[0.0]], [0.0]) == (0, "kept")
 
 
-def test_a_turned_map_the_heights_cannot_tell_from_the_winner_is_its_rival():
-    """The winner's rival is a map that differs from it on most of the surface and is not clearly worse by heights."""
-    rival = verification.rival
+def test_the_turned_maps_the_heights_cannot_tell_from_the_winner_are_unsettled():
+    """Maps that differ from the winner on most of the surface and are not clearly worse by heights, lowest first."""
+    unsettled = verification.unsettled
     leg = [[0.0, 0.18, 1.0], [0.18, 0.0, 1.0], [1.0, 1.0, 0.0]]
     # FAUST 000 -> 005: the leg swap differs on a leg only, the turn is clearly worse (0.371 against 0.138).
-    assert rival(0, [0.138, 0.106, 0.371], leg) is None
+    assert unsettled(0, [0.138, 0.106, 0.371], leg) == []
     # A turn 4% worse than the winner (FAUST 018 -> 007, where the turned map won): only the score chose.
-    assert rival(0, [0.544, 0.568], [[0.0, 0.99], [0.99, 0.0]]) == 1
-    # Two such maps: the one with the lower misfit; a winner chosen by heights has none (it is clearly better).
-    assert rival(0, [0.5, 0.52, 0.49], [[0.0, 0.9, 0.9], [0.9, 0.0, 0.1], [0.9, 0.1, 0.0]]) == 2
-    assert rival(1, [0.742, 0.476, 0.872], [[1.0] * 3] * 3) is None
-    assert rival(0, [None, None], [[0.0, 0.01], [0.01, 0.0]]) is None  # the heights were not consulted
+    assert unsettled(0, [0.544, 0.568], [[0.0, 0.99], [0.99, 0.0]]) == [1]
+    # Two such maps, the lower misfit first; a winner chosen by heights has none (it is clearly better).
+    assert unsettled(0, [0.5, 0.52, 0.49], [[0.0, 0.9, 0.9], [0.9, 0.0, 0.1], [0.9, 0.1, 0.0]]) == [2, 1]
+    assert unsettled(1, [0.742, 0.476, 0.872], [[1.0] * 3] * 3) == []
+    assert unsettled(0, [None, None], [[0.0, 0.01], [0.01, 0.0]]) == []  # the heights were not consulted
 
 
 def test_verification_takes_the_map_without_a_torn_off_limb():
