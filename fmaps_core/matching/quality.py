@@ -199,7 +199,8 @@ def attach(match, source_mesh: Mesh, target_mesh: Mesh, orientation: str = "pres
     """Set ``match.info["quality"]`` and ``match.confidence`` by :func:`assess`; the match is returned.
 
     A map is at best doubtful when the match left it a rival (``info["rival"]``, :meth:`Judge.rival`): a map
-    that sends most of the surface elsewhere and that it does not beat on every figure of COMPARED.
+    that sends most of the surface elsewhere, is not failed by its own figures, and that it does not beat on
+    every figure of COMPARED (:func:`beats`).
     """
     t = time.perf_counter()
     quality, match.confidence = assess(source_mesh, target_mesh, match.C, match.target_to_source,
@@ -209,8 +210,8 @@ def attach(match, source_mesh: Mesh, target_mesh: Mesh, orientation: str = "pres
         mine, its = rival["chosen_figures"], rival["figures"]
         level = ", ".join(f"{key.replace('_', ' ')} {its[key]:.2f} against {mine[key]:.2f}" for key in COMPARED
                           if not beats({key: mine[key]}, {key: its[key]}))
-        quality["reasons"].append(f"another map that sends most of the surface elsewhere ({rival['start']}) is as "
-                                  f"good by {level}: the body may be turned")
+        quality["reasons"].append(f"another map that sends most of the surface elsewhere ({rival['start']}) is at "
+                                  f"least as good by {level}: the body may be turned")
         if quality["verdict"] == "good":
             quality["verdict"] = "doubtful"
     match.info["quality"] = quality
@@ -318,15 +319,17 @@ class Judge:
         return (figures, (d_per, length_s, torn)) if local else figures
 
     def rival(self, chosen, alternatives):
-        """The first of ``alternatives`` that the ``chosen`` map does not beat (:func:`beats`), or None.
+        """The first of ``alternatives`` that :func:`verdict` does not fail and the ``chosen`` map does not beat, or None.
 
         Maps are (C, target_to_source), alternatives (name, C, target_to_source); the rival is returned as
         {"start": its name, "figures", "chosen_figures"} (the figures of COMPARED).
         """
         mine = {key: self.figures(*chosen)[key] for key in COMPARED}
         for name, C, T in alternatives:
-            its = {key: self.figures(C, T)[key] for key in COMPARED}
-            if not beats(mine, its):
+            figures = self.figures(C, T)
+            its = {key: figures[key] for key in COMPARED}
+            # A map the verdict fails by its own figures (mirrored, torn, unrelated) is no alternative to weigh.
+            if verdict(figures)["verdict"] != "failed" and not beats(mine, its):
                 return {"start": name, "figures": its, "chosen_figures": mine}
         return None
 

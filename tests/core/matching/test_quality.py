@@ -190,6 +190,23 @@ def test_beats_is_strict_on_every_compared_figure():
     assert not beats(good, dict(good))  # a tie is no evidence against the other map
 
 
+def test_a_rival_is_an_alternative_neither_failed_nor_beaten():
+    """Judge.rival skips alternatives the verdict fails by their own figures and those the chosen map beats."""
+    from types import SimpleNamespace
+
+    from fmaps_core.matching.quality import Judge
+
+    figures = {"chosen": {"height_misfit": 0.40, "descriptor_misfit": 0.10, "orientation": 0.95},
+               "beaten": {"height_misfit": 0.45, "descriptor_misfit": 0.12, "orientation": 0.90},
+               "mirrored": {"height_misfit": 0.38, "descriptor_misfit": 0.10, "orientation": -0.10},
+               "turned": {"height_misfit": 0.39, "descriptor_misfit": 0.11, "orientation": 0.85}}
+    judge = SimpleNamespace(figures=lambda C, T: figures[C])
+    maps = [(name, name, None) for name in ("beaten", "mirrored", "turned")]
+    rival = Judge.rival(judge, ("chosen", None), maps)
+    assert rival == {"start": "turned", "figures": figures["turned"], "chosen_figures": figures["chosen"]}
+    assert Judge.rival(judge, ("chosen", None), maps[:2]) is None  # beaten; mirrored, failed by its orientation
+
+
 def test_the_judge_finds_the_rival_the_true_map_does_not_beat(pair):
     """The true map beats unrelated alternatives on every compared figure; an alternative as good is its rival."""
     from fmaps_core.matching.quality import Judge
