@@ -83,7 +83,7 @@ HEIGHT_PROBES = 8000
 # see docs/benchmarks.md for the confusion table.
 THRESHOLDS = {
     # maps with error < 5: at most 0.68 (deflated, remeshed targets); bodies turned or mirrored and unrelated shapes
-    # (cat, lion onto a man) 0.88-1.27, except two turned maps at 0.42-0.43 that no figure here tells (their rival does)
+    # (cat, lion onto a man) 0.88-1.27, except two turned maps at 0.42-0.43 that no figure here tells (a rival does)
     "height_misfit": (0.75, 1.1),
     # WKS is intrinsic, blind to turns and mirrors: right maps at most 0.36, deflated and unrelated 0.43-0.65
     "descriptor_misfit": (0.45, 1.0),
@@ -220,9 +220,14 @@ def attach(match, source_mesh: Mesh, target_mesh: Mesh, orientation: str = "pres
 
 
 def beats(figures, other) -> bool:
-    """Whether ``figures`` are strictly better than ``other`` on each figure of COMPARED that both have."""
-    return all((1.0 if key in _HIGHER_IS_BETTER else -1.0) * (figures[key] - other[key]) > 0
-               for key in COMPARED if key in figures and key in other)
+    """Whether ``figures`` dominate ``other`` on the figures of COMPARED that both have.
+
+    At least as good on each and better on one (Pareto): a tie, as of two maps that both keep every side
+    (orientation 1), tells neither way.
+    """
+    signed = [(1.0 if key in _HIGHER_IS_BETTER else -1.0) * (figures[key] - other[key])
+              for key in COMPARED if key in figures and key in other]
+    return all(d >= 0 for d in signed) and any(d > 0 for d in signed)
 
 
 def assess(source_mesh: Mesh, target_mesh: Mesh, C, target_to_source, source_basis: Basis, target_basis: Basis,

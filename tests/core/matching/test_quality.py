@@ -180,14 +180,15 @@ def test_a_map_with_a_rival_is_at_best_doubtful(pair):
     assert np.array_equal(doubted.confidence, plain.confidence)  # the per-vertex figures are the map's own
 
 
-def test_beats_is_strict_on_every_compared_figure():
+def test_beats_is_dominance_on_the_compared_figures():
     from fmaps_core.matching.quality import beats
 
     good = {"height_misfit": 0.3, "descriptor_misfit": 0.1, "orientation": 0.9, "tear": 0.5}
     assert beats(good, {"height_misfit": 0.31, "descriptor_misfit": 0.11, "orientation": 0.89, "tear": 0.0})
     assert not beats(good, {"height_misfit": 0.31, "descriptor_misfit": 0.11, "orientation": 0.91})  # orientation
     assert not beats(good, {"height_misfit": 0.29, "descriptor_misfit": 0.11, "orientation": 0.89})  # heights
-    assert not beats(good, dict(good))  # a tie is no evidence against the other map
+    assert beats(good, {"height_misfit": 0.31, "descriptor_misfit": 0.1, "orientation": 0.9})  # ties tell neither way
+    assert not beats(good, dict(good))  # but one figure must be better
 
 
 def test_a_rival_is_an_alternative_neither_failed_nor_beaten():
@@ -208,20 +209,43 @@ def test_a_rival_is_an_alternative_neither_failed_nor_beaten():
 
 
 def test_the_judge_finds_the_rival_the_true_map_does_not_beat(pair):
-    """The true map beats unrelated alternatives on every compared figure; an alternative as good is its rival."""
-    from fmaps_core.matching.quality import Judge
+    """The true map beats a blurred copy of itself that is good by its own figures; an alternative as good is a rival."""
+    import scipy.sparse as sp
+
+    from fmaps_core.matching.quality import Judge, verdict
 
     p, bs, bt = pair
     judge = Judge(p.source, p.target, bs, bt)
     truth = (_fmap(p.truth, bs, bt), p.truth)
-    rng = np.random.default_rng(5)
-    shuffled = p.truth[rng.permutation(len(p.truth))]  # the truth's images, each given to another target vertex
-    unrelated = rng.integers(0, p.source.n_vertices, p.target.n_vertices)
-    others = [("shuffled", _fmap(shuffled, bs, bt), shuffled), ("random", _fmap(unrelated, bs, bt), unrelated)]
-    assert judge.rival(truth, others) is None
-    rival = judge.rival(truth, [*others, ("the same map", *truth)])
+    # Each target vertex sent to a random neighbour of its true image: a right map, less precise.
+    edges = p.source.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    ring = sp.csr_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(p.source.n_vertices,) * 2)
+    rng = np.random.default_rng(1)
+    blurred = np.array([rng.choice(ring.indices[ring.indptr[t]:ring.indptr[t + 1]]) for t in p.truth])
+    alternative = ("blurred", _fmap(blurred, bs, bt), blurred)
+    assert verdict(judge.figures(*alternative[1:]))["verdict"] == "good"
+    assert judge.rival(truth, [alternative]) is None
+    rival = judge.rival(truth, [alternative, ("the same map", *truth)])
     assert rival["start"] == "the same map" and rival["figures"] == rival["chosen_figures"]
     assert set(rival["figures"]) == {"height_misfit", "descriptor_misfit", "orientation"}
+
+
+def test_the_pipeline_hands_the_unsettled_maps_to_the_judge_and_the_rival_to_the_verdict(pair):
+    """pipeline._rival names the unsettled map by its start; attach then words it, as a real match would."""
+    from types import SimpleNamespace
+
+    from fmaps_core.matching.options import MatchOptions
+    from fmaps_core.matching.pipeline import _rival
+
+    p, bs, bt = pair
+    truth = _fmap(p.truth, bs, bt)
+    maps = [(0.3, {"start": "rigid alignment 0"}, truth, p.truth), (0.31, {"start": "sign-flip start 2"}, truth, p.truth)]
+    sd = SimpleNamespace(bs=bs, bt=bt)
+    assert _rival(p.source, p.target, sd, MatchOptions(), {"maps": maps, "index": 0, "unsettled": []}) is None
+    rival = _rival(p.source, p.target, sd, MatchOptions(), {"maps": maps, "index": 0, "unsettled": [1]})
+    assert rival["start"] == "sign-flip start 2"
+    quality = attach(fc.Match(truth, p.truth, bs, bt, info={"rival": rival}), p.source, p.target).info["quality"]
+    assert quality["verdict"] == "doubtful" and any("sign-flip start 2" in r for r in quality["reasons"])
 
 
 def test_one_judge_scores_several_maps_as_assess_does(pair):
