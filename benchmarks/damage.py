@@ -124,6 +124,34 @@ def _verdict(figures, row) -> dict:
 KINDS = ("loose", "noise", "holes", "parts", "inflate", "deflate", "rigid", "fins", "holes+loose", "combo")
 
 
+def draws(data, n_pairs: int, seed: int, kinds, samples: int = 500, unrelated: bool = True):
+    """The maps of a draw: (pair name, damage, source, target, geo, sample) each, geo None without correspondence.
+
+    geo = (geodesics on the source from the true images of the target's ``sample`` vertices, from their mirror
+    images, sqrt(source area)). Pairs and damage come from one generator in sequence, so ``kinds`` changes the draw.
+    """
+    rng = np.random.default_rng(seed)
+    sym = template_symmetry(data)
+    for _ in range(n_pairs):
+        a, b = rng.choice(30, 2, replace=False)
+        lps_s, lps_t = rng.random(2) < 0.3
+        src, tgt = fc.Mesh.load(faust(data, a, lps_s)), fc.Mesh.load(faust(data, b, lps_t))
+        name = f"{'lps' if lps_s else 'faust'} {a:03d} -> {'lps' if lps_t else 'faust'} {b:03d}"
+        sample = np.sort(rng.choice(6890, size=min(samples, 6890), replace=False))
+        geo_s = fc.HeatGeodesics(src)
+        geo = (geo_s.distances(sample), geo_s.distances(sym[sample]), np.sqrt(src.area))
+        yield name, "none", src, tgt, geo, sample
+        for kind in kinds:
+            v, f = damage(tgt, kind, rng)
+            yield name, kind, src, fc.Mesh(v, f, name=f"{tgt.name}-{kind}"), geo, sample
+    if unrelated:
+        cat, lion = os.path.join(data, "tosca", "cat0.off"), os.path.join(data, "pyfm", "lion-00.off")
+        human = faust(data, int(rng.integers(30)))
+        for s_path, t_path, name in ((cat, human, "cat -> human"), (lion, human, "lion -> human"), (human, cat, "human -> cat")):
+            yield name, "none", fc.Mesh.load(s_path), fc.Mesh.load(t_path), None, None
+            yield name, "combo", fc.Mesh.load(s_path), fc.Mesh(*damage(fc.Mesh.load(t_path), "combo", rng)), None, None
+
+
 def band(e):
     return next(name for lo, hi, name in BANDS if lo <= e < hi)
 
@@ -171,9 +199,7 @@ def main():
             json.dump(rows, fh, indent=1)
         report(rows)
         return
-    rng = np.random.default_rng(args.seed)
     kinds = [k for k in args.kinds.split(",") if k]
-    sym = template_symmetry(args.data)
     rows = []
     out_json = os.path.join(args.out, f"damage_seed{args.seed}.json")
 
@@ -205,24 +231,9 @@ def main():
         with open(out_json, "w") as fh:
             json.dump(rows, fh, indent=1)
 
-    for _ in range(args.pairs):
-        a, b = rng.choice(30, 2, replace=False)
-        lps_s, lps_t = rng.random(2) < 0.3
-        src, tgt = fc.Mesh.load(faust(args.data, a, lps_s)), fc.Mesh.load(faust(args.data, b, lps_t))
-        name = f"{'lps' if lps_s else 'faust'} {a:03d} -> {'lps' if lps_t else 'faust'} {b:03d}"
-        sample = np.sort(rng.choice(6890, size=min(args.samples, 6890), replace=False))
-        geo_s = fc.HeatGeodesics(src)
-        geo = (geo_s.distances(sample), geo_s.distances(sym[sample]), np.sqrt(src.area))
-        run(name, "none", src, tgt, True, geo, sample)
-        for kind in kinds:
-            v, f = damage(tgt, kind, rng)
-            run(name, kind, src, fc.Mesh(v, f, name=f"{tgt.name}-{kind}"), True, geo, sample)
-    if not args.no_unrelated:
-        cat, lion = os.path.join(args.data, "tosca", "cat0.off"), os.path.join(args.data, "pyfm", "lion-00.off")
-        human = faust(args.data, int(rng.integers(30)))
-        for s_path, t_path, name in ((cat, human, "cat -> human"), (lion, human, "lion -> human"), (human, cat, "human -> cat")):
-            run(name, "none", fc.Mesh.load(s_path), fc.Mesh.load(t_path), False, None, None)
-            run(name, "combo", fc.Mesh.load(s_path), fc.Mesh(*damage(fc.Mesh.load(t_path), "combo", rng)), False, None, None)
+    for name, kind, src, tgt, geo, sample in draws(args.data, args.pairs, args.seed, kinds, args.samples,
+                                                   not args.no_unrelated):
+        run(name, kind, src, tgt, geo is not None, geo, sample)
     report(rows)
 
 
