@@ -85,8 +85,8 @@ def match_direct(src: Mesh, tgt: Mesh, options: MatchOptions, landmarks=None, re
 def _rival(src, tgt, sd, options, verification):
     """The returned map's rival among the turned maps the verification's heights left unsettled, or None.
 
-    Judged by the quality's figures (:meth:`~.quality.Judge.rival`) on the meshes and bases the match returns,
-    whose per-mesh functions the quality then reuses.
+    Judged by the quality's figures (:meth:`~.quality.Judge.rival`), the maps as refined to k, on this stage's
+    meshes and bases: those a plain match returns, whose per-mesh functions the quality then reuses.
     """
     if verification is None or not verification["unsettled"]:
         return None
