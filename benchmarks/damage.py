@@ -124,11 +124,17 @@ def _verdict(figures, row) -> dict:
 KINDS = ("loose", "noise", "holes", "parts", "inflate", "deflate", "rigid", "fins", "holes+loose", "combo")
 
 
+def truth_geodesics(src, sample, sym) -> tuple:
+    """(geodesics on ``src`` from the true images of the ``sample`` vertices, from their mirror images, sqrt(area))."""
+    geo = fc.HeatGeodesics(src)
+    return geo.distances(sample), geo.distances(sym[sample]), np.sqrt(src.area)
+
+
 def draws(data, n_pairs: int, seed: int, kinds, samples: int = 500, unrelated: bool = True):
     """The maps of a draw: (pair name, damage, source, target, geo, sample) each, geo None without correspondence.
 
-    geo = (geodesics on the source from the true images of the target's ``sample`` vertices, from their mirror
-    images, sqrt(source area)). Pairs and damage come from one generator in sequence, so ``kinds`` changes the draw.
+    geo: :func:`truth_geodesics` of the target's ``sample`` vertices. Pairs and damage come from one generator
+    in sequence, so ``kinds`` changes the draw.
     """
     rng = np.random.default_rng(seed)
     sym = template_symmetry(data)
@@ -138,8 +144,7 @@ def draws(data, n_pairs: int, seed: int, kinds, samples: int = 500, unrelated: b
         src, tgt = fc.Mesh.load(faust(data, a, lps_s)), fc.Mesh.load(faust(data, b, lps_t))
         name = f"{'lps' if lps_s else 'faust'} {a:03d} -> {'lps' if lps_t else 'faust'} {b:03d}"
         sample = np.sort(rng.choice(6890, size=min(samples, 6890), replace=False))
-        geo_s = fc.HeatGeodesics(src)
-        geo = (geo_s.distances(sample), geo_s.distances(sym[sample]), np.sqrt(src.area))
+        geo = truth_geodesics(src, sample, sym)
         yield name, "none", src, tgt, geo, sample
         for kind in kinds:
             v, f = damage(tgt, kind, rng)

@@ -26,7 +26,7 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
 # These imports need the sys.path entries above (the script runs from a checkout, not an install).
-from damage import KINDS, draws  # noqa: E402
+from damage import KINDS, draws, truth_geodesics  # noqa: E402
 from faust_accuracy import template_symmetry  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 from selection_pairs import pairs as selection_pairs  # noqa: E402
@@ -46,9 +46,7 @@ def _selection_draw(data, seed, n, given, samples):
         src = fc.Mesh.load(os.path.join(data, d, f"tr_reg_{a:03d}.off"))
         tgt = fc.Mesh.load(os.path.join(data, "faust", f"tr_reg_{b:03d}.off"))
         sample = np.sort(np.random.default_rng(31 * a + b).choice(6890, size=samples, replace=False))
-        geo_s = fc.HeatGeodesics(src)
-        yield (f"{d} {a:03d} -> faust {b:03d}", "none", src, tgt,
-               (geo_s.distances(sample), geo_s.distances(sym[sample]), np.sqrt(src.area)), sample)
+        yield f"{d} {a:03d} -> faust {b:03d}", "none", src, tgt, truth_geodesics(src, sample, sym), sample
 
 
 def _refined_maps(src, tgt):

@@ -329,10 +329,13 @@ class Judge:
         Maps are (C, target_to_source), alternatives (name, C, target_to_source); the rival is returned as
         {"start": its name, "figures", "chosen_figures"} (the figures of COMPARED).
         """
-        mine = {key: self.figures(*chosen)[key] for key in COMPARED}
-        for name, C, T in alternatives:
+        def compared(C, T):
             figures = self.figures(C, T)
-            its = {key: figures[key] for key in COMPARED}
+            return figures, {key: figures[key] for key in COMPARED}
+
+        mine = compared(*chosen)[1]
+        for name, C, T in alternatives:
+            figures, its = compared(C, T)
             # A map the verdict fails by its own figures (mirrored, torn, unrelated) is no alternative to weigh.
             if verdict(figures)["verdict"] != "failed" and not beats(mine, its):
                 return {"start": name, "figures": its, "chosen_figures": mine}
